@@ -1,0 +1,102 @@
+"""Options of the BotEvade arena. Defaults reproduce the code the paper ran (cellworld_gym 0.0.139 /
+cellworld_game 0.0.187–0.0.193, see docs/ENVIRONMENT_FIDELITY.md); each alternative is marked as the paper's
+text / the real rig or as a convenience."""
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, fields
+from typing import Union
+
+_CHOICES = {
+    "substeps": (10, 11, "drift"),
+    "speed_law": ("original", "min"),
+    "snapping": ("lookup", "exact"),
+    "visibility": ("exact", "cell_table"),
+    "predator_wander": ("uniform", "hidden_from_robot"),
+    "episode_mode": ("terminate", "fixed_length"),
+    "observation": ("paper10", "full11"),
+    "action": ("continuous", "discrete"),
+    "collisions": ("none", "pymunk"),
+    "rng": ("counter", "python"),
+    "invalid_action": ("raise", "clip"),
+}
+
+
+@dataclass(frozen=True)
+class BotEvadeConfig:
+    """All knobs of the arena (units: arena units, seconds, env steps).
+
+    Original code (default) vs paper text / real rig:
+        substeps: 11 substeps of 0.025 s per env step (the regime of almost all of the paper's steps); 10 is the
+            nominal 0.25 s; ``"drift"`` emulates the original's float clock (10 or 11, bit-exact replays).
+        speed_law: ``"original"`` uses the original's ``max(d/0.2, 1)`` speed factor; ``"min"`` the probably
+            intended ``min``.
+        snapping: ``"lookup"`` is the original 1000×1000 nearest-free-cell table; ``"exact"`` a true nearest search.
+        visibility: ``"exact"`` segment-versus-hexagon line of sight from the prey centre to the robot body
+            vertices; ``"cell_table"`` the cell-to-cell visibility graph of the nearest cells.
+        predator_wander: ``"uniform"`` over all free cells (original code); ``"hidden_from_robot"`` only cells
+            not visible from the robot (the paper's Algorithm 1).
+        capture_radius / capture_requires_visibility / capture_ends_episode: a puff needs line of sight and
+            a centre distance ≤ 0.1 and does not end the episode (original); the rig and paper text variants flip them.
+        episode_mode: ``"terminate"`` ends the episode at the goal; ``"fixed_length"`` always runs ``max_steps``
+            steps, frozen at the goal with the goal reward every step (the authors' TD-MPC2 training wrapper).
+        fov_deg: prey field of view; 360 in the original (occlusion is the only limit), less gives a view cone
+            (paper text / legacy environment).
+        collisions: ``"none"`` (original: bodies pass through occluded cells, only the arena wall stops them) or
+            ``"pymunk"`` (rigid bodies cannot enter occluded cells or leave the arena; an extension).
+    """
+
+    world: str = "21_05"
+    predator: bool = True
+    substeps: Union[int, str] = 11
+    speed_law: str = "original"
+    snapping: str = "lookup"
+    visibility: str = "exact"
+    predator_wander: str = "uniform"
+    capture_radius: float = 0.1
+    capture_requires_visibility: bool = True
+    capture_ends_episode: bool = False
+    cooldown_s: float = 0.5
+    carry_cooldown_across_reset: bool = False
+    goal_radius: float = 0.1
+    max_steps: int = 300
+    episode_mode: str = "terminate"
+    fov_deg: float = 360.0
+    collisions: str = "none"
+    observation: str = "paper10"
+    action: str = "continuous"
+    wait_action: bool = True
+    wait_jitter: float = 0.02
+    reward_puff: float = -1.0
+    reward_goal: float = 1.0
+    prey_speed: float = 0.5
+    prey_turn_speed: float = 20.0
+    predator_speed_ratio: float = 0.15
+    predator_turn_ratio: float = 0.175
+    rng: str = "counter"
+    invalid_action: str = "raise"
+
+    def __post_init__(self):
+        for name, choices in _CHOICES.items():
+            value = getattr(self, name)
+            if value not in choices:
+                raise ValueError(f"BotEvadeConfig.{name}={value!r} is not one of {list(choices)}")
+        for name in ("capture_radius", "goal_radius", "cooldown_s", "wait_jitter", "prey_speed", "prey_turn_speed",
+                     "predator_speed_ratio", "predator_turn_ratio"):
+            if not float(getattr(self, name)) >= 0:
+                raise ValueError(f"BotEvadeConfig.{name} must be >= 0, got {getattr(self, name)!r}")
+        if int(self.max_steps) < 1:
+            raise ValueError(f"BotEvadeConfig.max_steps must be >= 1, got {self.max_steps!r}")
+        if not 0 < float(self.fov_deg) <= 360:
+            raise ValueError(f"BotEvadeConfig.fov_deg must be in (0, 360], got {self.fov_deg!r}")
+
+    @classmethod
+    def from_kwargs(cls, **kwargs) -> "BotEvadeConfig":
+        """Build from keyword arguments, rejecting unknown names with the list of valid ones."""
+        names = {f.name for f in fields(cls)}
+        unknown = sorted(set(kwargs) - names)
+        if unknown:
+            raise TypeError(f"unknown BotEvade option(s) {unknown}; valid options: {sorted(names)}")
+        return cls(**kwargs)
+
+    def to_dict(self) -> dict:
+        return asdict(self)

@@ -1,0 +1,317 @@
+"""Hexagonal cellworld worlds: cells, occlusions, navigation tables and visibility, loaded from package data.
+
+A world is the fixed 331-cell hexagonal grid (11 rings, doubled hex coordinates) plus a set of occluded cells.
+World 21_05 (the paper's) ships the original next-hop table and cell visibility graph; for the other 789
+worlds both are computed here (documented approximations of the originals, which were never published):
+
+* next hop: a neighbour on a shortest hop-count path of the 6-neighbour free-cell graph (ties to the lowest
+  cell id; the original's A* tie-breaking is unknown);
+* cell visibility: exact centre-to-centre line of sight against the occluded hexagons (touching blocks).
+
+Derived tables, all computed once per world and process (``World.load`` is cached):
+
+* ``waypoints[src, dst, k]``: the line-of-sight-thinned path from cell ``src`` to cell ``dst`` exactly as the
+  original navigation builds it (walk the next-hop chain; a cell becomes a waypoint whenever the next cell is not
+  visible from the last waypoint; the last cell of the chain is always the final waypoint), padded with -1;
+* ``snap_free[i, j]``: the original 1000×1000 nearest-free-cell lookup for the point ((i+½)/1000, (j+½)/1000)
+  (float32 squared distance, ties to the lowest id);
+* ``los_candidates[a, b, k]``: occluded cells that can block a segment between a point assigned to cell ``a``
+  and a point within one robot-body radius of cell ``b``; used to make exact line of sight cheap.
+"""
+from __future__ import annotations
+
+import functools
+import json
+import math
+from dataclasses import dataclass, fields, replace
+from importlib import resources
+
+import numpy as np
+import torch
+
+from . import geometry as geo
+
+#: robot body polygon vertices reach at most this far from its centre (arena units)
+BODY_REACH = 0.0270
+_LOOKUP = 1000
+
+
+def _data_path(name: str):
+    return resources.files("cellworld") / "data" / name
+
+
+@functools.lru_cache(maxsize=None)
+def _world_index() -> dict:
+    return json.loads(_data_path("worlds.json").read_text())
+
+
+def list_worlds() -> list[str]:
+    """Names of all shipped hexagonal worlds (790), e.g. ``"21_05"``."""
+    return sorted(_world_index()["occlusions"])
+
+
+def grid_coordinates() -> torch.Tensor:
+    """The 331 doubled hex coordinates (cx, cy) in cell-id order (sorted by cx, then cy): cx + cy even,
+    |cy| ≤ 10, |cx| + |cy| ≤ 20."""
+    cells = [(cx, cy) for cx in range(-20, 21) for cy in range(-10, 11)
+             if (cx + cy) % 2 == 0 and abs(cx) + abs(cy) <= 20]
+    return torch.tensor(cells, dtype=torch.long)
+
+
+#: neighbour offsets in doubled coordinates (the original connection pattern)
+CONNECTION_PATTERN = ((-2, 0), (-1, 1), (1, 1), (2, 0), (1, -1), (-1, -1))
+
+
+@dataclass(frozen=True)
+class World:
+    """One hexagonal world. Tensor fields live on ``device``; cell ids index the 331-cell grid.
+
+    Attributes:
+        name: world name, e.g. ``"21_05"``.
+        coords: [331, 2] long, doubled hex coordinates.
+        centres: [331, 2] float64, canonical cell centres.
+        occluded: [331] bool.
+        free_ids: [F] long, free cell ids in ascending order (the discrete action space; F = 295 for 21_05).
+        action_of_cell: [331] long, index of a free cell in ``free_ids`` (-1 for occluded cells).
+        spawn_ids: [S] long, predator spawn cells (the world's shipped list, else the documented rule).
+        next_hop: [331, 331] long, next cell on the way from src to dst (src itself if none).
+        visibility: [331, 331] bool, cell-to-cell visibility (empty rows for occluded cells).
+        waypoints: [331, 331, W] long, LOS-thinned path cells, padded with -1.
+        waypoint_count: [331, 331] long.
+        snap_free: [1000, 1000] long, nearest free cell of the lookup grid.
+        snap_any: [1000, 1000] long, nearest cell (free or not) of the lookup grid.
+        los_candidates: [331, 331, K] long, candidate blocking occluders (index into ``occluder_centres``), -1 pad.
+        occluder_centres: [O, 2] float64, centres of the occluded cells.
+        tables_source: ``"original"`` (shipped 21_05 tables) or ``"computed"``.
+    """
+
+    name: str
+    coords: torch.Tensor
+    centres: torch.Tensor
+    occluded: torch.Tensor
+    free_ids: torch.Tensor
+    action_of_cell: torch.Tensor
+    spawn_ids: torch.Tensor
+    next_hop: torch.Tensor
+    visibility: torch.Tensor
+    waypoints: torch.Tensor
+    waypoint_count: torch.Tensor
+    snap_free: torch.Tensor
+    snap_any: torch.Tensor
+    los_candidates: torch.Tensor
+    occluder_centres: torch.Tensor
+    tables_source: str
+
+    @property
+    def num_cells(self) -> int:
+        return self.coords.shape[0]
+
+    @property
+    def num_free(self) -> int:
+        return self.free_ids.shape[0]
+
+    @property
+    def device(self) -> torch.device:
+        return self.centres.device
+
+    @staticmethod
+    def load(name: str = "21_05", device: str | torch.device = "cpu") -> "World":
+        """Load a shipped world by name (see :func:`list_worlds`) onto ``device``."""
+        return _load_world(str(name)).to(device)
+
+    def to(self, device: str | torch.device) -> "World":
+        device = torch.device(device)
+        if device == self.device:
+            return self
+        return replace(self, **{f.name: getattr(self, f.name).to(device)
+                                for f in fields(self) if isinstance(getattr(self, f.name), torch.Tensor)})
+
+    def snap(self, xy: torch.Tensor, exact: bool = False) -> torch.Tensor:
+        """Nearest free cell id of points [..., 2]: the original 1000×1000 lookup, or an exact search."""
+        if exact:
+            return self.free_ids[geo.nearest_centre(xy, self.centres[self.free_ids])]
+        return self.snap_free[_lookup_index(xy)]
+
+    def cell_of(self, xy: torch.Tensor) -> torch.Tensor:
+        """Nearest cell id (free or occluded) of points [..., 2], via the lookup grid."""
+        return self.snap_any[_lookup_index(xy)]
+
+
+def _lookup_index(xy: torch.Tensor):
+    ij = (xy * _LOOKUP).to(torch.long).clamp(0, _LOOKUP - 1)
+    return ij[..., 0], ij[..., 1]
+
+
+@functools.lru_cache(maxsize=8)
+def _load_world(name: str) -> World:
+    index = _world_index()
+    if name not in index["occlusions"]:
+        close = [w for w in index["occlusions"] if w.split("_")[0] == name.split("_")[0]][:10]
+        raise ValueError(f"unknown world {name!r}; {len(index['occlusions'])} worlds ship with micebench "
+                         f"(see cellworld.list_worlds()){', e.g. ' + ', '.join(close) if close else ''}")
+    coords = grid_coordinates()
+    n = coords.shape[0]
+    centres = geo.cell_centres(coords)
+    occluded = torch.zeros(n, dtype=torch.bool)
+    occluded[torch.tensor(index["occlusions"][name], dtype=torch.long)] = True
+    free_ids = torch.nonzero(~occluded).squeeze(-1)
+    if free_ids.numel() == 0:
+        raise ValueError(f"world {name!r} has no free cell")
+    action_of_cell = torch.full((n,), -1, dtype=torch.long)
+    action_of_cell[free_ids] = torch.arange(free_ids.numel())
+    occluder_centres = centres[occluded]
+
+    packed = _data_path(f"{name}.npz")
+    if packed.is_file():
+        with packed.open("rb") as f:
+            data = np.load(f)
+            next_hop = torch.from_numpy(data["next_hop"].astype(np.int64))
+            visibility = torch.from_numpy(np.unpackbits(data["visibility"], axis=1, count=n).astype(bool))
+        source = "original"
+    else:
+        next_hop = _bfs_next_hop(coords, occluded)
+        visibility = _cell_visibility(centres, occluded, occluder_centres)
+        source = "computed"
+
+    snap_any = _lookup_table(centres, torch.arange(n))
+    snap_free = _lookup_table(centres, free_ids)
+    spawn = index["spawn_locations"].get(name)
+    spawn_ids = torch.tensor(spawn, dtype=torch.long) if spawn else _default_spawn(centres, free_ids, visibility, snap_free)
+    waypoints, count = _waypoint_table(next_hop, visibility)
+    return World(name=name, coords=coords, centres=centres, occluded=occluded, free_ids=free_ids,
+                 action_of_cell=action_of_cell, spawn_ids=spawn_ids, next_hop=next_hop, visibility=visibility,
+                 waypoints=waypoints, waypoint_count=count, snap_free=snap_free, snap_any=snap_any,
+                 los_candidates=_los_candidates(centres, occluder_centres, snap_any), occluder_centres=occluder_centres,
+                 tables_source=source)
+
+
+def _default_spawn(centres, free_ids, visibility, snap_free) -> torch.Tensor:
+    """Spawn rule for worlds without a shipped list: free cells in the right part of the arena (x ≥ 0.4, as in
+    21_05's list) that are not visible from the mouse's start cell; relaxed step by step if that is empty."""
+    start = snap_free[50, 500]  # the cell of the start point (0.05, 0.5)
+    right = free_ids[centres[free_ids, 0] >= 0.4]
+    hidden = right[~visibility[start, right]]
+    for candidate in (hidden, right, free_ids):
+        if candidate.numel():
+            return candidate
+    return free_ids
+
+
+def _bfs_next_hop(coords: torch.Tensor, occluded: torch.Tensor) -> torch.Tensor:
+    """All-pairs next hop on shortest hop-count paths of the 6-neighbour free-cell graph (ties: lowest id)."""
+    n = coords.shape[0]
+    index = {tuple(c): i for i, c in enumerate(coords.tolist())}
+    neigh = torch.full((n, 6), -1, dtype=torch.long)
+    for i, (cx, cy) in enumerate(coords.tolist()):
+        for k, (dx, dy) in enumerate(CONNECTION_PATTERN):
+            j = index.get((cx + dx, cy + dy), -1)
+            if j >= 0 and not occluded[i] and not occluded[j]:
+                neigh[i, k] = j
+    adj = torch.zeros(n, n, dtype=torch.float32)
+    rows = torch.arange(n).unsqueeze(1).expand(n, 6)
+    ok = neigh >= 0
+    adj[rows[ok], neigh[ok]] = 1.0
+    inf = n + 1
+    dist = torch.full((n, n), inf, dtype=torch.long)
+    reach = torch.eye(n, dtype=torch.float32) * (~occluded).float().unsqueeze(1)
+    dist[reach.bool()] = 0
+    for k in range(1, n):
+        reach = ((reach + reach @ adj) > 0).float()
+        new = reach.bool() & (dist == inf)
+        if not new.any():
+            break
+        dist[new] = k
+    # next hop = the lowest-id neighbour one hop closer to dst
+    nb = neigh.clamp_min(0)
+    nb_dist = torch.where(ok.unsqueeze(-1), dist[nb], torch.full_like(dist[nb], inf))  # [n, 6, n]
+    closer = nb_dist == (dist.unsqueeze(1) - 1)
+    cand = torch.where(closer, nb.unsqueeze(-1).expand(-1, -1, n), torch.full_like(nb_dist, n))
+    hop = cand.min(1).values
+    src = torch.arange(n).unsqueeze(1).expand(n, n)
+    return torch.where((hop < n) & (dist < inf) & (dist > 0), hop, src)
+
+
+def _cell_visibility(centres, occluded, occluder_centres) -> torch.Tensor:
+    n = centres.shape[0]
+    vis = torch.zeros(n, n, dtype=torch.bool)
+    for a in range(0, n, 32):
+        p = centres[a:a + 32].unsqueeze(1)
+        vis[a:a + 32] = geo.line_of_sight(p, centres.unsqueeze(0), occluder_centres)
+    free = ~occluded
+    return vis & free.unsqueeze(0) & free.unsqueeze(1)
+
+
+def _lookup_table(centres: torch.Tensor, ids: torch.Tensor) -> torch.Tensor:
+    """Nearest of the cells ``ids`` (float32 squared distance, ties to the lowest id) for every point
+    ((i+½)/1000, (j+½)/1000) of the lookup grid; indexed [i, j] (i along x)."""
+    g = (torch.arange(_LOOKUP, dtype=torch.float32) + 0.5) / _LOOKUP
+    c = centres[ids].to(torch.float32)
+    table = torch.empty(_LOOKUP, _LOOKUP, dtype=torch.long)
+    # the nearest centre is always among those within one cell spacing of the nearest x column band, but a brute
+    # force over chunks of rows is simple and takes well under a second
+    for i0 in range(0, _LOOKUP, 50):
+        x = g[i0:i0 + 50].view(-1, 1, 1)
+        dx2 = (c[:, 0].view(1, 1, -1) - x) ** 2
+        dy2 = (c[:, 1].view(1, 1, -1) - g.view(1, -1, 1)) ** 2
+        table[i0:i0 + 50] = (dx2 + dy2).argmin(-1)
+    return ids[table]
+
+
+def _waypoint_table(next_hop: torch.Tensor, visibility: torch.Tensor):
+    """LOS-thinned paths for all (src, dst) pairs, built for all pairs at once (see module docstring)."""
+    n = next_hop.shape[0]
+    src = torch.arange(n).unsqueeze(1).expand(n, n)
+    dst = torch.arange(n).unsqueeze(0).expand(n, n)
+    # the next-hop chain src = c0, c1, … until dst or until the next hop stops moving
+    chain = [src]
+    alive = src != dst
+    for _ in range(n):
+        if not alive.any():
+            break
+        nxt = next_hop[chain[-1], dst]
+        alive = alive & (nxt != chain[-1])
+        chain.append(torch.where(alive, nxt, chain[-1]))
+        alive = alive & (chain[-1] != dst)
+    chain = torch.stack(chain, -1)  # [n, n, H]; repeats its last cell once finished
+    H = chain.shape[-1]
+    length = 1 + (chain[..., 1:] != chain[..., :-1]).sum(-1)
+    wp = torch.full((n, n, H + 1), -1, dtype=torch.long)
+    count = torch.zeros(n, n, dtype=torch.long)
+    ref = src.clone()
+    rows = torch.arange(n * n)
+    for h in range(1, H):
+        step = chain[..., h]
+        new = (h < length) & ~visibility[ref, step]
+        last = chain[..., h - 1]
+        flat = new.reshape(-1)
+        wp.view(n * n, -1)[rows[flat], count.view(-1)[flat]] = last.reshape(-1)[flat]
+        count += new.long()
+        ref = torch.where(new, last, ref)
+    final = chain.gather(-1, (length - 1).unsqueeze(-1)).squeeze(-1)
+    wp.view(n * n, -1)[rows, count.view(-1)] = final.reshape(-1)
+    count += 1
+    width = int(count.max())
+    return wp[..., :width].contiguous(), count
+
+
+def _los_candidates(centres, occluder_centres, snap_any) -> torch.Tensor:
+    """For every (cell a, cell b): occluders within reach of the segment between their centres, where the reach
+    covers any point assigned to ``a`` and any robot-body vertex of a robot whose centre is assigned to ``b``."""
+    n = centres.shape[0]
+    if occluder_centres.shape[0] == 0:
+        return torch.full((n, n, 1), -1, dtype=torch.long)
+    # farthest arena point from the centre of the cell it is assigned to (points outside the tiling included)
+    g = (torch.arange(_LOOKUP, dtype=torch.float64) + 0.5) / _LOOKUP
+    xy = torch.stack(torch.meshgrid(g, g, indexing="ij"), -1)
+    inside = geo.point_in_arena(xy)
+    assign = (xy - centres[snap_any]).norm(dim=-1)[inside].max().item() + 2.0 / _LOOKUP
+    reach = geo.CELL_RADIUS + assign + BODY_REACH + 1e-6
+    near = torch.empty(n, n, occluder_centres.shape[0], dtype=torch.bool)
+    for a in range(0, n, 32):
+        p = centres[a:a + 32].view(-1, 1, 1, 2)
+        q = centres.view(1, -1, 1, 2)
+        near[a:a + 32] = geo.point_segment_distance(occluder_centres.view(1, 1, -1, 2), p, q) <= reach
+    width = max(int(near.sum(-1).max()), 1)
+    order = torch.arange(occluder_centres.shape[0]).expand_as(near)
+    ranked = torch.where(near, order, torch.full_like(order, 1 << 30)).sort(-1).values[..., :width]
+    return torch.where(ranked < (1 << 30), ranked, torch.full_like(ranked, -1))

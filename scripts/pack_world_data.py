@@ -1,0 +1,45 @@
+"""Pack the original cellworld_data JSON files into the compact package data of `cellworld/data/`.
+
+Run once by maintainers (needs a copy of germanespinosa/cellworld_data laid out as a CELLWORLD_CACHE tree):
+
+    python scripts/pack_world_data.py ../shared/data/cellworld
+
+Writes
+* ``worlds.json``: {world name: sorted occluded cell ids} for every hexagonal world, plus shipped spawn lists;
+* ``21_05.npz``: the original next-hop table (``next_hop[src, dst]`` = next cell id) and the cell
+  visibility graph (``visibility[a, b]`` bool) of world 21_05.
+"""
+import json
+import pathlib
+import sys
+
+import numpy as np
+
+src = pathlib.Path(sys.argv[1] if len(sys.argv) > 1 else "../shared/data/cellworld")
+out = pathlib.Path(__file__).resolve().parents[1] / "cellworld" / "data"
+out.mkdir(parents=True, exist_ok=True)
+
+config = json.loads((src / "world_configuration" / "hexagonal").read_text())
+coords = np.array([[c["x"], c["y"]] for c in config["cell_coordinates"]], dtype=np.int64)
+index = {tuple(c): i for i, c in enumerate(coords.tolist())}
+
+worlds, spawns = {}, {}
+for f in sorted((src / "cell_group").glob("hexagonal.*.occlusions")):
+    worlds[f.name[len("hexagonal."):-len(".occlusions")]] = sorted(json.loads(f.read_text()))
+for f in sorted((src / "cell_group").glob("hexagonal.*.spawn_locations")):
+    spawns[f.name[len("hexagonal."):-len(".spawn_locations")]] = sorted(json.loads(f.read_text()))
+(out / "worlds.json").write_text(json.dumps({"occlusions": worlds, "spawn_locations": spawns}, separators=(",", ":")))
+
+astar = json.loads((src / "paths" / "hexagonal.21_05.astar").read_text())
+n = len(coords)
+next_hop = np.empty((n, n), dtype=np.int16)
+for i, m in enumerate(astar["moves"]):
+    s, d = divmod(i, n)
+    next_hop[s, d] = index.get((coords[s, 0] + m["x"], coords[s, 1] + m["y"]), s)
+vis_lists = json.loads((src / "graph" / "hexagonal.21_05.cell_visibility").read_text())
+visibility = np.zeros((n, n), dtype=bool)
+for a, ids in enumerate(vis_lists):
+    visibility[a, ids] = True
+np.savez_compressed(out / "21_05.npz", next_hop=next_hop, visibility=np.packbits(visibility, axis=1),
+                    steps=np.array(astar["steps"], dtype=np.int16).reshape(n, n))
+print(f"{len(worlds)} worlds, spawn lists for {sorted(spawns)}; wrote {out}")
