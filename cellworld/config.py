@@ -41,6 +41,11 @@ class BotEvadeConfig:
             steps, frozen at the goal with the goal reward every step (the authors' TD-MPC2 training wrapper).
         fov_deg: prey field of view; 360 in the original (occlusion is the only limit), less gives a view cone
             (paper text / legacy environment).
+        carry_controls_across_reset: the original's reset clears only the destination and path of each body; its
+            last controls, pending destination and rate-limit waits carry into the next episode. ``True``
+            reproduces that (needed to replay recorded traces bit for bit); the default ``False`` starts every
+            episode from rest so that equal seeds give equal episodes. (``carry_cooldown_across_reset`` likewise
+            for the puff cool-down of cellworld_game 0.0.187.)
         collisions: ``"none"`` (original: bodies pass through occluded cells, only the arena wall stops them) or
             ``"pymunk"`` (rigid bodies cannot enter occluded cells or leave the arena; an extension).
     """
@@ -57,6 +62,7 @@ class BotEvadeConfig:
     capture_ends_episode: bool = False
     cooldown_s: float = 0.5
     carry_cooldown_across_reset: bool = False
+    carry_controls_across_reset: bool = False
     goal_radius: float = 0.1
     max_steps: int = 300
     episode_mode: str = "terminate"

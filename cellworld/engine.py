@@ -71,9 +71,21 @@ def _normalize(h: torch.Tensor) -> torch.Tensor:
     return h + 360.0 * up - 360.0 * down
 
 
+def _sel(mask: torch.Tensor | None, new: torch.Tensor, old: torch.Tensor) -> torch.Tensor:
+    """``new`` where ``mask`` [N] (None: everywhere), else ``old``."""
+    if mask is None:
+        return new
+    return torch.where(mask.view(-1, *([1] * (new.dim() - 1))), new, old)
+
+
+def _and(mask: torch.Tensor | None, cond: torch.Tensor) -> torch.Tensor:
+    return cond if mask is None else mask & cond
+
+
 def heading_error(heading: torch.Tensor, bearing: torch.Tensor) -> torch.Tensor:
-    """``direction_difference(heading, bearing)`` of the original, in degrees within [-180, 180]."""
-    d = _normalize(bearing) - _normalize(heading)
+    """``direction_difference(heading, bearing)`` of the original, in degrees within [-180, 180]; ``bearing``
+    comes from atan2, so it is already normalised."""
+    d = bearing - _normalize(heading)
     d = torch.where(d > 180.0, d - 360.0, d)
     return torch.where(d < -180.0, d + 360.0, d)
 
@@ -225,7 +237,7 @@ class BotEvadeEngine:
         return seen.any(-1)
 
     # ------------------------------------------------------------------ model step parts
-    def _move(self, s: dict, body: str, active: torch.Tensor, shape: torch.Tensor) -> None:
+    def _move(self, s: dict, body: str, active: torch.Tensor | None, shape: torch.Tensor) -> None:
         xy, h = s[f"{body}_xy"], s[f"{body}_heading"]
         dist = s[f"{body}_fwd"] * DT
         new_h = h + s[f"{body}_turn"] * DT
@@ -244,27 +256,29 @@ class BotEvadeEngine:
             stuck = ~ok & ~ok_rot & ~ok_shift
             new_xy = torch.where((use_rot | stuck).unsqueeze(-1), xy, torch.where(use_shift.unsqueeze(-1), shift, full))
             new_h_out = torch.where(use_shift | stuck, h, new_h)
-        s[f"{body}_xy"] = torch.where(active.unsqueeze(-1), new_xy, xy)
-        s[f"{body}_heading"] = torch.where(active, new_h_out, h)
+        s[f"{body}_xy"] = _sel(active, new_xy, xy)
+        s[f"{body}_heading"] = _sel(active, new_h_out, h)
 
-    def _navigate(self, s: dict, body: str, active: torch.Tensor) -> None:
+    def _navigate(self, s: dict, body: str, active: torch.Tensor | None, cell: torch.Tensor) -> None:
+        """Navigation of one body; ``cell`` [N] is the free cell nearest to it (the path source)."""
         p = f"{body}_"
-        accept = active & (s[p + "pending"] >= 0) & (s[p + "dest_wait"] == 0)
+        accept = _and(active, (s[p + "pending"] >= 0) & (s[p + "dest_wait"] == 0))
         s[p + "dest"] = torch.where(accept, s[p + "pending"], s[p + "dest"])
-        s[p + "pending"] = torch.where(accept, -1, s[p + "pending"])
-        wait_d = torch.where(accept, DEST_WAIT, s[p + "dest_wait"])
-        wait_p = torch.where(accept, DEST_WAIT, s[p + "plan_wait"])
-        replan = accept | (active & (s[p + "dest"] >= 0) & (wait_p == 0))
-        s[p + "plan_src"] = torch.where(replan, self.snap(s[p + "xy"]), s[p + "plan_src"])
+        s[p + "pending"] = s[p + "pending"].masked_fill(accept, -1)
+        wait_d = s[p + "dest_wait"].masked_fill(accept, DEST_WAIT)
+        wait_p = s[p + "plan_wait"].masked_fill(accept, DEST_WAIT)
+        replan = accept | _and(active, (s[p + "dest"] >= 0) & (wait_p == 0))
+        s[p + "plan_src"] = torch.where(replan, cell, s[p + "plan_src"])
         s[p + "plan_dst"] = torch.where(replan, s[p + "dest"], s[p + "plan_dst"])
-        s[p + "wp"] = torch.where(replan, 0, s[p + "wp"])
-        s[p + "dest_wait"] = torch.where(active, (wait_d - 1).clamp_min(0), wait_d)
-        s[p + "plan_wait"] = torch.where(active, (wait_p - 1).clamp_min(0), wait_p)
+        s[p + "dest_wait"] = _sel(active, (wait_d - 1).clamp_min(0), wait_d)
+        s[p + "plan_wait"] = _sel(active, (wait_p - 1).clamp_min(0), wait_p)
+        wp_k = s[p + "wp"].masked_fill(replan, 0)
         xy = s[p + "xy"]
+        s[p + "wp"] = wp_k
         has, wp = self._waypoint(s, body)
         d = wp - xy
-        pop = active & has & (torch.sqrt(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1]) < WAYPOINT_THRESHOLD)
-        s[p + "wp"] = s[p + "wp"] + pop.long()
+        pop = _and(active, has & (torch.sqrt(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1]) < WAYPOINT_THRESHOLD))
+        s[p + "wp"] = wp_k + pop.long()
         has, wp = self._waypoint(s, body)
         d = wp - xy
         dist = torch.sqrt(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1])
@@ -273,12 +287,10 @@ class BotEvadeEngine:
         factor = dist / 0.2
         factor = factor.clamp_min(1.0) if self.cfg.speed_law == "original" else factor.clamp_max(1.0)
         e8 = err / 8
-        on = active & has
-        off = active & ~has
-        fwd = torch.where(on, speed * (1.0 / (e8 * e8 + 1)) * factor, s[p + "fwd"])
-        trn = torch.where(on, turn * err, s[p + "turn"])
-        s[p + "fwd"] = torch.where(off, 0.0, fwd)
-        s[p + "turn"] = torch.where(off, 0.0, trn)
+        fwd = (speed * factor / (e8 * e8 + 1)).masked_fill(~has, 0.0)
+        trn = (turn * err).masked_fill(~has, 0.0)
+        s[p + "fwd"] = _sel(active, fwd, s[p + "fwd"])
+        s[p + "turn"] = _sel(active, trn, s[p + "turn"])
 
     def _random_destination(self, s: dict, mask: torch.Tensor) -> torch.Tensor:
         w = self.world
@@ -294,11 +306,11 @@ class BotEvadeEngine:
         pos = (allowed.long().cumsum(-1) <= k.unsqueeze(-1)).sum(-1)
         return w.free_ids[pos.clamp(max=w.num_free - 1)]
 
-    def _update(self, s: dict, active: torch.Tensor, dt: float) -> None:
+    def _update(self, s: dict, active: torch.Tensor | None, dt: float, prey_cell=None) -> None:
         """``__update_state__``: predator logic (while the cool-down is 0), cool-down, goal."""
         cfg = self.cfg
         if cfg.predator:
-            live = active & (s["cooldown"] <= 0)
+            live = _and(active, s["cooldown"] <= 0)
             d = s["prey_xy"] - s["pred_xy"]
             dist = torch.sqrt(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1])
             s["pp_dist"] = torch.where(live, dist, s["pp_dist"])
@@ -308,33 +320,37 @@ class BotEvadeEngine:
             puff = (seen if cfg.capture_requires_visibility else live) & (dist <= cfg.capture_radius)
             s["puffed"] = s["puffed"] | puff
             s["puff_count"] = s["puff_count"] + puff.long()
-            s["cooldown"] = torch.where(puff, cfg.cooldown_s, s["cooldown"])
+            s["cooldown"] = s["cooldown"].masked_fill(puff, cfg.cooldown_s)
             if cfg.capture_ends_episode:
                 s["captured"] = s["captured"] | puff
-            s["pred_pending"] = torch.where(seen, self.snap(s["prey_xy"]), s["pred_pending"])
+            prey_cell = self.snap(s["prey_xy"]) if prey_cell is None else prey_cell
+            s["pred_pending"] = torch.where(seen, prey_cell, s["pred_pending"])
             has, _ = self._waypoint(s, "pred")
             wander = live & ~has
-            s["pred_pending"] = torch.where(wander, self._random_destination(s, wander), s["pred_pending"])
+            if self.compiled or self.python_rng is not None or bool(wander.any()):
+                s["pred_pending"] = torch.where(wander, self._random_destination(s, wander), s["pred_pending"])
         cd = s["cooldown"]
-        s["cooldown"] = torch.where(active & (dt < cd), cd - dt, torch.where(active, 0.0, cd))
+        s["cooldown"] = _sel(active, torch.where(dt < cd, cd - dt, torch.zeros_like(cd)), cd)
         g = s["prey_xy"] - self.goal
-        reached = active & (torch.sqrt(g[:, 0] * g[:, 0] + g[:, 1] * g[:, 1]) <= cfg.goal_radius)
+        reached = _and(active, torch.sqrt(g[:, 0] * g[:, 0] + g[:, 1] * g[:, 1]) <= cfg.goal_radius)
         s["finished"] = s["finished"] | reached
 
-    def _model_step(self, state: dict, active: torch.Tensor) -> dict:
-        """One 0.025 s model step of the envs in ``active``; returns the new state dict."""
+    def _model_step(self, state: dict, active: torch.Tensor | None) -> dict:
+        """One 0.025 s model step of the envs in ``active`` (None: all); returns the new state dict."""
         s = dict(state)
         if self.collider is not None:
-            self.collider.move(s, active, DT, with_predator=self.cfg.predator)
+            self.collider.move(s, torch.ones(self.n, dtype=torch.bool, device=self.device) if active is None
+                               else active, DT, with_predator=self.cfg.predator)
         else:
             if self.cfg.predator:
                 self._move(s, "pred", active, self.robot_body)
             self._move(s, "prey", active, self.mouse_body)
+        prey_cell = self.snap(s["prey_xy"])
         if self.cfg.predator:
-            self._navigate(s, "pred", active)
-        self._navigate(s, "prey", active)
-        s["clock"] = torch.where(active, s["clock"] + DT, s["clock"])
-        self._update(s, active, DT)
+            self._navigate(s, "pred", active, self.snap(s["pred_xy"]))
+        self._navigate(s, "prey", active, prey_cell)
+        s["clock"] = _sel(active, s["clock"] + DT, s["clock"])
+        self._update(s, active, DT, prey_cell)
         return s
 
     # ------------------------------------------------------------------ public API
@@ -352,11 +368,14 @@ class BotEvadeEngine:
         s["pred_xy"] = torch.where(m1, self.centres[spawn], s["pred_xy"])
         s["pred_heading"] = torch.where(mask, PREDATOR_SPAWN_HEADING, s["pred_heading"])
         for body in ("prey", "pred"):
-            # the original's reset clears destination and path only: pending requests, waits and the last
-            # controls carry over into the new episode (this reproduces its recorded traces bit for bit)
-            for k in ("dest", "plan_src", "plan_dst"):
+            # the original's reset clears destination and path only; pending requests, waits and the last
+            # controls carry over into the new episode unless carry_controls_across_reset is off
+            cleared = ("dest", "plan_src", "plan_dst") + (() if cfg.carry_controls_across_reset else ("pending",))
+            for k in cleared:
                 s[f"{body}_{k}"] = torch.where(mask, -1, s[f"{body}_{k}"])
-            s[f"{body}_wp"] = torch.where(mask, 0, s[f"{body}_wp"])
+            zeroed = ("wp",) + (() if cfg.carry_controls_across_reset else ("dest_wait", "plan_wait", "fwd", "turn"))
+            for k in zeroed:
+                s[f"{body}_{k}"] = torch.where(mask, 0, s[f"{body}_{k}"])
         if not cfg.carry_cooldown_across_reset:
             s["cooldown"] = torch.where(mask, 0.0, s["cooldown"])
         for k in ("puffed", "finished", "captured", "visible"):
@@ -393,7 +412,8 @@ class BotEvadeEngine:
                 stopped = s["finished"] | s["captured"]
         else:
             for _ in range(int(self.cfg.substeps)):
-                s = self._model_step_fn(s, ~stopped)
+                # all envs running (the common case) skips the masking
+                s = self._model_step_fn(s, ~stopped if bool(stopped.any()) else None)
                 stopped = s["finished"] | s["captured"]
         s["steps"] = s["steps"] + 1
         self.state = s

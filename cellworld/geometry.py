@@ -26,6 +26,10 @@ _SQRT3 = math.sqrt(3)
 # Unit normals of the cell hexagon edges (0°, 60°, 120°) and its vertex directions (30°, 90°, 150°).
 _CELL_NORMALS = [(math.cos(math.radians(a)), math.sin(math.radians(a))) for a in (0.0, 60.0, 120.0)]
 _CELL_VERTEX_DIRS = [(math.cos(math.radians(a)), math.sin(math.radians(a))) for a in (30.0, 90.0, 150.0)]
+#: slack (arena units) added to the hexagon radius in :func:`segments_hit_cells` so that exact touching (a vertex or
+#: an edge) counts as a hit despite rounding; without it the outcome of touching cases depended on the rounding of
+#: the direction constants (e.g. sin 120° > √3/2 by one ulp) and of the projections (p→q vs q→p)
+_TOUCH = 1e-12
 
 
 def arena_vertices(dtype=torch.float64, device=None) -> torch.Tensor:
@@ -79,6 +83,7 @@ def segments_hit_cells(p: torch.Tensor, q: torch.Tensor, centres: torch.Tensor,
 
 def _segments_hit_cells_xy(ux, uy, wx, wy, radius: float) -> torch.Tensor:
     """:func:`segments_hit_cells` on endpoint coordinates relative to the hexagon centre."""
+    radius = radius + _TOUCH
     apothem = radius * _SQRT3 / 2
     separated = None
     for nx, ny in _CELL_NORMALS:
@@ -129,4 +134,6 @@ def point_segment_distance(c: torch.Tensor, p: torch.Tensor, q: torch.Tensor) ->
 
 def wrap_degrees(angle: torch.Tensor) -> torch.Tensor:
     """Wrap angles in degrees to [-180, 180)."""
-    return torch.remainder(angle + 180.0, 360.0) - 180.0
+    wrapped = torch.remainder(angle + 180.0, 360.0) - 180.0
+    # remainder of a tiny negative value rounds up to 360 (e.g. -180.00001 in float32 gave 180)
+    return torch.where(wrapped >= 180.0, wrapped - 360.0, wrapped)

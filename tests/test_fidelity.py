@@ -25,7 +25,7 @@ def _pose(eng, body):
 def test_prey_only_kinematics_bit_exact_with_drifting_clock():
     """Six fixed-destination runs replayed in order on one env (the clock carries over): every pose matches."""
     trace = _load("botevade_21_05_prey_only_fixed_destinations.json")
-    eng = BotEvadeEngine(BotEvadeConfig(predator=False, substeps="drift"), 1)
+    eng = BotEvadeEngine(BotEvadeConfig(predator=False, substeps="drift", carry_controls_across_reset=True), 1)
     for r, run in enumerate(trace["runs"]):
         if r:
             eng.reset(torch.ones(1, dtype=torch.bool))
@@ -56,7 +56,7 @@ def test_predator_trace_replay_with_python_rng():
     the prey pose at every step, and the predator pose, visibility and puff count for the first 40 steps of
     episode 0 are exact; the puff totals of both episodes match the recording."""
     trace = _load("botevade_21_05_random_predator.json")
-    eng = BotEvadeEngine(BotEvadeConfig(substeps="drift", rng="python"), 1)
+    eng = BotEvadeEngine(BotEvadeConfig(substeps="drift", rng="python", carry_controls_across_reset=True), 1)
     for e, ep in enumerate(trace["episodes"]):
         eng.python_rng.streams[0] = random.Random(ep["python_random_seed"])
         eng.reset(torch.ones(1, dtype=torch.bool))

@@ -1,0 +1,121 @@
+"""Demo job: roll out a scripted or random policy in N batched BotEvade arenas and write, to the Hydra run
+directory, ``summary.json`` (success rate, puffs per episode, episode length, predator-visible share), a GIF of
+one episode and a PNG of the arena.
+
+    python -m cellworld.demo                         # random policy, 32 episodes on 16 arenas
+    python -m cellworld.demo policy=cautious env=paper_text episodes=100
+"""
+from __future__ import annotations
+
+import json
+import pathlib
+import time
+
+import hydra
+import torch
+from omegaconf import DictConfig, OmegaConf
+from tqdm import tqdm
+
+from .env import BotEvadeEnv
+from .render import write_video
+
+GOAL_ACTION = (1.0, 0.5, 0.0)
+
+
+def make_policy(cfg: DictConfig, num_envs: int, generator: torch.Generator):
+    """A function observation [N, 10|11] -> continuous action [N, 3] (x, y, wait)."""
+    name = cfg.name
+    goal = torch.tensor(GOAL_ACTION).expand(num_envs, 3)
+    if name == "random":
+        # the wait dimension is drawn like x and y, so half of the random actions are "wait"
+        return lambda obs: torch.rand(num_envs, 3, generator=generator)
+    if name == "straight":
+        return lambda obs: goal.clone()
+    if name == "cautious":
+        danger = float(cfg.danger)
+
+        def cautious(obs):
+            pred_xy, prey_xy = obs[:, 3:5], obs[:, 0:2]
+            seen = pred_xy.abs().sum(-1) > 0  # predator fields are 0 while it is hidden
+            close = seen & ((pred_xy - prey_xy).norm(dim=-1) < danger)
+            act = goal.clone()
+            act[close, 2] = 1.0  # wait
+            return act
+        return cautious
+    raise ValueError(f"unknown policy {name!r}: choose random, straight or cautious")
+
+
+def run(cfg: DictConfig, out_dir: pathlib.Path) -> dict:
+    torch.set_num_threads(int(cfg.num_threads))
+    env_opts = OmegaConf.to_container(cfg.env, resolve=True)
+    if env_opts.get("action") == "discrete":
+        raise ValueError("the demo policies use continuous (x, y, wait) actions; keep env.action=continuous")
+    env = BotEvadeEnv(num_envs=int(cfg.num_envs), device=cfg.device, **env_opts)
+    env.set_seed(int(cfg.seed))
+    policy = make_policy(cfg.policy, env.num_envs, torch.Generator().manual_seed(int(cfg.seed)))
+    td = env.reset()
+    frames = [env.render(0, show_visibility=cfg.show_visibility)] if cfg.gif else []
+    recording = bool(cfg.gif)
+    ep_steps = torch.zeros(env.num_envs, dtype=torch.long)
+    ep_visible = torch.zeros(env.num_envs, dtype=torch.long)
+    episodes: list[dict] = []
+    bar = tqdm(total=int(cfg.episodes), desc=f"demo {cfg.policy.name}", unit="ep", mininterval=1.0)
+    start = time.perf_counter()
+    env_steps = 0
+    while len(episodes) < int(cfg.episodes):
+        td["action"] = policy(td["observation"])
+        out, td = env.step_and_maybe_reset(td)
+        nxt = out["next"]
+        env_steps += env.num_envs
+        ep_steps += 1
+        ep_visible += nxt["predator_visible"].squeeze(-1).long().cpu()
+        if recording:
+            frames.append(env.render(0, show_visibility=cfg.show_visibility))
+        done = nxt["done"].squeeze(-1).cpu()
+        for i in torch.nonzero(done).squeeze(-1).tolist():
+            if len(episodes) < int(cfg.episodes):
+                episodes.append({"env": i, "steps": int(ep_steps[i]), "puffs": int(nxt["puff_count"][i]),
+                                 "goal": bool(nxt["goal_reached"][i]), "success": bool(nxt["success"][i]),
+                                 "predator_visible_share": float(ep_visible[i]) / max(int(ep_steps[i]), 1)})
+                bar.update(1)
+                bar.set_postfix(success=f"{sum(e['success'] for e in episodes) / len(episodes):.2f}",
+                                puffs=f"{sum(e['puffs'] for e in episodes) / len(episodes):.1f}", refresh=False)
+            if i == 0:
+                recording = False
+        ep_steps[done] = 0
+        ep_visible[done] = 0
+    bar.close()
+    seconds = time.perf_counter() - start
+    n = len(episodes)
+    summary = {
+        "policy": OmegaConf.to_container(cfg.policy), "env": env_opts, "seed": int(cfg.seed),
+        "num_envs": env.num_envs, "episodes": n,
+        "success_rate": sum(e["success"] for e in episodes) / n,
+        "goal_rate": sum(e["goal"] for e in episodes) / n,
+        "puffs_per_episode": sum(e["puffs"] for e in episodes) / n,
+        "mean_steps": sum(e["steps"] for e in episodes) / n,
+        "predator_visible_share": sum(e["predator_visible_share"] for e in episodes) / n,
+        "env_steps": env_steps, "seconds": seconds, "env_steps_per_s": env_steps / seconds,
+        "per_episode": episodes,
+    }
+    out_dir.mkdir(parents=True, exist_ok=True)
+    (out_dir / "summary.json").write_text(json.dumps(summary, indent=2))
+    if frames:
+        write_video(frames, out_dir / "episode.gif", fps=8)
+        from PIL import Image
+        Image.fromarray(frames[min(len(frames) - 1, 5)]).save(out_dir / "arena.png")
+    return summary
+
+
+@hydra.main(version_base="1.3", config_path="../conf", config_name="demo")
+def main(cfg: DictConfig) -> None:
+    out_dir = pathlib.Path(hydra.core.hydra_config.HydraConfig.get().runtime.output_dir)
+    s = run(cfg, out_dir)
+    print(f"{s['episodes']} episodes of policy '{cfg.policy.name}': success {s['success_rate']:.2f}, "
+          f"goal {s['goal_rate']:.2f}, puffs/episode {s['puffs_per_episode']:.1f}, steps {s['mean_steps']:.1f}, "
+          f"predator visible {s['predator_visible_share']:.2f} ({s['env_steps_per_s']:.0f} env steps/s); "
+          f"wrote {out_dir}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,2 @@
+# uniform random (x, y, wait) actions: the statistics of the original's random-policy recordings
+name: random
