@@ -30,8 +30,14 @@ following steps, which would leave overlaps at model-step ends; the projection a
 Exactness and speed: envs whose body cannot reach any obstacle during the step (centre farther than body radius +
 travel from every occluder and from the wall) skip pymunk, and so does any body whose pieces met no contact; both
 use the same tensor formula as the default mode, so in free space this mode moves the bodies bit for bit like the
-original. Only bodies near obstacles go through pymunk, in a Python loop over envs: this mode is slow (a few
-hundred to a few thousand env steps per second in total on one CPU core) and meant for studies, not throughput.
+original. Only bodies near obstacles go through pymunk, in a Python loop over envs (and ``compile=True`` is not
+available): this mode is slow and meant for studies, not throughput. On a busy 2-core CPU it measured N=1: 20
+env steps/s (default mode 23), N=8: 23 batched steps/s = 185 env steps/s (default 28 = 226); the pymunk part
+grows linearly with N.
+
+Known pymunk quirk handled here: for segment-versus-polygon queries chipmunk's ``cpShapesCollide`` returns
+``ContactPoint.distance`` with the wrong sign (it swaps the shapes internally), so the penetration depth is
+computed from the contact points and the normal instead.
 """
 from __future__ import annotations
 

@@ -14,7 +14,7 @@ Derived tables, all computed once per world and process (``World.load`` is cache
   original navigation builds it (walk the next-hop chain; a cell becomes a waypoint whenever the next cell is not
   visible from the last waypoint; the last cell of the chain is always the final waypoint), padded with -1;
 * ``snap_free[i, j]``: the original 1000×1000 nearest-free-cell lookup for the point ((i+½)/1000, (j+½)/1000)
-  (float32 squared distance, ties to the lowest id);
+  (float32 squared distance, ties to the lowest id); shipped for 21_05 (``data/lookup.npz``), computed otherwise;
 * ``los_candidates[a, b, k]``: occluded cells that can block a segment between a point assigned to cell ``a``
   and a point within one robot-body radius of cell ``b``; used to make exact line of sight cheap.
 """
@@ -173,8 +173,12 @@ def _load_world(name: str) -> World:
         visibility = _cell_visibility(centres, occluded, occluder_centres)
         source = "computed"
 
-    snap_any = _lookup_table(centres, torch.arange(n))
-    snap_free = _lookup_table(centres, free_ids)
+    with _data_path("lookup.npz").open("rb") as f:  # shipped: computing them takes seconds
+        lookup = np.load(f)
+        snap_any = torch.from_numpy(lookup["snap_any"].astype(np.int64))
+        shipped_free = lookup.get(f"snap_free_{name}")
+        snap_free = (torch.from_numpy(shipped_free.astype(np.int64)) if shipped_free is not None
+                     else _lookup_table(centres, free_ids))
     spawn = index["spawn_locations"].get(name)
     spawn_ids = torch.tensor(spawn, dtype=torch.long) if spawn else _default_spawn(centres, free_ids, visibility, snap_free)
     waypoints, count = _waypoint_table(next_hop, visibility)

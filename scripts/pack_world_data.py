@@ -43,3 +43,17 @@ for a, ids in enumerate(vis_lists):
 np.savez_compressed(out / "21_05.npz", next_hop=next_hop, visibility=np.packbits(visibility, axis=1),
                     steps=np.array(astar["steps"], dtype=np.int16).reshape(n, n))
 print(f"{len(worlds)} worlds, spawn lists for {sorted(spawns)}; wrote {out}")
+
+# The 1000x1000 snapping lookups (nearest cell, and nearest free cell of 21_05) take seconds to compute, so the
+# ones every default run needs ship precomputed; tests/test_world.py checks them against a fresh computation.
+sys.path.insert(0, str(out.parents[1]))
+import torch  # noqa: E402
+
+from cellworld import geometry as geo  # noqa: E402
+from cellworld.world import _lookup_table, grid_coordinates  # noqa: E402
+
+centres = geo.cell_centres(grid_coordinates())
+occ = torch.zeros(n, dtype=torch.bool)
+occ[torch.tensor(worlds["21_05"])] = True
+np.savez_compressed(out / "lookup.npz", snap_any=_lookup_table(centres, torch.arange(n)).numpy().astype(np.int16),
+                    snap_free_21_05=_lookup_table(centres, torch.nonzero(~occ).squeeze(-1)).numpy().astype(np.int16))

@@ -380,3 +380,10 @@ def test_snap_lookup_matches_brute_force_float32(name):
     assert torch.equal(w.snap(xy), w.snap_free[ij[:, 0], ij[:, 1]])
     assert torch.equal(w.cell_of(xy), w.snap_any[ij[:, 0], ij[:, 1]])
     assert not bool(w.occluded[w.snap_free].any())
+
+
+def test_shipped_lookup_tables_equal_a_fresh_computation():
+    from cellworld.world import _lookup_table
+    w = World.load("21_05")
+    assert torch.equal(w.snap_any, _lookup_table(w.centres, torch.arange(w.num_cells)))
+    assert torch.equal(w.snap_free, _lookup_table(w.centres, w.free_ids))

@@ -1,0 +1,51 @@
+"""Smoke tests of the demo entry point: Hydra compose of every env config, a tiny run, a multirun sweep."""
+import json
+import pathlib
+import subprocess
+import sys
+
+import pytest
+import torch
+from hydra import compose, initialize_config_dir
+
+from cellworld.config import BotEvadeConfig
+from cellworld.demo import run
+
+torch.set_num_threads(1)
+CONF = pathlib.Path(__file__).resolve().parents[1] / "conf"
+
+
+@pytest.mark.parametrize("env", sorted(p.stem for p in (CONF / "env").glob("*.yaml")))
+def test_every_env_config_composes_into_a_valid_config(env):
+    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
+        cfg = compose(config_name="demo", overrides=[f"env={env}"])
+    BotEvadeConfig.from_kwargs(**cfg.env)  # raises on unknown keys or bad values
+
+
+def test_env_group_default_equals_the_dataclass_defaults():
+    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
+        cfg = compose(config_name="demo")
+    assert BotEvadeConfig.from_kwargs(**cfg.env) == BotEvadeConfig()
+
+
+@pytest.mark.parametrize("policy", ["random", "straight", "cautious"])
+def test_tiny_demo_run_writes_summary_and_gif(tmp_path, policy):
+    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
+        cfg = compose(config_name="demo", overrides=[f"policy={policy}", "episodes=2", "num_envs=2",
+                                                     "env.max_steps=20", f"gif={policy == 'random'}"])
+    s = run(cfg, tmp_path)
+    assert s["episodes"] == 2 and 0 <= s["success_rate"] <= 1
+    assert json.loads((tmp_path / "summary.json").read_text())["episodes"] == 2
+    assert (tmp_path / "episode.gif").exists() == (policy == "random")
+    if policy == "straight":
+        assert s["mean_steps"] < 20  # runs to the goal (or is stopped by nothing: puffs do not end episodes)
+
+
+def test_demo_cli_multirun(tmp_path):
+    cmd = [sys.executable, "-m", "cellworld.demo", "-m", "policy=straight,cautious", "episodes=1", "num_envs=1",
+           "env.max_steps=10", "gif=false", f"hydra.sweep.dir={tmp_path}"]
+    out = subprocess.run(cmd, capture_output=True, text=True, cwd=CONF.parent, timeout=300)
+    assert out.returncode == 0, out.stderr[-2000:]
+    summaries = sorted(tmp_path.glob("*/summary.json"))
+    assert len(summaries) == 2
+    assert {json.loads(p.read_text())["policy"]["name"] for p in summaries} == {"straight", "cautious"}
