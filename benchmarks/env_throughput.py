@@ -2,6 +2,7 @@
 
     python benchmarks/env_throughput.py                       # N = 1, 64, 1024, 4096 at 1 and 2 threads
     python benchmarks/env_throughput.py --sizes 1 64 --threads 1 --seconds 2
+    python benchmarks/env_throughput.py --compile          # also torch.compile'd model steps (slow first build)
 
 Prints a markdown table (env steps/s, ms per env step of the whole batch, state memory per env) plus the CPU
 pressure during the run; the original cellworld_gym BotEvadeEnv runs about 25 env steps/s on this machine kind
@@ -25,12 +26,12 @@ def _pressure() -> str:
         return "n/a"
 
 
-def measure(n: int, threads: int, seconds: float, options: dict) -> dict:
+def measure(n: int, threads: int, seconds: float, options: dict, compile_engine: bool = False) -> dict:
     import torch
     torch.set_num_threads(threads)
     from cellworld.env import BotEvadeEnv
     t0 = time.perf_counter()
-    env = BotEvadeEnv(num_envs=n, **options)
+    env = BotEvadeEnv(num_envs=n, compile_engine=compile_engine, **options)
     build = time.perf_counter() - t0
     env.set_seed(0)
     g = torch.Generator().manual_seed(0)
@@ -46,7 +47,7 @@ def measure(n: int, threads: int, seconds: float, options: dict) -> dict:
         steps += 1
     dt = time.perf_counter() - t0
     state_bytes = sum(v.numel() * v.element_size() for v in env.engine.state.values())
-    return {"num_envs": n, "threads": threads, "env_steps_per_s": n * steps / dt, "ms_per_batch_step": 1e3 * dt / steps,
+    return {"num_envs": n, "threads": threads, "compiled": compile_engine, "env_steps_per_s": n * steps / dt, "ms_per_batch_step": 1e3 * dt / steps,
             "state_bytes_per_env": state_bytes / n, "build_s": build}
 
 
@@ -56,30 +57,37 @@ def main() -> None:
     ap.add_argument("--threads", type=int, nargs="+", default=[1, 2])
     ap.add_argument("--seconds", type=float, default=4.0, help="timed seconds per row (after warm-up)")
     ap.add_argument("--options", type=json.loads, default={}, help='env options as JSON, e.g. \'{"substeps": 10}\'')
+    ap.add_argument("--compile", action="store_true", help="also time compile_engine=True (torch.compile)")
     ap.add_argument("--child", type=str, default=None, help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.child:
-        n, t = map(int, args.child.split(","))
-        print(json.dumps(measure(n, t, args.seconds, args.options)))
+        n, t, c = map(int, args.child.split(","))
+        print(json.dumps(measure(n, t, args.seconds, args.options, bool(c))))
         return
     print(f"CPU pressure before: {_pressure()}")
     rows = []
-    for t in args.threads:
-        for n in args.sizes:
-            out = subprocess.run([sys.executable, __file__, "--child", f"{n},{t}", "--seconds", str(args.seconds),
-                                  "--options", json.dumps(args.options)], capture_output=True, text=True, check=True)
-            rows.append(json.loads(out.stdout.strip().splitlines()[-1]))
-            r = rows[-1]
-            print(f"  N={n:5d} threads={t}: {r['env_steps_per_s']:10.0f} env steps/s", file=sys.stderr)
+    for c in ([0, 1] if args.compile else [0]):
+        for t in args.threads:
+            for n in args.sizes:
+                out = subprocess.run([sys.executable, __file__, "--child", f"{n},{t},{c}", "--seconds",
+                                      str(args.seconds), "--options", json.dumps(args.options)],
+                                     capture_output=True, text=True)
+                if out.returncode:
+                    sys.exit(f"benchmark child N={n} threads={t} failed:\n{out.stderr[-3000:]}")
+                rows.append(json.loads(out.stdout.strip().splitlines()[-1]))
+                r = rows[-1]
+                print(f"  N={n:5d} threads={t} compiled={bool(c)}: {r['env_steps_per_s']:10.0f} env steps/s "
+                      f"(build {r['build_s']:.1f} s)", file=sys.stderr)
     print(f"CPU pressure after:  {_pressure()}")
     print(f"options: {args.options or 'defaults (world 21_05, 11 substeps, exact visibility, predator on)'}\n")
-    print("| N envs | threads | env steps/s | × original (25/s) | ms per batch step | state bytes/env |")
-    print("|---:|---:|---:|---:|---:|---:|")
+    print("| N envs | threads | engine | env steps/s | × original (25/s) | ms per batch step | state bytes/env |")
+    print("|---:|---:|---|---:|---:|---:|---:|")
     for r in rows:
-        print(f"| {r['num_envs']} | {r['threads']} | {r['env_steps_per_s']:,.0f} | "
+        engine = "compiled" if r["compiled"] else "eager"
+        print(f"| {r['num_envs']} | {r['threads']} | {engine} | {r['env_steps_per_s']:,.0f} | "
               f"{r['env_steps_per_s'] / ORIGINAL_STEPS_PER_S:,.0f}× | {r['ms_per_batch_step']:.2f} | "
               f"{r['state_bytes_per_env']:.0f} |")
-    print(f"\nbuild time of one env (world tables cached per process): {rows[0]['build_s']:.2f} s")
+    print(f"\nbuild time of an env in a fresh process (world load included): {rows[0]['build_s']:.2f} s")
 
 
 if __name__ == "__main__":

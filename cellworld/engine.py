@@ -41,9 +41,7 @@ ROBOT_BODY = ((0.02, 0.013), (-0.02, 0.013), (-0.02, -0.013), (0.02, -0.013), (0
 _DEG = math.pi / 180.0  # math.radians
 _RAD = 180.0 / math.pi  # math.degrees
 
-#: per-body navigation state (prefix ``prey_`` or ``pred_``); cells are world cell ids, -1 = none
-_BODY_KEYS = ("xy", "heading", "fwd", "turn", "dest", "pending", "dest_wait", "plan_wait", "plan_src", "plan_dst",
-              "wp")
+#: simulator state: per-body keys carry the prefix ``prey_`` or ``pred_``; cells are world cell ids, -1 = none
 STATE_KEYS = {
     "xy": "[N, 2] position (arena units)",
     "heading": "[N] heading in degrees, unwrapped",
@@ -99,9 +97,10 @@ def body_vertices(xy: torch.Tensor, heading_deg: torch.Tensor, body: torch.Tenso
 
 
 class BotEvadeEngine:
-    """Batched simulator. ``reset(mask)`` and ``step(dest_xy, stay)`` replace ``self.state`` (a dict of [N, …]
-    tensors). Every model-step method is a pure function of the state dict, so the model step compiles with
-    ``torch.compile`` (``compile=True``) into a few fused kernels."""
+    """Batched simulator. ``reset(mask)`` and ``step(dest_cells)`` replace ``self.state`` (a dict of [N, …]
+    tensors). Every model-step method is a pure function of the state dict, so with ``compile=True`` the model
+    step runs through ``torch.compile`` (inductor): that pays off for small batches (fewer, fused kernels), costs
+    tens of seconds of compilation on first use, and needs ``rng="counter"`` and no pymunk collider."""
 
     def __init__(self, config: BotEvadeConfig, num_envs: int, device="cpu", dtype=torch.float64,
                  compile: bool = False):

@@ -43,6 +43,13 @@ class BotEvadeEnv(EnvBase):
 
     All N arenas advance in one tensor program; finished envs are reset individually (``_reset`` mask), each
     env draws from its own seeded stream (see :mod:`cellworld.rng`).
+
+    Args:
+        num_envs: N, the batch size.
+        device: where the state and all tables live (CPU or CUDA).
+        config: a :class:`BotEvadeConfig` (or pass its fields as keyword options).
+        dtype: simulator float type; float64 (default) reproduces the original's Python floats.
+        compile_engine: run the model step through ``torch.compile`` (see :class:`BotEvadeEngine`).
     """
 
     def __init__(self, num_envs: int = 1, device="cpu", config: BotEvadeConfig | None = None,
