@@ -173,7 +173,7 @@ class BotEvadeEngine:
 
     def load_state_dict(self, sd: dict) -> None:
         self.state = {k: v.clone().to(self.device) for k, v in sd["state"].items()}
-        if self.python_rng is not None:
+        if self.python_rng is not None and "python_rng" in sd:
             self.python_rng.load_state_dict(sd["python_rng"])
         if self.collider is not None:
             self.collider.sync(self.state)

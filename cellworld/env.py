@@ -195,10 +195,32 @@ class BotEvadeEnv(EnvBase):
                             puff_radius=self.config.capture_radius, show_visibility=show_visibility, width=width,
                             trail=trail, goal_radius=self.config.goal_radius)
 
-    def state_dict(self, *args, **kwargs) -> dict:
-        """Full simulator state (positions, plans, cool-downs, clocks, RNG streams) for checkpoints."""
-        return self.engine.state_dict()
+    # The simulator state (positions, plans, waits, cool-downs, clocks, random streams) travels in the module's
+    # state_dict under "sim.<key>" (and the Python RNG's in the extra state), so torch.save(env.state_dict())
+    # checkpoints an env mid-episode.
+    def _save_to_state_dict(self, destination, prefix, keep_vars):
+        super()._save_to_state_dict(destination, prefix, keep_vars)
+        for k, v in self.engine.state.items():
+            destination[f"{prefix}sim.{k}"] = v.clone()
 
-    def load_state_dict(self, state_dict: dict, *args, **kwargs) -> None:
-        self.engine.load_state_dict(state_dict)
+    def _load_from_state_dict(self, state_dict, prefix, local_metadata, strict, missing_keys, unexpected_keys,
+                              error_msgs):
+        head = f"{prefix}sim."
+        sim = {k[len(head):]: state_dict.pop(k) for k in list(state_dict) if k.startswith(head)}
+        expected = set(self.engine.state)
+        if sim and set(sim) != expected:
+            error_msgs.append(f"BotEvadeEnv simulator state keys differ: missing {sorted(expected - set(sim))}, "
+                              f"unexpected {sorted(set(sim) - expected)}")
+        elif sim:
+            self.engine.load_state_dict({"state": sim})
+        elif strict:
+            missing_keys.extend(f"{head}{k}" for k in sorted(expected))
+        super()._load_from_state_dict(state_dict, prefix, local_metadata, strict, missing_keys, unexpected_keys,
+                                      error_msgs)
 
+    def get_extra_state(self):
+        return {"python_rng": self.engine.python_rng.state_dict()} if self.engine.python_rng is not None else {}
+
+    def set_extra_state(self, state) -> None:
+        if state.get("python_rng") is not None and self.engine.python_rng is not None:
+            self.engine.python_rng.load_state_dict(state["python_rng"])

@@ -241,7 +241,7 @@ def test_reset_and_load_state_sync_bodies(env):
     # loading a checkpoint teleports the bodies back
     env.load_state_dict(sd)
     _assert_bodies_match_state(env)
-    assert col.body_pose(1, "prey")[:2] == pytest.approx(sd["state"]["prey_xy"][1].tolist(), abs=1e-12)
+    assert col.body_pose(1, "prey")[:2] == pytest.approx(sd["sim.prey_xy"][1].tolist(), abs=1e-12)
 
 
 def test_obstacle_skin_is_small():

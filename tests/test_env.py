@@ -198,11 +198,22 @@ def test_state_dict_round_trip_continues_identically():
     env = BotEvadeEnv(num_envs=3)
     _rollout(env, 10, seed=4)
     sd = env.state_dict()
+    assert "sim.prey_xy" in sd and "sim.rng_counter" in sd
     act = TensorDict(action=torch.rand(3, 3, generator=torch.Generator().manual_seed(1)), batch_size=[3])
     first = env.step(act.clone())["next"]
     env.load_state_dict(sd)
     again = env.step(act.clone())["next"]
     assert torch.equal(first["observation"], again["observation"])
+    other = BotEvadeEnv(num_envs=3)
+    other.load_state_dict(sd)  # a fresh env continues the same episode
+    assert torch.equal(other.step(act.clone())["next"]["observation"], first["observation"])
+
+
+def test_load_state_dict_rejects_incomplete_simulator_state():
+    sd = BotEvadeEnv(num_envs=2).state_dict()
+    del sd["sim.steps"]
+    with pytest.raises(RuntimeError, match="simulator state keys differ"):
+        BotEvadeEnv(num_envs=2).load_state_dict(sd)
 
 
 def test_render_frame():
