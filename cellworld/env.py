@@ -32,10 +32,7 @@ from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
 from .config import BotEvadeConfig
-from .engine import GOAL_XY, BotEvadeEngine
-
-_INFO_KEYS = ("prey_pose", "predator_pose", "predator_visible", "puffed", "goal_reached", "puff_count", "success",
-              "cost")
+from .engine import BotEvadeEngine
 
 
 class BotEvadeEnv(EnvBase):
@@ -156,8 +153,7 @@ class BotEvadeEnv(EnvBase):
         pred = torch.cat([s["pred_xy"], torch.deg2rad(s["pred_heading"]).unsqueeze(-1)], -1)
         visible = s["visible"] if cfg.predator else torch.zeros_like(s["visible"])
         shown = torch.where(visible.unsqueeze(-1), pred, torch.zeros_like(pred))
-        goal = torch.tensor(GOAL_XY, dtype=prey.dtype, device=self.device)
-        goal_dist = (s["prey_xy"] - goal).norm(dim=-1, keepdim=True)
+        goal_dist = (s["prey_xy"] - self.engine.goal).norm(dim=-1, keepdim=True)
         pp = s["pp_dist"].unsqueeze(-1) if cfg.predator else torch.ones_like(goal_dist)
         puffed = s["puffed"].unsqueeze(-1)
         finished = s["finished"].unsqueeze(-1)

@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import functools
 import json
-import math
 from dataclasses import dataclass, fields, replace
 from importlib import resources
 

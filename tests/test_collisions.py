@@ -217,7 +217,7 @@ def _assert_bodies_match_state(env, mask=None):
 
 
 def test_reset_and_load_state_sync_bodies(env):
-    col, eng = env.engine.collider, env.engine
+    col = env.engine.collider
     env.set_seed(3)
     td = env.reset()
     _assert_bodies_match_state(env)

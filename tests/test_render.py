@@ -139,3 +139,11 @@ def test_mp4_without_ffmpeg_plugin_raises(world, tmp_path):
         pass
     with pytest.raises(RuntimeError, match="imageio-ffmpeg"):
         write_video([render_frame(world, (0.1, 0.5), 0.0, width=100)], tmp_path / "ep.mp4")
+
+
+def test_write_mp4_with_ffmpeg_plugin(world, tmp_path):
+    iio = pytest.importorskip("imageio.v3")
+    pytest.importorskip("imageio_ffmpeg")
+    frames = [render_frame(world, (0.1 + 0.1 * i, 0.5), 0.0, width=120) for i in range(4)]
+    path = write_video(frames, tmp_path / "ep.mp4", fps=4)
+    assert iio.imread(path).shape[0] == 4
