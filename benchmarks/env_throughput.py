@@ -47,8 +47,11 @@ def measure(n: int, threads: int, seconds: float, options: dict, compile_engine:
         steps += 1
     dt = time.perf_counter() - t0
     state_bytes = sum(v.numel() * v.element_size() for v in env.engine.state.values())
+    w = env.world
+    table_bytes = sum(t.numel() * t.element_size() for t in (w.waypoints, w.waypoint_count, w.los_candidates,
+                                                              w.snap_free, w.snap_any, w.next_hop, w.visibility))
     return {"num_envs": n, "threads": threads, "compiled": compile_engine, "env_steps_per_s": n * steps / dt, "ms_per_batch_step": 1e3 * dt / steps,
-            "state_bytes_per_env": state_bytes / n, "build_s": build}
+            "state_bytes_per_env": state_bytes / n, "table_mb": table_bytes / 2 ** 20, "build_s": build}
 
 
 def main() -> None:
@@ -87,7 +90,8 @@ def main() -> None:
         print(f"| {r['num_envs']} | {r['threads']} | {engine} | {r['env_steps_per_s']:,.0f} | "
               f"{r['env_steps_per_s'] / ORIGINAL_STEPS_PER_S:,.0f}× | {r['ms_per_batch_step']:.2f} | "
               f"{r['state_bytes_per_env']:.0f} |")
-    print(f"\nbuild time of an env in a fresh process (world load included): {rows[0]['build_s']:.2f} s")
+    print(f"\nbuild time of an env in a fresh process (world load included): {rows[0]['build_s']:.2f} s; world tables "
+          f"shared by all envs of a process: {rows[0]['table_mb']:.0f} MiB")
 
 
 if __name__ == "__main__":

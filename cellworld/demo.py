@@ -50,7 +50,8 @@ def run(cfg: DictConfig, out_dir: pathlib.Path) -> dict:
     env_opts = OmegaConf.to_container(cfg.env, resolve=True)
     if env_opts.get("action") == "discrete":
         raise ValueError("the demo policies use continuous (x, y, wait) actions; keep env.action=continuous")
-    env = BotEvadeEnv(num_envs=int(cfg.num_envs), device=cfg.device, **env_opts)
+    env = BotEvadeEnv(num_envs=int(cfg.num_envs), device=cfg.device, compile_engine=bool(cfg.compile_engine),
+                      **env_opts)
     env.set_seed(int(cfg.seed))
     policy = make_policy(cfg.policy, env.num_envs, torch.Generator().manual_seed(int(cfg.seed)))
     td = env.reset()
