@@ -10,7 +10,7 @@ _CHOICES = {
     "substeps": (10, 11, "drift"),
     "speed_law": ("original", "min"),
     "snapping": ("lookup", "exact"),
-    "visibility": ("exact", "cell_table"),
+    "visibility": ("exact", "cell_table", "original"),
     "predator_wander": ("uniform", "hidden_from_robot"),
     "episode_mode": ("terminate", "fixed_length"),
     "observation": ("paper10", "full11"),
@@ -32,7 +32,9 @@ class BotEvadeConfig:
             intended ``min``.
         snapping: ``"lookup"`` is the original 1000×1000 nearest-free-cell table; ``"exact"`` a true nearest search.
         visibility: ``"exact"`` segment-versus-hexagon line of sight from the prey centre to the robot body
-            vertices; ``"cell_table"`` the cell-to-cell visibility graph of the nearest cells.
+            vertices; ``"cell_table"`` the cell-to-cell visibility graph of the nearest cells; ``"original"`` the
+            original's approximate visibility polygon, bit for bit (slow; for replays, see
+            :mod:`cellworld.visibility_original`).
         predator_wander: ``"uniform"`` over all free cells (original code); ``"hidden_from_robot"`` only cells
             not visible from the robot (the paper's Algorithm 1).
         capture_radius / capture_requires_visibility / capture_ends_episode: a puff needs line of sight and

@@ -124,6 +124,10 @@ class BotEvadeEngine:
         if config.collisions == "pymunk":
             from .collisions import PymunkCollider
             self.collider = PymunkCollider(self.world, self.n, self.mouse_body, self.robot_body)
+        self._original_visibility = None
+        if config.visibility == "original":
+            from .visibility_original import OriginalVisibility
+            self._original_visibility = OriginalVisibility(self.world.occluder_centres, self.device)
         # an occluder farther than this from the segment prey -> robot centre cannot block any body vertex
         self._reach = geo.CELL_RADIUS + max(math.hypot(x, y) for x, y in ROBOT_BODY) + 1e-9
         self.compiled = bool(compile)
@@ -214,6 +218,8 @@ class BotEvadeEngine:
         ``CELL_RADIUS + BODY_REACH`` of the segment prey → robot centre can block a prey → vertex segment, and only
         those get the exact segment-versus-hexagon test."""
         verts = body_vertices(pred_xy, pred_heading, self.robot_body)  # [N, 6, 2]
+        if self._original_visibility is not None:
+            return self._original_visibility.visible(prey_xy, verts)
         if self.cfg.visibility == "cell_table":
             seen = self.world.visibility[self.snap(prey_xy), self.snap(pred_xy)].unsqueeze(-1).expand(-1, 6)
         else:

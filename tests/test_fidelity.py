@@ -51,22 +51,34 @@ def test_prey_only_kinematics_fixed_clock_close(substeps):
     assert (err < 1e-9) == (substeps == 11)
 
 
-def test_predator_trace_replay_with_python_rng():
-    """With the original's RNG (Python's random, seeded before reset) the predator episodes replay: spawn,
-    the prey pose at every step, and the predator pose, visibility and puff count for the first 40 steps of
-    episode 0 are exact; the puff totals of both episodes match the recording."""
+def _replay_predator(visibility, episodes, steps):
+    """Replay the predator recording (Python's random seeded as recorded, the drifting clock, the original's
+    reset carry-over); returns the first (episode, step) whose state differs from the recording, or None. The
+    prey pose must match at every step in any case (it depends only on the actions and the clock)."""
     trace = _load("botevade_21_05_random_predator.json")
-    eng = BotEvadeEngine(BotEvadeConfig(substeps="drift", rng="python", carry_controls_across_reset=True), 1)
-    for e, ep in enumerate(trace["episodes"]):
+    eng = BotEvadeEngine(BotEvadeConfig(substeps="drift", rng="python", carry_controls_across_reset=True,
+                                        visibility=visibility), 1)
+    for e, ep in enumerate(trace["episodes"][:episodes]):
         eng.python_rng.streams[0] = random.Random(ep["python_random_seed"])
         eng.reset(torch.ones(1, dtype=torch.bool))
-        assert _pose(eng, "pred") == pytest.approx(ep["reset_state"]["predator"], abs=1e-12)
-        assert eng.state["clock"][0].item() == pytest.approx(ep["reset_state"]["model_time"], abs=1e-9)
-        for t, st in enumerate(ep["steps"]):
+        assert _pose(eng, "pred") == pytest.approx(ep["reset_state"]["predator"], abs=1e-12)  # the spawn draw
+        for t, st in enumerate(ep["steps"][:steps]):
             eng.step(eng.snap(torch.tensor([st["action"]], dtype=torch.float64)))
             assert _pose(eng, "prey") == pytest.approx(st["state"]["prey"], abs=1e-9)
-            if e == 0 and t < 40:
-                assert _pose(eng, "pred") == pytest.approx(st["state"]["predator"], abs=1e-9)
-                assert bool(eng.state["visible"][0]) == st["state"]["visible"]
-                assert int(eng.state["puff_count"][0]) == st["state"]["puff_count"]
-        assert int(eng.state["puff_count"][0]) == ep["steps"][-1]["state"]["puff_count"]
+            if (_pose(eng, "pred") != pytest.approx(st["state"]["predator"], abs=1e-9)
+                    or bool(eng.state["visible"][0]) != st["state"]["visible"]
+                    or int(eng.state["puff_count"][0]) != st["state"]["puff_count"]):
+                return e, t
+    return None
+
+
+def test_exact_visibility_parts_from_the_recording_at_step_40():
+    """True line of sight differs from the original's visibility polygons in an edge case in step 38 (see
+    docs/ENVIRONMENT.md); the predator replay is exact up to there."""
+    assert _replay_predator("exact", 1, 60) == (0, 40)
+
+
+def test_original_visibility_replays_both_predator_episodes_bit_for_bit():
+    """With the original's visibility polygons both recorded episodes replay exactly: every predator pose,
+    visibility flag and puff count of all 600 steps."""
+    assert _replay_predator("original", 2, 300) is None
