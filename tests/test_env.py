@@ -27,7 +27,7 @@ def _rollout(env, steps, seed=0, gen_seed=0):
 
 @pytest.mark.parametrize("options", [{}, {"action": "discrete"}, {"observation": "full11"}, {"predator": False},
                                      {"episode_mode": "fixed_length"}, {"wait_action": False},
-                                     {"visibility": "cell_table", "fov_deg": 180.0}])
+                                     {"visibility": "cell_table", "fov_deg": 180.0}, {"visibility": "original"}])
 def test_check_env_specs(options):
     check_env_specs(BotEvadeEnv(num_envs=3, **options), seed=0)
 
@@ -232,3 +232,18 @@ def test_gymnasium_checker(options):
     obs2, *_ = env.step(env.action_space.sample())
     assert obs2.dtype.name == "float32"
     assert env.render().shape[-1] == 3
+
+
+def test_original_visibility_is_the_same_batched_and_one_by_one():
+    env = BotEvadeEnv(num_envs=24, visibility="original")
+    data = _rollout(env, 12, seed=5)
+    eng = env.engine
+    s = eng.state
+    from cellworld.engine import body_vertices
+    verts = body_vertices(s["pred_xy"], s["pred_heading"], eng.robot_body)
+    batched = eng._original_visibility.visible(s["prey_xy"], verts)
+    single = torch.cat([eng._original_visibility.visible(s["prey_xy"][i:i + 1], verts[i:i + 1]) for i in range(24)])
+    assert torch.equal(batched, single)
+    agree = (batched == BotEvadeEnv(num_envs=24).engine.predator_visible(
+        s["prey_xy"], s["pred_xy"], s["pred_heading"], s["prey_heading"])).float().mean()
+    assert agree > 0.8 and data["predator_visible"].any()  # and it mostly agrees with true line of sight
