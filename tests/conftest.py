@@ -1,0 +1,10 @@
+"""Test-wide settings: one torch thread (tests may run beside other processes), wandb offline, quiet torchrl."""
+import os
+
+os.environ.setdefault("WANDB_MODE", "offline")
+os.environ.setdefault("WANDB_SILENT", "true")
+os.environ.setdefault("RL_WARNINGS", "0")
+
+import torch  # noqa: E402
+
+torch.set_num_threads(1)
