@@ -1,1 +1,8 @@
-"""Objectives and value estimators (TD-MPC2 loss, variance-penalised target; the TD-MPC2 milestone; empty so far)."""
+"""Objectives and swappable TD targets: the TD-MPC2 loss, the plain and the variance-penalised targets (also as a
+TD(0) estimator for stock torchrl losses such as DQNLoss)."""
+from .tdmpc2 import RunningScale, TDMPC2Loss
+from .value_estimators import (LatentTDTarget, VariancePenalizedTarget, VariancePenalizedTD0Estimator,
+                               variance_over)
+
+__all__ = ["TDMPC2Loss", "RunningScale", "LatentTDTarget", "VariancePenalizedTarget",
+           "VariancePenalizedTD0Estimator", "variance_over"]

@@ -1,0 +1,200 @@
+"""``TDMPC2Loss``: TD-MPC2's joint world-model and policy objective as a torchrl ``LossModule``.
+
+Input: a batch of B windows of H consecutive transitions, TensorDict shape [B, H], TED layout (see
+:mod:`replay`): ``observation``, ``action`` (env box), ``("next", "observation")``, ``("next", "reward")``,
+``("next", "terminated")``, optionally ``_weight`` [B, H] (PER importance weights, constant within a window).
+
+Output (all scalars): ``loss_consistency``, ``loss_reward``, ``loss_value`` — already multiplied by their
+coefficients (20, 0.1, 0.1) — and ``loss_pi``, plus detached diagnostics. Gradients of ``loss_pi`` reach only
+the policy prior (latents and Q heads are detached there) and the other losses never reach it (the TD target is
+computed without gradients), so **one backward of the sum** gives both optimisers their gradients. Unlike the
+original, the policy step therefore sees the Q heads of before this update's model step (as torchrl's
+TdMpc2Loss does). The per-window TD error |mean_k Q_k(z_0, a_0) − y_0| of the last call is ``loss.td_error``
+[B], the priority for PER over windows.
+
+The TD target comes from the value estimator (:mod:`losses.value_estimators`), swapped with
+``make_value_estimator("td" | "variance_penalized", **options)`` or any :class:`LatentTDTarget` instance.
+
+Reward keys: the reward-model loss reads ``reward_key`` and the TD target ``target_reward_key`` (both
+``("next", "reward")`` by default), so TISB's amplification can feed one or both. ``surprise_coef`` β > 0 adds the
+paper's latent-surprise intrinsic reward −β·MSE(d(z_t, a_t), sg(z')) to the TD-target reward only (``smirl_latent``).
+"""
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+from tensordict import TensorDict, TensorDictBase
+from torchrl.objectives import LossModule
+
+from .value_estimators import LatentTDTarget, VariancePenalizedTarget
+
+ESTIMATORS = {"td": LatentTDTarget, "variance_penalized": VariancePenalizedTarget}
+
+
+class RunningScale(torch.nn.Module):
+    """EMA (rate ``tau``) of the 5th–95th percentile range of Q, floored at 1; divides Q in the policy loss."""
+
+    def __init__(self, tau: float = 0.01):
+        super().__init__()
+        self.tau = float(tau)
+        self.register_buffer("value", torch.ones(1))
+
+    @torch.no_grad()
+    def update(self, x: torch.Tensor) -> None:
+        q = torch.quantile(x.detach().float().flatten(), torch.tensor([0.05, 0.95], device=x.device))
+        self.value.lerp_((q[1] - q[0]).clamp_min(1.0).reshape(1), self.tau)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return x / self.value
+
+
+class TDMPC2Loss(LossModule):
+    """TD-MPC2 loss over a :class:`modules.WorldModel`.
+
+    Args:
+        world_model: the model.
+        discount: γ (the heuristic gives 0.9833 for 300-step episodes).
+        rho: temporal weight ρ^t of the H horizon terms.
+        consistency_coef, reward_coef, value_coef: loss weights (20, 0.1, 0.1).
+        entropy_coef: policy entropy bonus (1e-4).
+        policy_q: ``avg`` (official) or ``min`` of two random detached Q heads in the policy loss.
+        policy_loss: ``official`` −(β·scaled entropy + Q/S) or ``fork`` β·log π − Q/S (the authors').
+        scale_tau: rate of the running Q scale.
+        reward_key, target_reward_key: see the module docstring.
+        surprise_coef, surprise_target: latent-surprise intrinsic reward (β, ``next`` or ``current`` latent).
+        seed: seed of the loss's generator (random heads, policy samples, sampled VP actions).
+    """
+
+    def __init__(self, world_model, discount: float = 0.9833, rho: float = 0.5, consistency_coef: float = 20.0,
+                 reward_coef: float = 0.1, value_coef: float = 0.1, entropy_coef: float = 1e-4,
+                 policy_q: str = "avg", policy_loss: str = "official", scale_tau: float = 0.01,
+                 reward_key=("next", "reward"), target_reward_key=("next", "reward"), surprise_coef: float = 0.0,
+                 surprise_target: str = "next", seed: int = 0):
+        super().__init__()
+        if policy_q not in ("avg", "min"):
+            raise ValueError(f"policy_q must be 'avg' or 'min', got {policy_q!r}")
+        if policy_loss not in ("official", "fork"):
+            raise ValueError(f"policy_loss must be 'official' or 'fork', got {policy_loss!r}")
+        if surprise_target not in ("next", "current"):
+            raise ValueError(f"surprise_target must be 'next' or 'current', got {surprise_target!r}")
+        self.world_model = world_model
+        self.discount, self.rho = float(discount), float(rho)
+        self.consistency_coef, self.reward_coef, self.value_coef = consistency_coef, reward_coef, value_coef
+        self.entropy_coef, self.policy_q, self.policy_loss = float(entropy_coef), policy_q, policy_loss
+        self.reward_key, self.target_reward_key = reward_key, target_reward_key
+        self.surprise_coef, self.surprise_target = float(surprise_coef), surprise_target
+        self.scale = RunningScale(scale_tau)
+        self.generator = torch.Generator(device=world_model.action_low.device).manual_seed(int(seed))
+        self._value_estimator = None
+
+    # ------------------------------------------------------------------ value estimator
+    def make_value_estimator(self, value_type="td", **hyperparams):
+        """Set the TD target: ``"td"``, ``"variance_penalized"`` (options of :class:`VariancePenalizedTarget`),
+        a :class:`LatentTDTarget` subclass (instantiated with ``hyperparams``) or an instance."""
+        if isinstance(value_type, LatentTDTarget):
+            self._value_estimator = value_type
+            return self
+        if isinstance(value_type, type) and issubclass(value_type, LatentTDTarget):
+            cls = value_type
+        elif value_type in ESTIMATORS:
+            cls = ESTIMATORS[value_type]
+        else:
+            raise ValueError(f"unknown value estimator {value_type!r}; choose one of {sorted(ESTIMATORS)} or pass "
+                             "a LatentTDTarget instance")
+        hyperparams.setdefault("gamma", self.discount)
+        self._value_estimator = cls(self.world_model, generator=self.generator, **hyperparams)
+        return self
+
+    @property
+    def value_estimator(self) -> LatentTDTarget:
+        if self._value_estimator is None:
+            self.make_value_estimator("td")
+        return self._value_estimator
+
+    # ------------------------------------------------------------------ loss
+    def _weights(self, h: int, device) -> torch.Tensor:
+        return self.rho ** torch.arange(h, device=device, dtype=torch.float32)
+
+    def forward(self, batch: TensorDictBase) -> TensorDict:
+        wm = self.world_model
+        if batch.batch_dims != 2:
+            raise ValueError(f"TDMPC2Loss expects a [B, H] batch of windows, got batch_size {tuple(batch.shape)}")
+        b, h = batch.shape
+        obs = batch.get("observation")
+        action = wm.to_agent(batch.get("action"))
+        reward = batch.get(self.reward_key)
+        terminated = batch.get(("next", "terminated"))
+        weight = batch.get("_weight", None)
+        weight = weight[:, 0].reshape(b) if weight is not None else None
+        rho = self._weights(h, obs.device)
+
+        with torch.no_grad():
+            next_z = wm.encode(batch.get(("next", "observation")))                   # [B, H, Z]
+
+        # latent rollout from the first observation, consistency with the encoded next observations
+        z = wm.encode(obs[:, 0])
+        zs, consistency = [z], 0.0
+        for t in range(h):
+            z = wm.next(z, action[:, t])
+            consistency = consistency + rho[t] * (z - next_z[:, t]).pow(2).mean(-1)  # [B]
+            zs.append(z)
+        zs = torch.stack(zs, 1)                                                      # [B, H+1, Z]
+        _zs = zs[:, :-1]
+
+        target_reward = batch.get(self.target_reward_key)
+        surprise = None
+        if self.surprise_coef > 0:
+            with torch.no_grad():
+                ref = next_z if self.surprise_target == "next" else _zs.detach()
+                surprise = (zs[:, 1:].detach() - ref).pow(2).mean(-1, keepdim=True)  # [B, H, 1]
+            target_reward = target_reward - self.surprise_coef * surprise
+        with torch.no_grad():
+            y = self.value_estimator.target(next_z, target_reward, terminated)        # [B, H, 1]
+
+        q_logits = wm.q_logits(_zs, action)                                          # [K, B, H, bins]
+        r_logits = wm.reward_logits(_zs, action)                                     # [B, H, bins]
+        reward_ce = wm.twohot.loss(r_logits, reward).squeeze(-1)                     # [B, H]
+        value_ce = wm.twohot.loss(q_logits, y.unsqueeze(0).expand_as(q_logits[..., :1])).squeeze(-1)  # [K, B, H]
+        per_sample = {
+            "consistency": consistency / h,
+            "reward": (reward_ce * rho).sum(-1) / h,
+            "value": (value_ce * rho).sum(-1).mean(0) / h,
+        }
+        if weight is not None:
+            per_sample = {k: v * weight for k, v in per_sample.items()}
+
+        # policy prior on the detached latents of all H+1 steps
+        pz = zs.detach()
+        pi_action, info = wm.pi(pz, generator=self.generator)
+        q_pi = wm.q(pz, pi_action, reduce=self.policy_q, detach=True, generator=self.generator)  # [B, H+1, 1]
+        self.scale.update(q_pi[:, 0])
+        q_pi = self.scale(q_pi)
+        if self.policy_loss == "official":
+            pi_obj = -(self.entropy_coef * info["scaled_entropy"] + q_pi)
+        else:
+            pi_obj = self.entropy_coef * info["log_prob"] - q_pi
+        rho_pi = self._weights(h + 1, obs.device)
+        loss_pi = (pi_obj.squeeze(-1).mean(0) * rho_pi).mean()
+
+        with torch.no_grad():
+            q0 = wm.twohot.decode(q_logits[:, :, 0])                                # [K, B, 1]
+            td_error = (q0.mean(0) - y[:, 0]).abs().squeeze(-1)                     # [B]
+        self._last_td_error = td_error
+        out = TensorDict({
+            "loss_consistency": self.consistency_coef * per_sample["consistency"].mean(),
+            "loss_reward": self.reward_coef * per_sample["reward"].mean(),
+            "loss_value": self.value_coef * per_sample["value"].mean(),
+            "loss_pi": loss_pi,
+            "td_target": y.mean().detach(),
+            "q_scale": self.scale.value[0].detach(),
+            "pi_entropy": info["entropy"].mean().detach(),
+            "pi_log_std": info["log_std"].mean().detach(),
+        }, batch_size=[])
+        if surprise is not None:
+            out["surprise"] = surprise.mean()
+        return out
+
+    @property
+    def td_error(self) -> torch.Tensor:
+        """|mean_k Q_k(z_0, a_0) − y_0| [B] of the last forward (priorities for PER over windows)."""
+        return self._last_td_error

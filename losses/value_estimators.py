@@ -1,0 +1,178 @@
+"""Swappable TD targets, as torchrl value estimators.
+
+For the TD-MPC2 loss (set with ``TDMPC2Loss.make_value_estimator("td" | "variance_penalized", **options)``):
+
+* :class:`LatentTDTarget` (``td``, the original): y = r + γ·(1 − terminated)·min(Q^tgt_k1, Q^tgt_k2)(z', a'),
+  z' = enc(o'), a' ~ π(z'), k1 ≠ k2 two random target heads.
+* :class:`VariancePenalizedTarget` (``variance_penalized``, the paper's VP-TD-MPC2): the same target with
+  α·clamp(Var, 0, max_variance) subtracted **inside** the discount, Var being the unbiased variance of the decoded
+  **online** Q heads (eval mode, no dropout) over an action set at z' — by default exactly the authors' code: a
+  20 × 20 grid of (x, y) in the env's [0, 1]² with wait = 1, variance jointly over all K heads × 400 actions.
+
+Both read a TD-MPC2 batch [B, H] (``("next", "observation")`` or ``("next", "latent")``, ``("next", "reward")``,
+``("next", "terminated")``) and write ``value_target`` [B, H, 1].
+
+For stock torchrl losses with a discrete Q network (DQN, double DQN):
+
+* :class:`VariancePenalizedTD0Estimator`: TD(0) with the next state's value reduced by α·clamp(Var_a Q(s', a));
+  use it with ``DQNLoss(...).make_value_estimator(VariancePenalizedTD0Estimator, gamma=0.99,
+  value_network=qnet, alpha=0.2)``. (SAC and CQL reduce their Q ensemble with ``min`` *inside* the loss before
+  calling the estimator, so a variance over heads cannot be added by swapping the estimator there.)
+"""
+from __future__ import annotations
+
+import torch
+from tensordict import TensorDictBase
+from torchrl.envs.utils import step_mdp
+from torchrl.objectives.utils import hold_out_net
+from torchrl.objectives.value import TD0Estimator, ValueEstimatorBase
+
+VARIANCE_MODES = ("joint", "ensemble", "actions")
+
+
+def variance_over(values: torch.Tensor, mode: str = "joint") -> torch.Tensor:
+    """Unbiased variance of Q values [K, *B, G, 1] (K heads × G actions) → [*B, 1].
+
+    ``joint``: one variance over all K·G values (the authors' code); ``ensemble``: variance over heads, averaged
+    over actions; ``actions``: variance over actions, averaged over heads.
+    """
+    if mode == "joint":
+        return values.movedim(0, -3).flatten(-3).var(-1, unbiased=True).unsqueeze(-1)
+    if mode == "ensemble":
+        return values.var(0, unbiased=True).mean(-2)
+    if mode == "actions":
+        return values.var(-2, unbiased=True).mean(0)
+    raise ValueError(f"variance mode must be one of {VARIANCE_MODES}, got {mode!r}")
+
+
+class LatentTDTarget(ValueEstimatorBase):
+    """TD-MPC2's target over a :class:`modules.WorldModel` (see the module docstring).
+
+    Args:
+        world_model: the model (not registered as a submodule: the loss owns it).
+        gamma: discount.
+        generator: the loss's generator (random heads, policy samples).
+    """
+
+    def __init__(self, world_model, gamma: float = 0.9833, generator: torch.Generator | None = None):
+        super().__init__(value_network=None)
+        self.__dict__["world_model"] = world_model
+        self.gamma = float(gamma)
+        self.generator = generator
+
+    def next_value(self, next_z: torch.Tensor) -> torch.Tensor:
+        """Bootstrap value at latents [*B, Z] → [*B, 1]."""
+        wm = self.world_model
+        a, _ = wm.pi(next_z, generator=self.generator)
+        return wm.q(next_z, a, reduce="min", target=True, generator=self.generator)
+
+    @torch.no_grad()
+    def target(self, next_z: torch.Tensor, reward: torch.Tensor, terminated: torch.Tensor) -> torch.Tensor:
+        """y = r + γ·(1 − terminated)·next_value(z')."""
+        return reward + self.gamma * (~terminated.bool()).to(reward.dtype) * self.next_value(next_z)
+
+    def value_estimate(self, tensordict: TensorDictBase, target_params=None, next_value=None, **kwargs):
+        nxt = tensordict.get("next")
+        reward, terminated = nxt.get("reward"), nxt.get("terminated")
+        if next_value is None:
+            z = nxt.get("latent", None)
+            if z is None:
+                z = self.world_model.encode(nxt.get("observation"))
+            with torch.no_grad():
+                next_value = self.next_value(z)
+        return reward + self.gamma * (~terminated.bool()).to(reward.dtype) * next_value
+
+    def forward(self, tensordict: TensorDictBase, *, params=None, target_params=None) -> TensorDictBase:
+        with torch.no_grad():
+            tensordict.set("value_target", self.value_estimate(tensordict))
+        return tensordict
+
+
+class VariancePenalizedTarget(LatentTDTarget):
+    """The paper's variance-penalised target (see the module docstring).
+
+    Args:
+        alpha: penalty coefficient α (the authors' ``penalty_coefficient`` 0.2).
+        max_variance: clamp of the variance (1000).
+        grid_size: G per axis; G² (x, y) actions (20 → 400, the authors' value). Cost grows with G².
+        wait: value of the wait component of every grid action (1.0 = "stay": the authors' choice; 0 = moving).
+        actions: ``grid`` (deterministic, the authors') or ``sample`` (G² actions drawn uniformly in the env box
+            each update, wait as configured).
+        variance: ``joint`` (authors'), ``ensemble`` or ``actions`` (see :func:`variance_over`).
+    """
+
+    def __init__(self, world_model, gamma: float = 0.9833, generator: torch.Generator | None = None,
+                 alpha: float = 0.2, max_variance: float = 1000.0, grid_size: int = 20, wait: float = 1.0,
+                 actions: str = "grid", variance: str = "joint"):
+        super().__init__(world_model, gamma, generator)
+        if grid_size < 1 or (grid_size < 2 and variance != "ensemble"):
+            raise ValueError(f"grid_size must be >= 2 (>= 1 for variance='ensemble'), got {grid_size}")
+        if actions not in ("grid", "sample"):
+            raise ValueError(f"actions must be 'grid' or 'sample', got {actions!r}")
+        if variance not in VARIANCE_MODES:
+            raise ValueError(f"variance must be one of {VARIANCE_MODES}, got {variance!r}")
+        if alpha < 0 or max_variance < 0:
+            raise ValueError("alpha and max_variance must be >= 0")
+        if world_model.config.action_dim != 3:
+            raise ValueError("the VP grid is defined over BotEvade's (x, y, wait) action; action_dim must be 3")
+        self.alpha, self.max_variance, self.grid_size = float(alpha), float(max_variance), int(grid_size)
+        self.wait, self.actions, self.variance = float(wait), actions, variance
+
+    def action_set(self) -> torch.Tensor:
+        """The G² env-space actions [G², 3] (x, y, wait), converted to the agent's action box."""
+        wm, g = self.world_model, self.grid_size
+        dev = wm.action_low.device
+        if self.actions == "grid":
+            lin = torch.linspace(0.0, 1.0, g, device=dev)
+            xy = torch.stack(torch.meshgrid(lin, lin, indexing="ij"), -1).reshape(-1, 2)
+        else:
+            xy = torch.rand(g * g, 2, generator=self.generator, device=dev)
+        env_actions = torch.cat([xy, xy.new_full((g * g, 1), self.wait)], -1)
+        return wm.to_agent(env_actions)
+
+    def penalty(self, next_z: torch.Tensor) -> torch.Tensor:
+        """α·clamp(Var, 0, max_variance) at latents [*B, Z] → [*B, 1]."""
+        wm = self.world_model
+        qe = wm.q_ensemble
+        was_training = qe.training
+        qe.eval()  # the authors compute the target with the model in eval mode: no dropout
+        try:
+            lead = next_z.shape[:-1]
+            logits = qe.forward_grid(next_z.reshape(-1, next_z.shape[-1]), self.action_set())  # [K, B', G, bins]
+            values = wm.twohot.decode(logits)                                                  # [K, B', G, 1]
+        finally:
+            qe.train(was_training)
+        var = variance_over(values, self.variance).clamp(0.0, self.max_variance)
+        return self.alpha * var.reshape(*lead, 1)
+
+    def next_value(self, next_z: torch.Tensor) -> torch.Tensor:
+        return super().next_value(next_z) - self.penalty(next_z)
+
+
+class VariancePenalizedTD0Estimator(TD0Estimator):
+    """TD(0) for stock torchrl losses over discrete Q networks, with next value − α·clamp(Var_a Q(s', a)).
+
+    The variance is the unbiased variance of the value network's ``action_value`` vector at the next state (over
+    actions, and over heads too if the network outputs [..., K, n_actions]), computed with the target parameters
+    the loss passes in. Works with ``DQNLoss`` (plain and double DQN).
+    """
+
+    def __init__(self, *, gamma: float, value_network, alpha: float = 0.2, max_variance: float = 1000.0,
+                 action_value_key="action_value", **kwargs):
+        super().__init__(gamma=gamma, value_network=value_network, **kwargs)
+        self.set_keys(value="chosen_action_value")  # what a QValueActor writes; DQNLoss may override
+        self.alpha, self.max_variance, self.action_value_key = float(alpha), float(max_variance), action_value_key
+
+    def value_estimate(self, tensordict, target_params=None, next_value=None, **kwargs):
+        step_td = step_mdp(tensordict, keep_other=False)
+        ctx = (hold_out_net(self.value_network) if target_params is None
+               else target_params.to_module(self.value_network, preserve_module_state=False))
+        with torch.no_grad(), ctx:
+            self.value_network(step_td)
+        av = step_td.get(self.action_value_key)
+        feature_dims = av.dim() - step_td.batch_dims  # 1: [*B, n_actions]; 2: [*B, K, n_actions]
+        var = av.flatten(-feature_dims).var(-1, unbiased=True)
+        penalty = self.alpha * var.clamp(0.0, self.max_variance).unsqueeze(-1)
+        if next_value is None:
+            next_value = step_td.get(self.tensor_keys.value)
+        return super().value_estimate(tensordict, next_value=next_value - penalty)

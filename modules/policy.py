@@ -1,0 +1,41 @@
+"""``PolicyPrior``: TD-MPC2's squashed-Gaussian policy over latents, used for planning proposals and TD targets."""
+from __future__ import annotations
+
+import math
+
+import torch
+from torch import nn
+
+from .layers import mlp
+
+
+class PolicyPrior(nn.Module):
+    """z [..., Z] → (action, info) with action = tanh(μ + σ·ε) in [−1, 1]^A.
+
+    log σ is squashed into [log_std_min, log_std_max] by a tanh-affine map. ``info`` holds ``mean`` (tanh μ),
+    ``log_prob`` (with the tanh correction), ``entropy`` = −log_prob and ``scaled_entropy`` (the entropy scaled
+    by the action dimension, as in the original's policy loss).
+    """
+
+    def __init__(self, latent_dim: int, hidden: list[int], action_dim: int, act: str = "mish",
+                 log_std_min: float = -10.0, log_std_max: float = 2.0):
+        super().__init__()
+        self.net = mlp(latent_dim, hidden, 2 * action_dim, act)
+        self.action_dim = int(action_dim)
+        self.log_std_min, self.log_std_max = float(log_std_min), float(log_std_max)
+
+    def forward(self, z: torch.Tensor, generator: torch.Generator | None = None,
+                deterministic: bool = False) -> tuple[torch.Tensor, dict]:
+        mu, raw = self.net(z).chunk(2, dim=-1)
+        log_std = self.log_std_min + 0.5 * (self.log_std_max - self.log_std_min) * (torch.tanh(raw) + 1)
+        eps = torch.zeros_like(mu) if deterministic else torch.randn(mu.shape, generator=generator,
+                                                                       device=mu.device, dtype=mu.dtype)
+        pre = mu + eps * log_std.exp()
+        gauss = (-0.5 * eps.pow(2) - log_std - 0.5 * math.log(2 * math.pi)).sum(-1, keepdim=True)
+        action = torch.tanh(pre)
+        log_prob = gauss - torch.log(torch.relu(1 - action.pow(2)) + 1e-6).sum(-1, keepdim=True)
+        entropy = -log_prob
+        # the original's "scaled entropy": −log π · (A · log N(ε)) / (log π + 1e-8) ≈ −A · log N(ε)
+        scaled_entropy = entropy * (gauss * self.action_dim) / (log_prob + 1e-8)
+        return action, {"mean": torch.tanh(mu), "log_std": log_std, "log_prob": log_prob, "entropy": entropy,
+                        "scaled_entropy": scaled_entropy}

@@ -1,0 +1,198 @@
+"""``WorldModel``: TD-MPC2's implicit world model (encoder, latent dynamics, reward, policy prior, Q ensemble).
+
+Every component is a ``TensorDictModule`` with these keys (batch dims ``*B``; agent-space actions, see below):
+
+===============  ==============================  ==============================  ==================================
+component        in_keys                         out_keys                        network
+===============  ==============================  ==============================  ==================================
+``encoder``      ``observation`` [*B, obs]       ``latent`` [*B, Z]              MLP → SimNorm
+``dynamics``     ``latent``, ``action`` [*B, A]  ``next_latent`` [*B, Z]         MLP on concat(z, a) → SimNorm
+``reward``       ``latent``, ``action``          ``reward_logits`` [*B, bins]    MLP on concat(z, a)
+``policy``       ``latent``                      ``action``, ``policy_info``     squashed Gaussian (PolicyPrior)
+``qs``           ``latent``, ``action``          ``q_logits`` [*B, K, bins]      K heads, one batched call
+===============  ==============================  ==============================  ==================================
+
+Hot loops (planner, loss) call the wrapped networks directly through the methods below, which skip the
+TensorDict bookkeeping; the TensorDictModules are the interface for users composing their own agents.
+
+**Action space.** The networks work in the agent's action box; :meth:`to_env` / :meth:`to_agent` convert to and
+from the env's box [low, high] (BotEvade: [0, 1]³). ``action_space="symmetric"`` (default) maps the env box
+affinely onto [−1, 1] (so the wait threshold 0.5 becomes 0); ``"unit"`` reproduces the authors' fork, which works
+in [0, 1] directly (planner samples clamped to [0, 1], policy-prior actions used unclamped).
+"""
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, fields
+
+import torch
+from tensordict.nn import TensorDictModule
+from torch import nn
+
+from .ensemble import QEnsemble
+from .layers import SimNorm, init_weights, mlp, zero_last_layer
+from .policy import PolicyPrior
+from .twohot import TwoHot
+
+
+@dataclass
+class ModelConfig:
+    """Sizes and choices of the world model (defaults: the authors' "5M" model, TD-MPC2 size 5)."""
+
+    obs_dim: int = 10
+    action_dim: int = 3
+    latent_dim: int = 512
+    enc_dim: int = 256
+    num_enc_layers: int = 2
+    mlp_dim: int = 512
+    num_q: int = 5
+    dropout: float = 0.01
+    simnorm_dim: int = 8
+    num_bins: int = 101
+    vmin: float = -10.0
+    vmax: float = 10.0
+    activation: str = "mish"
+    log_std_min: float = -10.0
+    log_std_max: float = 2.0
+    action_space: str = "symmetric"
+
+    def __post_init__(self):
+        if self.latent_dim % self.simnorm_dim:
+            raise ValueError(f"latent_dim={self.latent_dim} must be divisible by simnorm_dim={self.simnorm_dim}")
+        if self.num_enc_layers < 1:
+            raise ValueError("num_enc_layers must be >= 1")
+        if self.action_space not in ("symmetric", "unit"):
+            raise ValueError(f"action_space must be 'symmetric' or 'unit', got {self.action_space!r}")
+        if not 0.0 <= self.dropout < 1.0:
+            raise ValueError(f"dropout must be in [0, 1), got {self.dropout}")
+
+    @classmethod
+    def from_kwargs(cls, **kwargs) -> "ModelConfig":
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(kwargs) - known)
+        if unknown:
+            raise TypeError(f"unknown model option(s) {unknown}; known: {sorted(known)}")
+        return cls(**kwargs)
+
+
+class _Cat(nn.Module):
+    """Apply ``net`` to concat(z, a) (and an optional output activation)."""
+
+    def __init__(self, net: nn.Module):
+        super().__init__()
+        self.net = net
+
+    def forward(self, z: torch.Tensor, a: torch.Tensor) -> torch.Tensor:
+        return self.net(torch.cat([z, a], -1))
+
+
+class _HeadsLast(_Cat):
+    """The ensemble on concat(z, a), heads moved next to the features ([*B, K, bins]) to fit a TensorDict."""
+
+    def forward(self, z: torch.Tensor, a: torch.Tensor) -> torch.Tensor:
+        return super().forward(z, a).movedim(0, -2)
+
+
+class WorldModel(nn.Module):
+    """TD-MPC2's model. ``WorldModel(ModelConfig(...), action_low, action_high, device)``."""
+
+    def __init__(self, config: ModelConfig | None = None, action_low=0.0, action_high=1.0, device=None, **options):
+        super().__init__()
+        cfg = config if config is not None else ModelConfig.from_kwargs(**options)
+        self.config = cfg
+        z, a, m, act = cfg.latent_dim, cfg.action_dim, cfg.mlp_dim, cfg.activation
+        self.twohot = TwoHot(cfg.num_bins, cfg.vmin, cfg.vmax)
+        bins = self.twohot.out_dim
+        enc = mlp(cfg.obs_dim, [cfg.enc_dim] * (cfg.num_enc_layers - 1), z, act, out_act=SimNorm(cfg.simnorm_dim))
+        dyn = _Cat(mlp(z + a, [m, m], z, act, out_act=SimNorm(cfg.simnorm_dim)))
+        rew = _Cat(mlp(z + a, [m, m], bins, act))
+        pi = PolicyPrior(z, [m, m], a, act, cfg.log_std_min, cfg.log_std_max)
+        for net in (enc, dyn, rew, pi):
+            init_weights(net)
+        zero_last_layer(rew.net)
+        self.encoder = TensorDictModule(enc, in_keys=["observation"], out_keys=["latent"])
+        self.dynamics = TensorDictModule(dyn, in_keys=["latent", "action"], out_keys=["next_latent"])
+        self.reward = TensorDictModule(rew, in_keys=["latent", "action"], out_keys=["reward_logits"])
+        self.policy = TensorDictModule(pi, in_keys=["latent"], out_keys=["action", "policy_info"])
+        qs = QEnsemble(z + a, [m, m], bins, cfg.num_q, act, cfg.dropout)
+        self.qs = TensorDictModule(_HeadsLast(qs), in_keys=["latent", "action"], out_keys=["q_logits"])
+        self.target_qs = qs.make_target()
+        low = torch.as_tensor(action_low, dtype=torch.float32).expand(a).clone()
+        high = torch.as_tensor(action_high, dtype=torch.float32).expand(a).clone()
+        if bool((high <= low).any()):
+            raise ValueError(f"action_high must exceed action_low, got {low.tolist()} / {high.tolist()}")
+        self.register_buffer("action_low", low)
+        self.register_buffer("action_high", high)
+        if device is not None:
+            self.to(device)
+
+    # ------------------------------------------------------------------ fast paths over raw tensors
+    @property
+    def q_ensemble(self) -> QEnsemble:
+        return self.qs.module.net
+
+    @property
+    def agent_low(self) -> float:
+        return -1.0 if self.config.action_space == "symmetric" else 0.0
+
+    def to_agent(self, a_env: torch.Tensor) -> torch.Tensor:
+        if self.config.action_space == "unit":
+            return a_env
+        return 2 * (a_env - self.action_low) / (self.action_high - self.action_low) - 1
+
+    def to_env(self, a: torch.Tensor) -> torch.Tensor:
+        if self.config.action_space == "symmetric":
+            a = self.action_low + (a + 1) * 0.5 * (self.action_high - self.action_low)
+        return torch.minimum(torch.maximum(a, self.action_low), self.action_high)
+
+    def encode(self, obs: torch.Tensor) -> torch.Tensor:
+        return self.encoder.module(obs)
+
+    def next(self, z: torch.Tensor, a: torch.Tensor) -> torch.Tensor:
+        return self.dynamics.module(z, a)
+
+    def reward_logits(self, z: torch.Tensor, a: torch.Tensor) -> torch.Tensor:
+        return self.reward.module(z, a)
+
+    def pi(self, z: torch.Tensor, generator: torch.Generator | None = None, deterministic: bool = False):
+        return self.policy.module(z, generator=generator, deterministic=deterministic)
+
+    def q_logits(self, z: torch.Tensor, a: torch.Tensor, target: bool = False, detach: bool = False) -> torch.Tensor:
+        """Logits of all K heads [K, *B, bins] (online, detached-online or target)."""
+        x = torch.cat([z, a], -1)
+        return self.target_qs(x) if target else self.q_ensemble(x, detach=detach)
+
+    def q(self, z: torch.Tensor, a: torch.Tensor, reduce: str = "min", target: bool = False, detach: bool = False,
+          generator: torch.Generator | None = None) -> torch.Tensor:
+        """Decoded Q [*B, 1] reduced over two distinct random heads (``min`` or ``avg``), or all heads [K, *B, 1]."""
+        values = self.twohot.decode(self.q_logits(z, a, target=target, detach=detach))
+        if reduce == "all":
+            return values
+        idx = torch.randperm(self.config.num_q, generator=generator, device=generator.device if generator
+                             else None)[:2].to(values.device)
+        pair = values.index_select(0, idx)
+        if reduce == "min":
+            return pair.min(0).values
+        if reduce == "avg":
+            return pair.mean(0)
+        raise ValueError(f"reduce must be 'min', 'avg' or 'all', got {reduce!r}")
+
+    @torch.no_grad()
+    def soft_update_target(self, tau: float) -> None:
+        self.target_qs.soft_update_(self.q_ensemble, tau)
+
+    def train(self, mode: bool = True):
+        super().train(mode)
+        self.target_qs.eval()
+        return self
+
+    def model_parameters(self) -> dict[str, list[nn.Parameter]]:
+        """Parameter groups for the optimisers: encoder, the rest of the model, and the policy prior."""
+        return {"encoder": list(self.encoder.parameters()),
+                "model": [*self.dynamics.parameters(), *self.reward.parameters(), *self.qs.parameters()],
+                "policy": list(self.policy.parameters())}
+
+    def num_parameters(self) -> int:
+        return sum(p.numel() for p in self.parameters() if p.requires_grad)
+
+    def extra_repr(self) -> str:
+        return ", ".join(f"{k}={v}" for k, v in asdict(self.config).items())

@@ -1,0 +1,140 @@
+"""TD-MPC2 loss and the TD targets: gradients, targets against brute force, VP in a stock torchrl loss."""
+import pytest
+import torch
+from tensordict import TensorDict
+from tensordict.nn import TensorDictModule
+from torchrl.modules import QValueActor
+from torchrl.objectives import DQNLoss
+
+from losses import LatentTDTarget, TDMPC2Loss, VariancePenalizedTarget, VariancePenalizedTD0Estimator, variance_over
+from modules import ModelConfig, WorldModel
+
+TINY = dict(latent_dim=16, enc_dim=32, mlp_dim=32, num_q=3, num_bins=21, dropout=0.0)
+
+
+def _randomise(wm):
+    """Non-zero output layers, so Q values and rewards differ between heads and actions."""
+    torch.manual_seed(0)
+    for w in wm.q_ensemble.weights:
+        torch.nn.init.normal_(w, std=0.3)
+    wm.target_qs.load_state_dict(wm.q_ensemble.state_dict())
+    return wm
+
+
+def _batch(b=8, h=3, obs=10):
+    g = torch.Generator().manual_seed(1)
+    return TensorDict({
+        "observation": torch.randn(b, h, obs, generator=g), "action": torch.rand(b, h, 3, generator=g),
+        ("next", "observation"): torch.randn(b, h, obs, generator=g),
+        ("next", "reward"): -(torch.rand(b, h, 1, generator=g) < 0.3).float(),
+        ("next", "terminated"): torch.rand(b, h, 1, generator=g) < 0.2}, [b, h])
+
+
+def test_one_backward_feeds_each_optimiser_its_own_loss():
+    wm = _randomise(WorldModel(ModelConfig(**TINY)))
+    loss = TDMPC2Loss(wm)
+    out = loss(_batch())
+    assert set(out.keys()) >= {"loss_consistency", "loss_reward", "loss_value", "loss_pi"}
+    out["loss_pi"].backward(retain_graph=True)
+    groups = wm.model_parameters()
+    assert all(p.grad is None or p.grad.abs().sum() == 0 for p in groups["encoder"] + groups["model"])
+    assert any(p.grad is not None and p.grad.abs().sum() > 0 for p in groups["policy"])
+    wm.zero_grad()
+    (out["loss_consistency"] + out["loss_reward"] + out["loss_value"]).backward()
+    assert all(p.grad is None or p.grad.abs().sum() == 0 for p in groups["policy"])
+    assert all(p.grad is not None for p in groups["encoder"])
+    assert loss.td_error.shape == (8,)
+
+
+def test_td_target_is_min_of_two_target_heads_and_masks_termination():
+    wm = _randomise(WorldModel(ModelConfig(**TINY)))
+    est = LatentTDTarget(wm, gamma=0.9, generator=torch.Generator().manual_seed(5))
+    z = wm.encode(torch.randn(6, 10))
+    r, term = torch.randn(6, 1), torch.tensor([[True], [False]] * 3)
+    y = est.target(z, r, term)
+    g = torch.Generator().manual_seed(5)
+    a, _ = wm.pi(z, generator=g)
+    heads = torch.randperm(3, generator=g)[:2]
+    q = wm.twohot.decode(wm.target_qs(torch.cat([z, a], -1)))[heads].min(0).values
+    torch.testing.assert_close(y, r + 0.9 * (~term).float() * q)
+
+
+def test_variance_penalized_target_equals_brute_force_loop():
+    wm = _randomise(WorldModel(ModelConfig(**TINY)))
+    est = VariancePenalizedTarget(wm, gamma=0.9, generator=torch.Generator().manual_seed(5), alpha=0.2,
+                                  grid_size=4, max_variance=1000.0)
+    z = wm.encode(torch.randn(5, 10))
+    penalty = est.penalty(z)
+    lin = torch.linspace(0, 1, 4)
+    for b in range(5):
+        values = []
+        for x in lin:
+            for y_ in lin:
+                a_env = torch.tensor([x, y_, 1.0])
+                for k in range(3):
+                    logits = wm.q_ensemble(torch.cat([z[b], wm.to_agent(a_env)])[None])[k]
+                    values.append(wm.twohot.decode(logits).item())
+        expected = 0.2 * min(torch.tensor(values).var(unbiased=True).item(), 1000.0)
+        assert penalty[b].item() == pytest.approx(expected, rel=1e-4, abs=1e-6)
+    # the target subtracts the penalty inside the discount
+    r, term = torch.zeros(5, 1), torch.zeros(5, 1, dtype=torch.bool)
+    plain = LatentTDTarget(wm, 0.9, torch.Generator().manual_seed(5)).target(z, r, term)
+    torch.testing.assert_close(est.target(z, r, term), plain - 0.9 * penalty)
+
+
+def test_variance_modes():
+    v = torch.randn(3, 4, 6, 1)  # K heads, B states, G actions
+    torch.testing.assert_close(variance_over(v, "joint")[0], v[:, 0].flatten().var().reshape(1))
+    torch.testing.assert_close(variance_over(v, "ensemble"), v.var(0).mean(-2))
+    torch.testing.assert_close(variance_over(v, "actions"), v.var(-2).mean(0))
+    with pytest.raises(ValueError):
+        variance_over(v, "both")
+
+
+def test_make_value_estimator_swaps_the_target_and_rejects_unknown():
+    wm = _randomise(WorldModel(ModelConfig(**TINY)))
+    loss = TDMPC2Loss(wm)
+    assert isinstance(loss.value_estimator, LatentTDTarget)
+    loss.make_value_estimator("variance_penalized", grid_size=3, alpha=0.1)
+    assert isinstance(loss.value_estimator, VariancePenalizedTarget) and loss.value_estimator.alpha == 0.1
+    assert torch.isfinite(sum(v for k, v in loss(_batch()).items() if k.startswith("loss_")))
+    with pytest.raises(ValueError, match="unknown value estimator"):
+        loss.make_value_estimator("gae")
+
+
+def test_is_weights_scale_the_model_losses():
+    wm = _randomise(WorldModel(ModelConfig(**TINY)))
+    batch = _batch()
+    base = TDMPC2Loss(wm, seed=0)(batch.clone())
+    batch["_weight"] = torch.full((8, 3), 2.0)
+    doubled = TDMPC2Loss(wm, seed=0)(batch)
+    for key in ("loss_consistency", "loss_reward", "loss_value"):
+        torch.testing.assert_close(doubled[key], 2 * base[key])
+
+
+def test_latent_surprise_lowers_the_td_target():
+    wm = _randomise(WorldModel(ModelConfig(**TINY)))
+    plain = TDMPC2Loss(wm, seed=0)(_batch())
+    surprised = TDMPC2Loss(wm, seed=0, surprise_coef=10.0)(_batch())
+    assert surprised["surprise"] > 0 and surprised["td_target"] < plain["td_target"]
+
+
+def test_variance_penalized_estimator_in_a_stock_dqn_loss():
+    torch.manual_seed(0)
+    n_actions = 5
+    net = torch.nn.Linear(4, n_actions)
+    actor = QValueActor(net, in_keys=["observation"], action_space="one-hot")
+    loss = DQNLoss(actor, action_space="one-hot", delay_value=True)
+    loss.make_value_estimator(VariancePenalizedTD0Estimator, gamma=0.9, value_network=actor, alpha=0.5)
+    b = 6
+    td = TensorDict({"observation": torch.randn(b, 4),
+                     "action": torch.nn.functional.one_hot(torch.randint(n_actions, (b,)), n_actions),
+                     ("next", "observation"): torch.randn(b, 4), ("next", "reward"): torch.randn(b, 1),
+                     ("next", "done"): torch.zeros(b, 1, dtype=torch.bool),
+                     ("next", "terminated"): torch.zeros(b, 1, dtype=torch.bool)}, [b])
+    out = loss(td.clone())
+    with torch.no_grad():
+        q_next = net(td["next", "observation"])  # the target net starts as a copy of the online net
+        target = td["next", "reward"].squeeze(-1) + 0.9 * (q_next.max(-1).values - 0.5 * q_next.var(-1))
+        q = (net(td["observation"]) * td["action"]).sum(-1)
+    torch.testing.assert_close(out["loss"], torch.nn.functional.mse_loss(q, target))  # DQNLoss default: l2
