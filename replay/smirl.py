@@ -140,6 +140,16 @@ class SMiRLTransform(Transform):
         next_tensordict.set(self.observation_key, self._augmented(obs))
         return next_tensordict
 
+    # the per-env densities travel in the module's state_dict (checkpoint / resume mid-episode)
+    _STATE = ("count", "sum", "sumsq", "t")
+
+    def get_extra_state(self):
+        return {k: getattr(self, k) for k in self._STATE}
+
+    def set_extra_state(self, state) -> None:
+        for k in self._STATE:
+            setattr(self, k, None if state.get(k) is None else state[k].clone())
+
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         raise NotImplementedError("SMiRLTransform is stateful and works inside a TransformedEnv only")
 

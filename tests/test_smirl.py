@@ -113,3 +113,21 @@ def test_bad_options():
         SMiRLTransform(dims=(0, 0))
     with pytest.raises(ValueError, match="std_floor"):
         SMiRLTransform(std_floor=0)
+
+
+def test_density_state_round_trips_through_state_dict():
+    from torchrl.envs import TransformedEnv
+
+    from cellworld import BotEvadeEnv
+    from replay import SMiRLTransform
+
+    env = TransformedEnv(BotEvadeEnv(num_envs=2), SMiRLTransform())
+    env.set_seed(0)
+    td = env.reset()
+    td["action"] = torch.full((2, 3), 0.7)
+    env.step(td)
+    state = env.transform.state_dict()
+    other = SMiRLTransform()
+    other.load_state_dict(state)
+    for k in ("count", "sum", "sumsq", "t"):
+        torch.testing.assert_close(getattr(other, k), getattr(env.transform, k))

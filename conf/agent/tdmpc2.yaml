@@ -1,0 +1,28 @@
+# TD-MPC2 (official defaults, TDMPC2.md §3; the authors' fork differs where noted).
+name: tdmpc2
+horizon: 3
+lr: 3.0e-4
+enc_lr_scale: 0.3
+grad_clip_norm: 20.0
+tau: 0.01                 # Polyak rate of the target Q heads
+train_mpc: true           # plan while collecting (false: act with the policy prior; eval follows eval.mpc)
+loss:
+  rho: 0.5
+  consistency_coef: 20.0
+  reward_coef: 0.1
+  value_coef: 0.1
+  entropy_coef: 1.0e-4
+  policy_q: avg           # avg (official) | min
+  policy_loss: official   # official | fork
+  scale_tau: 0.01
+planner:
+  mpc: true
+  iterations: 6           # the authors' fork: 5
+  num_samples: 512
+  num_elites: 64
+  num_pi_trajs: 24
+  min_std: 0.05
+  max_std: 2.0
+  temperature: 0.5
+  plan_value: avg         # avg (official) | min (fork)
+  train_noise: 1.0        # official 1; the fork 0

@@ -1,0 +1,8 @@
+# Proportional prioritized replay over window starts (Schaul et al. 2016; pure PyTorch).
+kind: per
+options:
+  alpha: 0.6
+  beta: 0.4
+  beta_end: 1.0
+  beta_steps: ${total_steps}
+  eps: 1.0e-6

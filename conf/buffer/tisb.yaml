@@ -1,0 +1,11 @@
+# Trauma-Inspired Safety Buffer: a share of windows with a puff in every batch, negative rewards x200 when sampled.
+kind: tisb
+amplify_targets: both     # which losses see amplified rewards: both (authors') | reward | td_target
+options:
+  fraction: 0.5           # the paper's text; the authors' shipped config: 0.35 (buffer=tisb_release)
+  mode: pool              # pool (the authors' 5B candidate pool) | anchored
+  pool_factor: 5
+  rebalance: true
+  amplify: true
+  amplification: 200.0
+  amplified_key: null     # null: overwrite ("next","reward") in the sample; or e.g. [next, reward_amplified]

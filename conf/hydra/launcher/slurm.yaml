@@ -1,0 +1,10 @@
+# SLURM through submitit: python -m training.train -m hydra/launcher=slurm hydra.launcher.partition=<p> ...
+# One job per run; set partition/account/gpus for your cluster on the command line.
+defaults:
+  - submitit_slurm
+timeout_min: 2880
+cpus_per_task: 2
+gpus_per_node: 0
+tasks_per_node: 1
+mem_gb: 16
+nodes: 1

@@ -1,0 +1,7 @@
+# SMiRL (Berseth et al. 2021) as an env transform: per-episode Gaussian over prey (x, y), bonus coef * log p(s').
+name: smirl
+dims: [0, 1]
+coef: 0.01
+mode: bonus
+std_floor: 0.01
+clip: 300.0

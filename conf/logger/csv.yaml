@@ -1,0 +1,2 @@
+# train.csv and eval.csv in the run directory (always written).
+wandb: null

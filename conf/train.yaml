@@ -1,0 +1,48 @@
+# Training entry point: python -m training.train [experiment=<name>] [debug=tiny] [key=value ...]
+# One config group per swappable component (mirrors the packages); experiment/ holds one file per paper condition.
+defaults:
+  - env: fixed_length      # the authors' TD-MPC2 training wrapper: 300-step episodes, frozen +1 after the goal
+  - agent: tdmpc2
+  - model: small
+  - buffer: uniform
+  - value: td
+  - intrinsic: none
+  - logger: csv
+  - _self_
+  - experiment: null
+  - debug: null
+
+experiment_name: tdmpc2
+seed: 0
+device: cpu               # cpu | cuda | cuda:1 | auto
+num_threads: 1            # torch threads; keep 1 under multirun (STACK.md §7), 2 for a lone run on 2 cores
+num_envs: 4               # arenas stepped together
+total_steps: 100000       # env steps (transitions summed over the envs), the paper's 100k
+seed_steps: null          # random-action steps; null = max(1000, 5 * env.max_steps)
+pretrain_updates: null    # updates once the seed steps are in; null = seed_steps
+utd_ratio: 1.0            # updates per env step after pretraining
+batch_size: 256           # windows of agent.horizon transitions
+buffer_capacity: ${total_steps}   # rows; the original's min(buffer_size, steps)
+segment_len: 100          # replay segments: an env's transitions are appended when its episode ends or after this many
+discount: null            # null = TD-MPC2's heuristic from env.max_steps (300 -> 0.9833)
+log_every: 500            # env steps between train.csv rows
+progress: true
+
+eval:
+  every: 4000             # env steps (the authors' release)
+  episodes: 20
+  num_envs: 10
+  mpc: true               # plan at evaluation (false: policy prior mean)
+  seed: 12345             # the same eval episodes every time
+
+checkpoint:
+  every: 5000
+
+hydra:
+  run:
+    dir: outputs/train/${experiment_name}/seed${seed}/${now:%Y-%m-%d_%H-%M-%S}
+  sweep:
+    dir: multirun/train/${now:%Y-%m-%d_%H-%M-%S}
+    subdir: ${experiment_name}/seed${seed}
+  job:
+    chdir: false

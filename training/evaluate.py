@@ -1,0 +1,90 @@
+"""Load a training checkpoint and roll the agent out (Hydra app).
+
+    python -m training.evaluate run_dir=outputs/train/tdmpc2/seed0/<time> episodes=100
+    python -m training.evaluate run_dir=... mpc=false          # policy prior only
+
+Writes ``rollouts.traj.pt`` (the shared trajectory format of :mod:`cellworld.trajectory`, read by
+``python -m analysis.analyze``), ``metrics.json`` and, optionally, ``episode.gif`` into
+``<run_dir>/evaluate/<time>/``.
+"""
+from __future__ import annotations
+
+import json
+import os
+import pathlib
+
+import hydra
+import torch
+from hydra.core.hydra_config import HydraConfig
+from omegaconf import DictConfig
+
+os.environ.setdefault("RL_WARNINGS", "0")
+
+
+def load_agent(run_dir, device="cpu"):
+    """(training config, agent with the checkpoint's weights) of a training run directory."""
+    from .setup import make_agent, make_env
+
+    path = pathlib.Path(run_dir) / "checkpoint.pt"
+    if not path.exists():
+        raise FileNotFoundError(f"no checkpoint.pt in {run_dir!r}: pass the directory of a training run")
+    state = torch.load(path, weights_only=False, map_location=device)
+    cfg = state["config"]
+    env = make_env(cfg["env"], 1, device, cfg["intrinsic"])
+    agent = make_agent(cfg, env, device)
+    agent.load_state_dict(state["agent"])
+    return cfg, agent
+
+
+def run(cfg: DictConfig, out_dir) -> dict:
+    from cellworld.render import write_video
+    from cellworld.trajectory import record_episodes
+
+    from .setup import base_env, make_env
+    from .trainer import episode_stats
+
+    torch.set_num_threads(int(cfg.num_threads))
+    out = pathlib.Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    train_cfg, agent = load_agent(cfg.run_dir, cfg.device)
+    env = make_env(train_cfg["env"], int(cfg.num_envs), cfg.device, train_cfg["intrinsic"],
+                   episode_mode=cfg.episode_mode)
+    policy = agent.policy
+    policy.reset()
+    policy.mpc, policy.exploration = bool(cfg.mpc), False
+    traj = record_episodes(env, policy, int(cfg.episodes), seed=int(cfg.seed),
+                           condition=train_cfg.get("experiment_name"), source="agent", progress=bool(cfg.progress),
+                           notes=f"{'MPC' if cfg.mpc else 'policy prior'} rollouts of {cfg.run_dir}")
+    traj.meta.update(seed=int(train_cfg["seed"]))
+    traj.save(out / "rollouts.traj.pt")
+    metrics = {**episode_stats(traj), "episodes": int(cfg.episodes), "mpc": bool(cfg.mpc)}
+    (out / "metrics.json").write_text(json.dumps(metrics, indent=2))
+    if cfg.gif:
+        frames = _replay_frames(base_env(env).world, traj, 0)
+        write_video(frames, out / "episode.gif", fps=8)
+    return metrics
+
+
+def _replay_frames(world, traj, index: int):
+    """Frames of episode ``index`` drawn from its recorded poses."""
+    from cellworld.render import render_frame
+
+    length = int(traj.length[index])
+    prey, pred = traj["prey_pose"][index], traj["predator_pose"][index]
+    vis = traj["predator_visible"][index]
+    frames = []
+    for t in range(length + 1):
+        frames.append(render_frame(world, prey[t, :2], torch.rad2deg(prey[t, 2]), pred[t, :2],
+                                   torch.rad2deg(pred[t, 2]), predator_visible=bool(vis[t]),
+                                   trail=prey[: t + 1, :2]))
+    return frames
+
+
+@hydra.main(version_base="1.3", config_path="../conf", config_name="evaluate")
+def main(cfg: DictConfig) -> None:
+    metrics = run(cfg, HydraConfig.get().runtime.output_dir)
+    print(json.dumps(metrics, indent=2))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,90 @@
+"""``TDMPC2Agent``: the world model, planner, loss and optimisers of TD-MPC2 behind one small interface.
+
+The training loop only needs: ``policy`` (a TensorDict module writing ``action``), ``update(batch)``,
+``slice_len`` (transitions per replay window) and ``state_dict`` / ``load_state_dict``.
+"""
+from __future__ import annotations
+
+import torch
+from tensordict import TensorDictBase
+
+from losses import TDMPC2Loss
+from modules import ModelConfig, MPPIPlanner, WorldModel
+
+
+class TDMPC2Agent:
+    """TD-MPC2 with configurable TD target (``value``) and latent-surprise intrinsic reward.
+
+    Args:
+        obs_dim, action_low, action_high: from the env's specs.
+        model: :class:`modules.ModelConfig` fields.
+        agent: ``horizon``, ``lr``, ``enc_lr_scale``, ``grad_clip_norm``, ``tau``, ``loss`` (TDMPC2Loss options) and
+            ``planner`` (MPPIPlanner options), as in ``conf/agent/tdmpc2.yaml``.
+        value: ``{"name": "td" | "variance_penalized", **options}``.
+        discount: γ.
+        surprise_coef, surprise_target: latent-surprise intrinsic reward (``intrinsic=smirl_latent``).
+        reward_key, target_reward_key: replay keys read by the reward loss and the TD target.
+        device, seed.
+    """
+
+    def __init__(self, obs_dim: int, action_low, action_high, model: dict, agent: dict, value: dict,
+                 discount: float, surprise_coef: float = 0.0, surprise_target: str = "next",
+                 reward_key=("next", "reward"), target_reward_key=("next", "reward"), device="cpu", seed: int = 0):
+        self.device = torch.device(device)
+        self.horizon = int(agent["horizon"])
+        self.lr, self.enc_lr_scale = float(agent["lr"]), float(agent["enc_lr_scale"])
+        self.grad_clip, self.tau = float(agent["grad_clip_norm"]), float(agent["tau"])
+        self.world_model = WorldModel(ModelConfig.from_kwargs(obs_dim=obs_dim, **model), action_low, action_high,
+                                      device=self.device)
+        self.planner = MPPIPlanner(self.world_model, discount=discount, horizon=self.horizon, seed=seed + 1,
+                                   **agent["planner"])
+        value = dict(value)
+        self.loss = TDMPC2Loss(self.world_model, discount=discount, surprise_coef=surprise_coef,
+                               surprise_target=surprise_target, reward_key=reward_key,
+                               target_reward_key=target_reward_key, seed=seed + 2, **agent["loss"])
+        self.loss.make_value_estimator(value.pop("name"), **value)
+        groups = self.world_model.model_parameters()
+        self.optim = torch.optim.Adam([{"params": groups["encoder"], "lr": self.lr * self.enc_lr_scale},
+                                       {"params": groups["model"], "lr": self.lr}], lr=self.lr)
+        self.pi_optim = torch.optim.Adam(groups["policy"], lr=self.lr, eps=1e-5)
+        self._model_params = groups["encoder"] + groups["model"]
+        self._pi_params = groups["policy"]
+
+    slice_len = property(lambda self: self.horizon)
+
+    @property
+    def policy(self) -> MPPIPlanner:
+        return self.planner
+
+    def update(self, batch: TensorDictBase) -> tuple[dict[str, float], torch.Tensor]:
+        """One gradient step on a [B, H] window batch → (scalar metrics, per-window |TD error| [B])."""
+        self.world_model.train()
+        out = self.loss(batch)
+        model_loss = out["loss_consistency"] + out["loss_reward"] + out["loss_value"]
+        self.optim.zero_grad(set_to_none=True)
+        self.pi_optim.zero_grad(set_to_none=True)
+        (model_loss + out["loss_pi"]).backward()
+        grad_norm = torch.nn.utils.clip_grad_norm_(self._model_params, self.grad_clip)
+        torch.nn.utils.clip_grad_norm_(self._pi_params, self.grad_clip)
+        self.optim.step()
+        self.pi_optim.step()
+        self.world_model.soft_update_target(self.tau)
+        metrics = {k: float(v.detach()) for k, v in out.items()}
+        metrics["loss_model"] = float(model_loss)
+        metrics["grad_norm"] = float(grad_norm)
+        return metrics, self.loss.td_error
+
+    def state_dict(self) -> dict:
+        return {"world_model": self.world_model.state_dict(), "planner": self.planner.get_extra_state(),
+                "prev_mean": self.planner.prev_mean, "loss_generator": self.loss.generator.get_state(),
+                "scale": self.loss.scale.state_dict(), "optim": self.optim.state_dict(),
+                "pi_optim": self.pi_optim.state_dict()}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.world_model.load_state_dict(state["world_model"])
+        self.planner.set_extra_state(state["planner"])
+        self.planner.prev_mean = state["prev_mean"].clone()
+        self.loss.generator.set_state(state["loss_generator"])
+        self.loss.scale.load_state_dict(state["scale"])
+        self.optim.load_state_dict(state["optim"])
+        self.pi_optim.load_state_dict(state["pi_optim"])
