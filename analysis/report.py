@@ -1,0 +1,393 @@
+"""The comparison report: metrics of every condition (with bootstrap CIs) as JSON and CSV, all figures (PNG + SVG)
+and one self-contained HTML page (figures embedded) that lays the conditions side by side in the paper's order,
+with the paper's reported values next to ours where they exist.
+
+    from analysis.report import write_report
+    write_report({"mice": mice_traj, "straight": straight_traj}, "out/report")
+"""
+from __future__ import annotations
+
+import base64
+import csv
+import datetime
+import html
+import json
+import math
+import pathlib
+import re
+from collections.abc import Mapping
+
+import numpy as np
+import torch
+
+from cellworld.trajectory import Trajectories
+from cellworld.world import World
+
+from . import figures as F
+from . import metrics as M
+
+#: the paper's reported values (PAPER_METHODS §9); columns: mice, RL / TD-MPC2, VP-TD-MPC2
+PAPER_VALUES = {
+    "success_rate": {"mice": 0.86, "rl": 0.80},
+    "space_explored": {"mice": 0.77, "rl": 0.213},
+    "visitation_overlap": {"rl": 0.209, "vp": 0.861},
+    "wall_following": {"mice": 0.70, "rl": 0.0},
+    "waiting": {"mice": 0.277, "rl": 0.0, "vp": 0.324},
+    "episode_length_steps": {"mice": 14.04, "rl": 7.09, "vp": "13.89–14.25"},
+    "episode_length_s": {"mice": 14.04, "rl": 7.09, "vp": "13.89–14.25"},
+}
+PAPER_COLUMNS = {"mice": "mice", "rl": "TD-MPC2 / RL", "vp": "VP-TD-MPC2"}
+PAPER_NOTES = ("Paper values: Han et al., ICML 2025 (PAPER_METHODS §9). The RL success rate is given as ≈ 80 %. "
+               "The paper's episode length (mice 14.04) does not say whether it is in seconds or 0.25-s steps, so it "
+               "is shown next to both of ours.")
+
+#: (pattern, rank) checked in this order: specific names first; conditions matching none come after, by name
+_ORDER = [(r"mouse|mice", 0), (r"vp", 2), (r"tisb|ptsd", 3), (r"smirl", 4), (r"(^|_)per($|_)", 5), (r"tdmpc", 1),
+          (r"sac", 6), (r"dqn", 7), (r"ppo", 8), (r"dreamer", 9), (r"llm|gpt", 10), (r"iql", 11), (r"(^|_)bc($|_)", 12),
+          (r"cql", 13), (r"random", 20), (r"straight", 21), (r"cautious", 22)]
+
+#: metric rows of the table: key, label, unit, format ("pct" share shown in %, "f2" / "f3" decimals)
+ROWS = [
+    ("n_episodes", "episodes (N)", "", "int"),
+    ("n_units", "units (seeds / mice)", "", "int"),
+    ("success_rate", "success rate (goal, puffs allowed)", "%", "pct"),
+    ("survival_rate", "survival (goal, no puff)", "%", "pct"),
+    ("puffs_per_episode", "puffs per episode", "", "f2"),
+    ("episode_length_steps", "episode length, successful", "steps", "f2"),
+    ("episode_length_s", "episode length, successful", "s", "f2"),
+    ("episode_length_with_failures", "episode length, failures = 300", "steps", "f1"),
+    ("space_explored", "space explored, pooled over N", "%", "pct"),
+    ("space_explored_matched", "space explored, pooled over matched N", "%", "pct"),
+    ("space_explored_per_episode", "space explored per episode", "%", "pct"),
+    ("visitation_overlap", "visitation overlap with the reference (Σ min)", "%", "pct"),
+    ("js_divergence", "Jensen–Shannon divergence to the reference (bits)", "bits", "f3"),
+    ("coverage_jaccard", "visited-cell Jaccard with the reference", "%", "pct"),
+    ("wall_following", "wall-following trajectories (> 70 % within 0.1)", "%", "pct"),
+    ("wall_fraction", "share of states within 0.1 of the wall", "%", "pct"),
+    ("occlusion_fraction", "share of states within 0.1 of an obstacle", "%", "pct"),
+    ("occlusion_mean_distance", "mean distance to the nearest obstacle", "units", "f3"),
+    ("waiting", "waiting (within 0.1 of the start for steps 1–6)", "%", "pct"),
+    ("slow_steps_first6", "steps with displacement < 0.1 among steps 1–6", "steps", "f2"),
+    ("leave_latency", "latency to leave the 0.1 disc around the start", "steps", "f2"),
+    ("detected_share", "episodes with a predator detection", "%", "pct"),
+    ("delta_before", "Δ goal distance, 1 s before detection", "units", "f3"),
+    ("delta_after", "Δ goal distance, 1 s after detection", "units", "f3"),
+    ("retreat_probability", "P(retreat: Δ after > 0)", "%", "pct"),
+    ("first_steps_mean", "mean position of steps 1, 2, 3 (x, y)", "units", "xy"),
+]
+SECTIONS = ["Summary", "Metrics", "Visitation density", "Trajectories", "Episode length", "Before and after detection",
+            "First three steps", "Definitions", "Inputs"]
+
+
+def order_conditions(names, sources: Mapping[str, str] | None = None) -> list[str]:
+    """Conditions in the paper's order: mice, TD-MPC2, VP-TD-MPC2, TISB, SMiRL, PER, model-free, LLM, offline,
+    then scripted policies, then the rest by name."""
+    sources = sources or {}
+
+    def rank(n):
+        low = n.lower()
+        if sources.get(n) == "mouse":
+            return (0, low)
+        for pat, r in _ORDER:
+            if re.search(pat, low):
+                return (r, low)
+        return (50, low)
+    return sorted(names, key=rank)
+
+
+def paper_column(name: str, source: str | None) -> str | None:
+    """Which of the paper's columns (``mice``, ``rl``, ``vp``) a condition corresponds to, from its name."""
+    low = name.lower()
+    if source == "mouse" or re.search(r"mouse|mice", low):
+        return "mice"
+    if re.search(r"vp", low):
+        return "vp"
+    if re.search(r"tdmpc", low):
+        return "rl"
+    return None
+
+
+def _ci(stat_fn, units, n_resamples, seed, levels=("episode", "unit")) -> dict:
+    out = {}
+    for lv in levels:
+        out[lv] = M.bootstrap(stat_fn, units, n_resamples=n_resamples, seed=seed, level=lv)
+    return _pick(out)
+
+
+def _pick(cis: dict) -> dict:
+    """Headline CI: the unit (seed / mouse) level where it exists, else the episode level."""
+    u = cis.get("unit")
+    head = u if u is not None and u["low"] is not None else cis["episode"]
+    return {"value": head["value"], "low": head["low"], "high": head["high"], "ci_level": head["level"],
+            "ci_episode": [cis["episode"]["low"], cis["episode"]["high"]],
+            "ci_unit": [u["low"], u["high"]] if u is not None and u["low"] is not None else None}
+
+
+def _plain(value) -> dict:
+    return {"value": value, "low": None, "high": None, "ci_level": None, "ci_episode": None, "ci_unit": None}
+
+
+def compute_metrics(conditions: Mapping[str, Trajectories], reference: str | None = "mice",
+                    n_resamples: int = 10_000, seed: int = 0, matched_n: int | None = None,
+                    progress: bool = False) -> dict:
+    """All metrics of every condition: {condition: {metric: {"value", "low", "high", "ci_level", "ci_episode",
+    "ci_unit"}}} plus ``"_meta"``. ``reference`` names the condition the overlap metrics compare against (None
+    or absent: overlap rows are omitted). ``matched_n`` defaults to the smallest condition's N."""
+    names = list(conditions)
+    worlds = {conditions[n].meta.get("world", "21_05") for n in names}
+    if len(worlds) != 1:
+        raise ValueError(f"all conditions must share one world, got {sorted(worlds)}")
+    world = World.load(worlds.pop())
+    counts = {n: M.visit_counts(conditions[n], world) for n in names}
+    matched = matched_n or min(len(conditions[n]) for n in names)
+    ref = reference if reference in conditions else None
+    result: dict = {}
+    it = names
+    if progress:
+        from tqdm import tqdm
+        it = tqdm(names, desc="metrics", unit="condition")
+    for ci, n in enumerate(it):
+        tr = conditions[n]
+        units = tr.units()
+        s = seed + 1000 * ci
+
+        def boot(v, units=units, s=s):
+            v = v.to(torch.float64)
+            return _ci(lambda w: M.weighted_nanmean(v, w), units, n_resamples, s)
+        r: dict = {"n_episodes": _plain(len(tr)), "n_units": _plain(len(set(units)))}
+        r["success_rate"] = boot(M.success(tr).double())
+        r["survival_rate"] = boot(M.survival(tr).double())
+        r["puffs_per_episode"] = boot(M.puff_count(tr))
+        length = M.episode_length(tr)
+        r["episode_length_steps"] = boot(length)
+        r["episode_length_s"] = boot(length * tr.dt_s)
+        r["episode_length_with_failures"] = boot(M.episode_length(tr, failures=tr.meta.get("max_steps") or 300))
+        c = counts[n]
+        r["space_explored"] = _ci(lambda w, c=c: M.weighted_space_explored(c, w), units, n_resamples, s + 1)
+        r["space_explored_matched"] = _plain(M.space_explored_matched(c, matched, generator=torch.Generator()
+                                                                      .manual_seed(seed + 7)))
+        r["space_explored_per_episode"] = boot(M.space_explored_per_episode(c))
+        if ref is not None and n != ref:
+            rc, ru = counts[ref], conditions[ref].units()
+            for key, fn in (("visitation_overlap", M.histogram_intersection), ("js_divergence", M.js_divergence)):
+                cis = {lv: M.bootstrap_two(lambda wa, wb, fn=fn, rc=rc, c=c: fn(M.weighted_occupancy(rc, wa),
+                                                                               M.weighted_occupancy(c, wb)),
+                                           ru, units, n_resamples=n_resamples, seed=s + 2, level=lv)
+                       for lv in ("episode", "unit")}
+                r[key] = _pick(cis)
+            r["coverage_jaccard"] = _plain(M.coverage_jaccard(rc, c))
+        r["wall_following"] = boot(M.wall_following(tr).double())
+        r["wall_fraction"] = boot(M.wall_fraction(tr))
+        r["occlusion_fraction"] = boot(M.occlusion_fraction(tr, world=world))
+        r["occlusion_mean_distance"] = boot(M.occlusion_mean_distance(tr, world=world))
+        r["waiting"] = boot(M.waiting(tr).double())
+        r["slow_steps_first6"] = boot(M.slow_steps(tr))
+        r["leave_latency"] = boot(M.leave_latency(tr))
+        det = M.detection_response(tr)
+        r["detected_share"] = boot(det["detected"].double())
+        r["n_detected"] = _plain(int(det["detected"].sum()))
+        r["delta_before"] = boot(det["delta_before"])
+        r["delta_after"] = boot(det["delta_after"])
+        r["retreat_probability"] = boot(det["retreat"])
+        fs = torch.nanmean(M.first_steps(tr), 0)
+        r["first_steps_mean"] = _plain([[None if not math.isfinite(v) else v for v in p] for p in fs.tolist()])
+        result[n] = r
+    result["_meta"] = {"reference": ref, "matched_n": matched, "n_resamples": n_resamples, "seed": seed,
+                       "ci": 0.95, "world": world.name,
+                       "ci_note": "headline CI: unit level (seeds / mice resampled, then episodes) where a condition "
+                                  "has >= 2 units, else episode level (episodes resampled)."}
+    return result
+
+
+# ---------------------------------------------------------------------------------------------- formatting
+def _fmt(v, kind: str) -> str:
+    if v is None or (isinstance(v, float) and not math.isfinite(v)):
+        return "—"
+    if kind == "int":
+        return str(int(v))
+    if kind == "pct":
+        return f"{100 * v:.1f}"
+    if kind == "xy":
+        return "; ".join("—" if p[0] is None else f"({p[0]:.3f}, {p[1]:.3f})" for p in v)
+    return f"{v:.{ {'f1': 1, 'f2': 2, 'f3': 3}.get(kind, 3)}f}"
+
+
+def _cell(entry: dict | None, kind: str) -> str:
+    if entry is None:
+        return "—"
+    s = _fmt(entry["value"], kind)
+    if entry.get("low") is not None and kind not in ("int", "xy"):
+        s += f" <span class='ci'>[{_fmt(entry['low'], kind)}, {_fmt(entry['high'], kind)}]"
+        s += f"<sup>{'u' if entry.get('ci_level') == 'unit' else 'e'}</sup></span>"
+    return s
+
+
+def _paper_fmt(v, kind) -> str:
+    if isinstance(v, str):
+        return v
+    return _fmt(v, kind)
+
+
+def write_csv(metrics: dict, path, order: list[str], columns: Mapping[str, str | None]) -> None:
+    """One row per (condition, metric): value, CI bounds and level, both CIs, the paper's value."""
+    with open(path, "w", newline="", encoding="utf-8") as f:
+        w = csv.writer(f)
+        w.writerow(["condition", "metric", "value", "low", "high", "ci_level", "ci_episode_low", "ci_episode_high",
+                    "ci_unit_low", "ci_unit_high", "paper_value"])
+        for n in order:
+            for key, e in metrics[n].items():
+                pv = PAPER_VALUES.get(key, {}).get(columns.get(n) or "", "")
+                ce, cu = e.get("ci_episode") or [None, None], e.get("ci_unit") or [None, None]
+                val = json.dumps(e["value"]) if isinstance(e["value"], list) else e["value"]
+                w.writerow([n, key, val, e["low"], e["high"], e["ci_level"], ce[0], ce[1], cu[0], cu[1], pv])
+
+
+def _img(path: pathlib.Path, alt: str) -> str:
+    data = base64.b64encode(path.read_bytes()).decode("ascii")
+    return f"<figure><img alt='{html.escape(alt)}' src='data:image/png;base64,{data}'/><figcaption>{html.escape(alt)}" \
+           f" (<code>{html.escape(path.name)}</code>, SVG alongside)</figcaption></figure>"
+
+
+_DEFINITIONS = [
+    ("Common", ("Prey centre at each step, t = 0 up to and including the first goal step (frozen tails dropped); "
+               "cell = nearest free cell centre (295 in 21_05). One step = 0.25 s for mice, the env's step for "
+               "rollouts (0.275 s with the default 11 substeps).")),
+    ("Success / survival", ("Goal (within 0.1 of (1, 0.5)) reached within the episode, puffs allowed / with no puff.")),
+    ("Episode length", ("Steps to the first goal state, successful episodes only; × dt for seconds; or failures "
+                       "counted as 300.")),
+    ("Space explored", ("|union of cells visited by the N pooled episodes| / 295; also at the matched N (mean over "
+                       "200 random subsets of the smallest condition's size) and per episode. Bootstrap intervals of pooled "
+                        "statistics (space explored, overlap) lean low: a resample holds only ≈ 63 % distinct "
+                        "episodes; read them as spread.")),
+    ("Visitation overlap", ("Σ_c min(p_c, q_c) of pooled time-weighted occupancies (no smoothing), p = reference "
+                           "(mice). JS divergence in base 2 (bits). Jaccard = |A∩B|/|A∪B| of visited cells.")),
+    ("Wall-following", ("Share of trajectories with more than 70 % of states within 0.1 of the outer hexagon wall "
+                       "(occlusions excluded); per-trajectory share; share within 0.1 of an occluded hexagon.")),
+    ("Waiting", ("max over t = 1…6 of ‖p_t − p_0‖ < 0.1 (episodes shorter than 6 steps do not wait); count of steps "
+                "1–6 with per-step displacement < 0.1; first step outside the 0.1 disc.")),
+    ("Detection", ("t_d = first step with the predator visible; Δ_after = d_goal(t_d+4) − d_goal(t_d), Δ_before = "
+                  "d_goal(t_d) − d_goal(t_d−4), clipped to the episode; retreat = Δ_after > 0; episodes without "
+                  "detection excluded.")),
+    ("Confidence intervals", ("95 % percentile bootstrap; superscript u: units (seeds or mice) resampled, then "
+                             "episodes within them (used when a condition has ≥ 2 units); e: episodes resampled.")),
+]
+
+
+def write_html(metrics: dict, figures: dict[str, list[pathlib.Path]], path, order: list[str],
+               columns: Mapping[str, str | None], inputs: Mapping[str, str], title: str) -> None:
+    meta = metrics["_meta"]
+    css = ("body{font-family:sans-serif;max-width:1200px;margin:2em auto;color:#111}table{border-collapse:collapse;"
+           "font-size:13px}td,th{border:1px solid #999;padding:3px 6px;text-align:right;vertical-align:top}"
+           "td:first-child,th:first-child{text-align:left}.ci{color:#555;font-size:11px}.paper{display:block;"
+           "color:#000;font-style:italic;font-size:11px}img{max-width:100%}figure{margin:1em 0}"
+           "figcaption{font-size:12px;color:#333}code{font-size:12px}")
+    h = [(f"<!DOCTYPE html><html><head><meta charset='utf-8'><title>{html.escape(title)}</title><style>{css}</style>"
+          f"</head><body><h1>{html.escape(title)}</h1>")]
+    h.append("<h2 id='summary'>Summary</h2><p>" + html.escape(
+        f"{len(order)} conditions, side by side in the paper's order: " + ", ".join(
+            f"{n} (N = {metrics[n]['n_episodes']['value']})" for n in order)
+        + f". Overlap reference: {meta['reference'] or 'none'}. Space explored at matched N = {meta['matched_n']}. "
+          f"Bootstrap: {meta['n_resamples']} resamples, seed {meta['seed']}. World {meta['world']}. Generated "
+          f"{datetime.datetime.now().isoformat(timespec='seconds')}.") + "</p>")
+    h.append("<h2 id='metrics'>Metrics</h2><table><tr><th>metric</th>" + "".join(
+        f"<th>{html.escape(n)}" + (f"<br><span class='ci'>paper: {PAPER_COLUMNS[columns[n]]}</span>"
+                                   if columns.get(n) else "") + "</th>" for n in order) + "</tr>")
+    for key, label, unit, kind in ROWS:
+        if not any(key in metrics[n] for n in order):
+            continue
+        u = f" ({unit})" if unit else ""
+        row = f"<tr><td>{html.escape(label + u)}</td>"
+        for n in order:
+            cell = _cell(metrics[n].get(key), kind)
+            col = columns.get(n)
+            pv = PAPER_VALUES.get(key, {}).get(col) if col else None
+            if pv is not None:
+                cell += f"<span class='paper'>paper: {html.escape(_paper_fmt(pv, kind))}</span>"
+            row += f"<td>{cell}</td>"
+        h.append(row + "</tr>")
+    h.append("</table><p class='ci'>" + html.escape(PAPER_NOTES + " Shares in %. " + meta["ci_note"]) + "</p>")
+    captions = {"density": ("Visitation density", "Per-cell visitation density on the hex grid (obstacles hatched)"),
+                "trajectories": ("Trajectories", "Prey paths: wall-following solid blue, others dashed red"),
+                "episode_length": ("Episode length", "Episode-length histograms (successful episodes)"),
+                "detection": ("Before and after detection", "Goal-distance change around the first detection"),
+                "first_steps": ("First three steps", "Positions of steps 1–3 with their means (stars)")}
+    for key, (section, cap) in captions.items():
+        h.append(f"<h2 id='{key}'>{section}</h2>")
+        png = [p for p in figures.get(key, []) if p.suffix == ".png"]
+        h.append(_img(png[0], cap) if png else "<p>(no figure)</p>")
+    h.append("<h2 id='definitions'>Definitions</h2><dl>" + "".join(
+        f"<dt><b>{html.escape(a)}</b></dt><dd>{html.escape(b)}</dd>" for a, b in _DEFINITIONS) + "</dl>")
+    h.append("<h2 id='inputs'>Inputs</h2><ul>" + "".join(
+        f"<li><b>{html.escape(n)}</b>: {html.escape(inputs.get(n, ''))}</li>" for n in order) + "</ul>")
+    h.append("</body></html>")
+    pathlib.Path(path).write_text("\n".join(h), encoding="utf-8")
+
+
+def make_figures(conditions: Mapping[str, Trajectories], order: list[str], fig_dir) -> dict[str, list[pathlib.Path]]:
+    """All report figures for the conditions in ``order`` into ``fig_dir``."""
+    fig_dir = pathlib.Path(fig_dir)
+    world = World.load(conditions[order[0]].meta.get("world", "21_05"))
+    counts = {n: M.visit_counts(conditions[n], world) for n in order}
+    out = {"density": F.density_figure({n: M.occupancy(counts[n]) for n in order}, world, fig_dir / "density")}
+    paths, wall = {}, {}
+    for n in order:
+        tr = conditions[n]
+        m, xy = M.analysed_mask(tr), M.positions(tr)
+        paths[n] = [xy[e][m[e]].numpy() for e in range(len(tr))]
+        wall[n] = M.wall_following(tr).tolist()
+    out["trajectories"] = F.trajectory_figure(paths, wall, world, fig_dir / "trajectories")
+    out["episode_length"] = F.length_histograms({n: M.episode_length(conditions[n]).numpy() for n in order},
+                                                fig_dir / "episode_length",
+                                                dt_s={n: conditions[n].dt_s for n in order})
+    out["detection"] = F.detection_figure({n: M.detection_curve(conditions[n]).numpy() for n in order},
+                                          fig_dir / "detection")
+    out["first_steps"] = F.first_steps_figure({n: M.first_steps(conditions[n]).numpy() for n in order}, world,
+                                              fig_dir / "first_steps")
+    return out
+
+
+def write_report(conditions: Mapping[str, Trajectories], out_dir, reference: str | None = "mice",
+                 n_resamples: int = 10_000, seed: int = 0, order: list[str] | None = None,
+                 paper_columns: Mapping[str, str | None] | None = None, inputs: Mapping[str, str] | None = None,
+                 title: str = "micebench behaviour report", progress: bool = False) -> dict:
+    """Write ``metrics.json``, ``metrics.csv``, ``figures/*.png|svg`` and ``report.html`` into ``out_dir``.
+
+    Args:
+        conditions: condition name → trajectories (one world).
+        reference: condition the overlap metrics compare against (the mice).
+        order: display order (default :func:`order_conditions`).
+        paper_columns: condition → ``"mice"`` | ``"rl"`` | ``"vp"`` | None: which of the paper's values to show
+            next to it (default :func:`paper_column` by name/source).
+        inputs: condition → a description of where its data came from (shown in the report).
+    Returns: {"metrics": ..., "paths": {...}}.
+    """
+    if not conditions:
+        raise ValueError("write_report needs at least one condition")
+    out_dir = pathlib.Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    sources = {n: t.meta.get("source") for n, t in conditions.items()}
+    order = order or order_conditions(list(conditions), sources)
+    columns = dict(paper_columns) if paper_columns is not None else {n: paper_column(n, sources[n]) for n in order}
+    metrics = compute_metrics({n: conditions[n] for n in order}, reference, n_resamples, seed, progress=progress)
+    figs = make_figures(conditions, order, out_dir / "figures")
+    metrics["_meta"]["order"] = order
+    metrics["_meta"]["paper_columns"] = columns
+    metrics["_meta"]["paper_values"] = PAPER_VALUES
+    metrics["_meta"]["inputs"] = dict(inputs or {})
+    (out_dir / "metrics.json").write_text(json.dumps(_nan_to_none(metrics), indent=2))
+    write_csv(metrics, out_dir / "metrics.csv", order, columns)
+    write_html(metrics, figs, out_dir / "report.html", order, columns, dict(inputs or {}), title)
+    return {"metrics": metrics, "paths": {"html": out_dir / "report.html", "json": out_dir / "metrics.json",
+                                          "csv": out_dir / "metrics.csv", "figures": figs}}
+
+
+def _nan_to_none(x):
+    if isinstance(x, dict):
+        return {k: _nan_to_none(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_nan_to_none(v) for v in x]
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    if isinstance(x, (np.floating, np.integer)):
+        return _nan_to_none(x.item())
+    return x
