@@ -70,7 +70,7 @@ class TDMPC2Agent:
         self.pi_optim.step()
         self.world_model.soft_update_target(self.tau)
         metrics = {k: float(v.detach()) for k, v in out.items()}
-        metrics["loss_model"] = float(model_loss)
+        metrics["loss_model"] = float(model_loss.detach())
         metrics["grad_norm"] = float(grad_norm)
         return metrics, self.loss.td_error
 

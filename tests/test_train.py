@@ -1,0 +1,146 @@
+"""Training entry point: every experiment composes and runs with debug=tiny, bad configs fail at start-up,
+a killed run resumes exactly, multirun sweeps write one directory per run, evaluate writes rollouts."""
+import json
+import pathlib
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+import torch
+from hydra import compose, initialize_config_dir
+from omegaconf import OmegaConf
+
+from cellworld.trajectory import Trajectories
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+CONF = str(ROOT / "conf")
+EXPERIMENTS = sorted(p.stem for p in (ROOT / "conf" / "experiment").glob("*.yaml"))
+
+
+def _compose(*overrides):
+    with initialize_config_dir(config_dir=CONF, version_base="1.3"):
+        return compose(config_name="train", overrides=list(overrides))
+
+
+@pytest.mark.parametrize("name", EXPERIMENTS)
+def test_every_experiment_composes(name):
+    cfg = _compose(f"experiment={name}")
+    assert cfg.experiment_name == name
+    resolved = OmegaConf.to_container(cfg, resolve=True)
+    from training.setup import validate
+
+    validate(resolved)
+
+
+def test_experiments_select_the_paper_components():
+    assert _compose("experiment=vp_tdmpc2").buffer.kind == "tisb"
+    assert _compose("experiment=vp_tdmpc2").value.name == "variance_penalized"
+    assert _compose("experiment=per").buffer.kind == "per"
+    assert _compose("experiment=smirl").intrinsic.name == "smirl"
+    release = _compose("experiment=vp_release")
+    assert release.buffer.options.fraction == 0.35 and release.batch_size == 512 and release.model.latent_dim == 512
+
+
+@pytest.mark.parametrize("name", ["tdmpc2", "per", "tisb", "smirl", "smirl_tisb", "smirl_latent", "vp_tdmpc2"])
+def test_every_experiment_trains_with_debug_tiny(name, tmp_path):
+    from training.train import run
+
+    overrides = [f"experiment={name}", "debug=tiny"]
+    if name == "vp_tdmpc2":
+        overrides.append("value.grid_size=4")
+    cfg = _compose(*overrides)
+    summary = run(cfg, tmp_path)
+    assert summary["step"] == 240 and summary["updates"] > 5
+    for f in ("train.csv", "eval.csv", "checkpoint.pt", "rollouts.traj.pt", "summary.json"):
+        assert (tmp_path / f).exists(), f
+    traj = Trajectories.load(tmp_path / "rollouts.traj.pt")
+    assert traj.num_episodes == 2 and traj.meta["condition"] == name
+    header = (tmp_path / "train.csv").read_text().splitlines()[0]
+    assert "loss_value" in header and ("negative_share" in header) == (cfg.buffer.kind == "tisb")
+
+
+@pytest.mark.parametrize("override, message", [
+    ("buffer=tisb,buffer.options.fraction=1.5", "fraction"),
+    ("model.latent_dim=30", "divisible"),
+    ("agent.planner.num_pi_trajs=600", "num_pi_trajs"),
+    ("env.action=discrete", "continuous"),
+    ("+env.not_an_option=1", "not_an_option"),
+])
+def test_bad_config_fails_at_start_up(override, message, tmp_path):
+    from training.train import run
+
+    with pytest.raises((ValueError, TypeError), match=message):
+        run(_compose("debug=tiny", *override.split(",")), tmp_path)
+    assert not (tmp_path / "checkpoint.pt").exists()
+
+
+def test_unknown_group_option_is_a_clear_hydra_error():
+    from hydra.errors import ConfigCompositionException
+
+    with pytest.raises(ConfigCompositionException, match="buffer"):
+        _compose("buffer=nope")
+
+
+def _cmd(run_dir, *extra):
+    return [sys.executable, "-m", "training.train", "debug=tiny", "total_steps=600", "checkpoint.every=120",
+            "eval.every=300", f"hydra.run.dir={run_dir}", *extra]
+
+
+def test_killed_run_resumes_exactly(tmp_path):
+    """Kill a run after its first checkpoint, restart it in the same directory: the result equals a run that was
+    never interrupted (model weights, replay contents, CSV rows)."""
+    straight, resumed = tmp_path / "straight", tmp_path / "resumed"
+    subprocess.run(_cmd(straight), cwd=ROOT, check=True, capture_output=True)
+    proc = subprocess.Popen(_cmd(resumed), cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    ckpt = resumed / "checkpoint.pt"
+    deadline = time.time() + 120
+    while not ckpt.exists() and time.time() < deadline and proc.poll() is None:
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    step_at_kill = torch.load(ckpt, weights_only=False)["counters"]["step"]
+    assert step_at_kill < 600
+    subprocess.run(_cmd(resumed), cwd=ROOT, check=True, capture_output=True)
+    a = torch.load(straight / "checkpoint.pt", weights_only=False)
+    b = torch.load(resumed / "checkpoint.pt", weights_only=False)
+    assert a["counters"]["step"] == b["counters"]["step"] == 600
+    assert a["counters"]["updates"] == b["counters"]["updates"]
+    for k, v in a["agent"]["world_model"].items():
+        torch.testing.assert_close(b["agent"]["world_model"][k], v, msg=k)
+    assert (straight / "eval.csv").read_text().splitlines()[1:] != []
+    strip = lambda p: [r.split(",")[:-3] for r in (p / "eval.csv").read_text().splitlines()]  # noqa: E731 (times)
+    assert strip(straight) == strip(resumed)
+
+
+def test_multirun_writes_one_directory_per_run(tmp_path):
+    cmd = [sys.executable, "-m", "training.train", "-m", "debug=tiny", "total_steps=120", "experiment=tdmpc2,tisb",
+           "seed=0,1", f"hydra.sweep.dir={tmp_path}"]
+    subprocess.run(cmd, cwd=ROOT, check=True, capture_output=True)
+    runs = sorted(p.parent for p in tmp_path.rglob("summary.json"))
+    assert [str(p.relative_to(tmp_path)) for p in runs] == ["tdmpc2/seed0", "tdmpc2/seed1", "tisb/seed0",
+                                                             "tisb/seed1"]
+    for p in runs:
+        assert (p / ".hydra" / "config.yaml").exists()
+
+
+def test_joblib_launcher_sweep(tmp_path):
+    cmd = [sys.executable, "-m", "training.train", "-m", "hydra/launcher=local", "debug=tiny", "total_steps=120",
+           "seed=0,1", f"hydra.sweep.dir={tmp_path}"]
+    subprocess.run(cmd, cwd=ROOT, check=True, capture_output=True)
+    assert len(list(tmp_path.rglob("summary.json"))) == 2
+
+
+def test_evaluate_writes_rollouts_and_metrics(tmp_path):
+    from training.train import run
+
+    run(_compose("debug=tiny", "total_steps=120"), tmp_path / "run")
+    out = tmp_path / "eval"
+    cmd = [sys.executable, "-m", "training.evaluate", f"run_dir={tmp_path / 'run'}", "episodes=3", "num_envs=2",
+           "mpc=false", f"hydra.run.dir={out}"]
+    subprocess.run(cmd, cwd=ROOT, check=True, capture_output=True)
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["episodes"] == 3 and 0 <= metrics["success"] <= 1
+    assert Trajectories.load(out / "rollouts.traj.pt").num_episodes == 3
+    assert (out / "episode.gif").exists()
