@@ -51,37 +51,40 @@ class QEnsemble(nn.Module):
         nn.init.zeros_(self.weights[-1])  # initial Q predictions decode to exactly 0
         self.act = activation(act)
 
-    def _hidden(self, h: torch.Tensor, i: int, detach: bool) -> torch.Tensor:
-        g, b = self.ln_weights[i], self.ln_biases[i]
-        if detach:
-            g, b = g.detach(), b.detach()
-        h = F.layer_norm(h, h.shape[-1:]) * g + b
-        return self.act(h)
+    def _params(self, heads: torch.Tensor | None, detach: bool):
+        """(weights, biases, LayerNorm gains, LayerNorm biases) of the selected heads, optionally detached."""
+        groups = (self.weights, self.biases, self.ln_weights, self.ln_biases)
+        out = []
+        for group in groups:
+            ps = [p if heads is None else p.index_select(0, heads) for p in group]
+            out.append([p.detach() for p in ps] if detach else ps)
+        return out
 
-    def _layers(self, h: torch.Tensor, start: int, detach: bool) -> torch.Tensor:
-        """Apply layers ``start..`` to [K, M, features] activations (the pre-activation of layer ``start`` given)."""
-        n = len(self.weights)
-        for i in range(start, n):
-            if i > start:
-                w, b = self.weights[i], self.biases[i]
-                if detach:
-                    w, b = w.detach(), b.detach()
-                h = torch.baddbmm(b, h, w)
+    def _layers(self, h: torch.Tensor, params) -> torch.Tensor:
+        """Layers after the first linear, applied to its output h [K, M, features]."""
+        ws, bs, gs, betas = params
+        n = len(ws)
+        for i in range(n):
+            if i > 0:
+                h = torch.baddbmm(bs[i], h, ws[i])
             if i < n - 1:
                 if i == 0 and self.dropout > 0 and self.training and not self.is_target:
                     h = F.dropout(h, self.dropout, training=True)
-                h = self._hidden(h, i, detach)
+                h = self.act(F.layer_norm(h, h.shape[-1:]) * gs[i] + betas[i])
         return h
 
-    def forward(self, x: torch.Tensor, detach: bool = False) -> torch.Tensor:
-        """x [..., in] (shared by all heads) → logits [K, ..., out]. ``detach`` cuts the gradient to the parameters."""
+    def forward(self, x: torch.Tensor, detach: bool = False, heads: torch.Tensor | None = None) -> torch.Tensor:
+        """x [..., in] (shared by all heads) → logits [K, ..., out].
+
+        ``detach`` cuts the gradient to the parameters; ``heads`` (indices) evaluates only those heads → [k, ...]
+        (e.g. the two random heads of a TD target: 2/5 of the work, same values).
+        """
         lead = x.shape[:-1]
-        w, b = self.weights[0], self.biases[0]
-        if detach:
-            w, b = w.detach(), b.detach()
-        flat = x.reshape(1, -1, x.shape[-1]).expand(self.num_heads, -1, -1)
-        h = self._layers(torch.baddbmm(b, flat, w), 0, detach)
-        return h.reshape(self.num_heads, *lead, h.shape[-1])
+        params = self._params(heads, detach)
+        k = self.num_heads if heads is None else heads.numel()
+        flat = x.reshape(1, -1, x.shape[-1]).expand(k, -1, -1)
+        h = self._layers(torch.baddbmm(params[1][0], flat, params[0][0]), params)
+        return h.reshape(k, *lead, h.shape[-1])
 
     def forward_grid(self, z: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
         """Q logits of every state z [B, Z] with every action of a shared set [G, A] → [K, B, G, out].
@@ -90,12 +93,13 @@ class QEnsemble(nn.Module):
         action; the result equals ``forward(cat(z_b, a_g))`` for all pairs (up to float rounding).
         """
         zdim = z.shape[-1]
-        w = self.weights[0]
-        hz = torch.matmul(z.unsqueeze(0), w[:, :zdim])                  # [K, B, h]
-        ha = torch.matmul(actions.unsqueeze(0), w[:, zdim:]) + self.biases[0]  # [K, G, h]
-        h = (hz.unsqueeze(2) + ha.unsqueeze(1))                         # [K, B, G, h]
+        params = self._params(None, False)
+        w = params[0][0]
+        hz = torch.matmul(z.unsqueeze(0), w[:, :zdim])                         # [K, B, h]
+        ha = torch.matmul(actions.unsqueeze(0), w[:, zdim:]) + params[1][0]    # [K, G, h]
+        h = (hz.unsqueeze(2) + ha.unsqueeze(1))                                # [K, B, G, h]
         k, bsz, g, hid = h.shape
-        out = self._layers(h.reshape(k, bsz * g, hid), 0, False)
+        out = self._layers(h.reshape(k, bsz * g, hid), params)
         return out.reshape(k, bsz, g, -1)
 
     @torch.no_grad()

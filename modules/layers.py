@@ -30,8 +30,10 @@ class SimNorm(nn.Module):
         self.dim = int(dim)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        shape = x.shape
-        return F.softmax(x.view(*shape[:-1], -1, self.dim), dim=-1).view(shape)
+        # exp / sum written out: torch's softmax kernel is ~4x slower on CPU for rows of only 8 elements
+        g = x.view(*x.shape[:-1], -1, self.dim)
+        e = (g - g.amax(-1, keepdim=True).detach()).exp()
+        return (e / e.sum(-1, keepdim=True)).view(x.shape)
 
     def extra_repr(self) -> str:
         return f"dim={self.dim}"

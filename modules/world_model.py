@@ -156,25 +156,26 @@ class WorldModel(nn.Module):
     def pi(self, z: torch.Tensor, generator: torch.Generator | None = None, deterministic: bool = False):
         return self.policy.module(z, generator=generator, deterministic=deterministic)
 
-    def q_logits(self, z: torch.Tensor, a: torch.Tensor, target: bool = False, detach: bool = False) -> torch.Tensor:
-        """Logits of all K heads [K, *B, bins] (online, detached-online or target)."""
+    def q_logits(self, z: torch.Tensor, a: torch.Tensor, target: bool = False, detach: bool = False,
+                 heads: torch.Tensor | None = None) -> torch.Tensor:
+        """Logits [K, *B, bins] of all heads (or of ``heads`` only): online, detached-online or target."""
         x = torch.cat([z, a], -1)
-        return self.target_qs(x) if target else self.q_ensemble(x, detach=detach)
+        return (self.target_qs if target else self.q_ensemble)(x, detach=detach, heads=heads)
 
     def q(self, z: torch.Tensor, a: torch.Tensor, reduce: str = "min", target: bool = False, detach: bool = False,
           generator: torch.Generator | None = None) -> torch.Tensor:
-        """Decoded Q [*B, 1] reduced over two distinct random heads (``min`` or ``avg``), or all heads [K, *B, 1]."""
-        values = self.twohot.decode(self.q_logits(z, a, target=target, detach=detach))
+        """Decoded Q [*B, 1] reduced over two distinct random heads (``min`` or ``avg``), or all heads [K, *B, 1].
+
+        For ``min``/``avg`` only the two chosen heads are evaluated.
+        """
         if reduce == "all":
-            return values
-        idx = torch.randperm(self.config.num_q, generator=generator, device=generator.device if generator
-                             else None)[:2].to(values.device)
-        pair = values.index_select(0, idx)
-        if reduce == "min":
-            return pair.min(0).values
-        if reduce == "avg":
-            return pair.mean(0)
-        raise ValueError(f"reduce must be 'min', 'avg' or 'all', got {reduce!r}")
+            return self.twohot.decode(self.q_logits(z, a, target=target, detach=detach))
+        if reduce not in ("min", "avg"):
+            raise ValueError(f"reduce must be 'min', 'avg' or 'all', got {reduce!r}")
+        idx = torch.randperm(self.config.num_q, generator=generator,
+                             device=generator.device if generator is not None else None)[:2].to(z.device)
+        pair = self.twohot.decode(self.q_logits(z, a, target=target, detach=detach, heads=idx))
+        return pair.min(0).values if reduce == "min" else pair.mean(0)
 
     @torch.no_grad()
     def soft_update_target(self, tau: float) -> None:

@@ -63,6 +63,8 @@ def test_ensemble_equals_separate_heads_and_grid():
                 h = torch.nn.functional.layer_norm(h, (16,)) * q.ln_weights[i][k] + q.ln_biases[i][k]
                 h = torch.nn.functional.silu(h)
         torch.testing.assert_close(out[k], h, atol=1e-5, rtol=1e-5)
+    heads = torch.tensor([2, 0])
+    torch.testing.assert_close(q(x, heads=heads), out[heads])  # evaluating only some heads: the same values
     z, a = torch.randn(6, 4), torch.randn(9, 3)
     grid = q.forward_grid(z, a)
     brute = q(torch.cat([z[:, None].expand(6, 9, 4), a[None].expand(6, 9, 3)], -1))
