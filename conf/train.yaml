@@ -2,7 +2,7 @@
 # One config group per swappable component (mirrors the packages); experiment/ holds one file per paper condition.
 defaults:
   - env: fixed_length      # the authors' TD-MPC2 training wrapper: 300-step episodes, frozen +1 after the goal
-  - agent: tdmpc2
+  - agent: tdmpc2_lite    # tdmpc2 = the official 512 x 6 planner (about 8x costlier per step on CPU)
   - model: small
   - buffer: uniform
   - value: td
@@ -16,21 +16,22 @@ experiment_name: tdmpc2
 seed: 0
 device: cpu               # cpu | cuda | cuda:1 | auto
 num_threads: 1            # torch threads; keep 1 under multirun (STACK.md §7), 2 for a lone run on 2 cores
-num_envs: 4               # arenas stepped together
+num_envs: 8               # arenas stepped together
 total_steps: 100000       # env steps (transitions summed over the envs), the paper's 100k
 seed_steps: null          # random-action steps; null = max(1000, 5 * env.max_steps)
-pretrain_updates: null    # updates once the seed steps are in; null = seed_steps
-utd_ratio: 1.0            # updates per env step after pretraining
-batch_size: 256           # windows of agent.horizon transitions
+pretrain_updates: 500     # updates once the seed steps are in; null = seed_steps (the original)
+utd_ratio: 0.5            # updates per env step after pretraining (the original: 1)
+batch_size: 128           # windows of agent.horizon transitions (official 256, the authors' release 512)
 buffer_capacity: ${total_steps}   # rows; the original's min(buffer_size, steps)
 segment_len: 100          # replay segments: an env's transitions are appended when its episode ends or after this many
 discount: null            # null = TD-MPC2's heuristic from env.max_steps (300 -> 0.9833)
 log_every: 500            # env steps between train.csv rows
+time_limit_s: null        # stop (evaluate, checkpoint) after this much training wall-clock; null = no limit
 progress: true
 
 eval:
-  every: 4000             # env steps (the authors' release)
-  episodes: 20
+  every: 2000             # env steps (the authors' release: 4000)
+  episodes: 50            # (the authors' release: 100)
   num_envs: 10
   mpc: true               # plan at evaluation (false: policy prior mean)
   seed: 12345             # the same eval episodes every time

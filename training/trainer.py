@@ -179,6 +179,7 @@ class Trainer:
         stats["eval_s"] = time.perf_counter() - t0
         stats["wall_s"] = self.counters["wall_s"]
         stats["updates"] = self.counters["updates"]
+        stats["step"] = self.counters["step"]
         self.counters["evals"] += 1
         self.last_eval = stats
         self.logger.log("eval", self.counters["step"], stats)
@@ -202,7 +203,11 @@ class Trainer:
         next_log = (c["step"] // every_log + 1) * every_log
         traj = None
         try:
+            time_limit = cfg.get("time_limit_s")
             while c["step"] < total:
+                if time_limit is not None and c["wall_s"] >= float(time_limit):
+                    total = c["step"]  # stop cleanly: final evaluation and checkpoint below
+                    break
                 self.collect()
                 self.update()
                 now = time.perf_counter()
@@ -226,8 +231,9 @@ class Trainer:
                     self.save()
         finally:
             bar.close()
-        if traj is None:  # resumed a finished run: evaluate once more for the rollouts
+        if traj is None or self.last_eval.get("step") != c["step"]:  # stopped early or resumed a finished run
             _, traj = self.evaluate()
+            self.save()
         traj.meta.update(seed=int(cfg["seed"]), notes=f"final evaluation after {c['step']} env steps")
         traj.save(self.dir / "rollouts.traj.pt")
         summary = {"step": c["step"], "updates": c["updates"], "episodes": c["episodes"],

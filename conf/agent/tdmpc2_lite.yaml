@@ -1,0 +1,10 @@
+# TD-MPC2 with a CPU planning budget (TDMPC2.md §10 "lite planning"): 128 samples, 3 iterations, 16 elites,
+# 8 policy trajectories — about 8x cheaper per plan than the official 512 x 6. Everything else as tdmpc2.
+defaults:
+  - tdmpc2
+  - _self_
+planner:
+  num_samples: 128
+  iterations: 3
+  num_elites: 16
+  num_pi_trajs: 8
