@@ -76,6 +76,8 @@ def test_variance_penalized_target_equals_brute_force_loop():
                     values.append(wm.twohot.decode(logits).item())
         expected = 0.2 * min(torch.tensor(values).var(unbiased=True).item(), 1000.0)
         assert penalty[b].item() == pytest.approx(expected, rel=1e-4, abs=1e-6)
+    chunked = VariancePenalizedTarget(wm, gamma=0.9, grid_size=4, chunk_rows=20)  # 1 state per chunk
+    torch.testing.assert_close(chunked.penalty(z), penalty)
     # the target subtracts the penalty inside the discount
     r, term = torch.zeros(5, 1), torch.zeros(5, 1, dtype=torch.bool)
     plain = LatentTDTarget(wm, 0.9, torch.Generator().manual_seed(5)).target(z, r, term)
