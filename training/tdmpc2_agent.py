@@ -34,8 +34,10 @@ class TDMPC2Agent:
         self.horizon = int(agent["horizon"])
         self.lr, self.enc_lr_scale = float(agent["lr"]), float(agent["enc_lr_scale"])
         self.grad_clip, self.tau = float(agent["grad_clip_norm"]), float(agent["tau"])
-        self.world_model = WorldModel(ModelConfig.from_kwargs(obs_dim=obs_dim, **model), action_low, action_high,
-                                      device=self.device)
+        with torch.random.fork_rng(devices=[]):  # the initial weights depend on the seed only, not global state
+            torch.manual_seed(seed)
+            self.world_model = WorldModel(ModelConfig.from_kwargs(obs_dim=obs_dim, **model), action_low,
+                                          action_high, device=self.device)
         self.planner = MPPIPlanner(self.world_model, discount=discount, horizon=self.horizon, seed=seed + 1,
                                    **agent["planner"])
         value = dict(value)

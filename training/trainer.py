@@ -95,7 +95,7 @@ class Trainer:
 
     def load(self) -> None:
         state = torch.load(self.checkpoint_path, weights_only=False, map_location=self.device)
-        self.counters = state["counters"]
+        self.counters.update(state["counters"])  # in place: run() holds a reference
         self.agent.load_state_dict(state["agent"])
         self.rb.load_state_dict(state["rb"])
         self.writer.load_state_dict(state["writer"])
