@@ -140,3 +140,24 @@ def test_variance_penalized_estimator_in_a_stock_dqn_loss():
         target = td["next", "reward"].squeeze(-1) + 0.9 * (q_next.max(-1).values - 0.5 * q_next.var(-1))
         q = (net(td["observation"]) * td["action"]).sum(-1)
     torch.testing.assert_close(out["loss"], torch.nn.functional.mse_loss(q, target))  # DQNLoss default: l2
+
+
+@pytest.mark.parametrize("double", [False, True])
+def test_zero_penalty_equals_stock_td0_in_dqn(double):
+    torch.manual_seed(0)
+    net = torch.nn.Linear(4, 5)
+    actor = QValueActor(net, in_keys=["observation"], action_space="one-hot")
+    b = 6
+    td = TensorDict({"observation": torch.randn(b, 4),
+                     "action": torch.nn.functional.one_hot(torch.randint(5, (b,)), 5),
+                     ("next", "observation"): torch.randn(b, 4), ("next", "reward"): torch.randn(b, 1),
+                     ("next", "done"): torch.zeros(b, 1, dtype=torch.bool),
+                     ("next", "terminated"): torch.zeros(b, 1, dtype=torch.bool)}, [b])
+    stock = DQNLoss(actor, action_space="one-hot", delay_value=True, double_dqn=double)
+    stock.make_value_estimator(gamma=0.9)
+    ours = DQNLoss(actor, action_space="one-hot", delay_value=True, double_dqn=double)
+    ours.make_value_estimator(VariancePenalizedTD0Estimator, gamma=0.9, value_network=actor, alpha=0.0)
+    torch.testing.assert_close(ours(td.clone())["loss"], stock(td.clone())["loss"])
+    penalised = DQNLoss(actor, action_space="one-hot", delay_value=True, double_dqn=double)
+    penalised.make_value_estimator(VariancePenalizedTD0Estimator, gamma=0.9, value_network=actor, alpha=1.0)
+    assert not torch.allclose(penalised(td.clone())["loss"], stock(td.clone())["loss"])
