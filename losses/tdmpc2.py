@@ -22,7 +22,6 @@ paper's latent-surprise intrinsic reward −β·MSE(d(z_t, a_t), sg(z')) to the 
 from __future__ import annotations
 
 import torch
-import torch.nn.functional as F
 from tensordict import TensorDict, TensorDictBase
 from torchrl.objectives import LossModule
 

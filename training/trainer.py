@@ -153,7 +153,7 @@ class Trainer:
             c["pretrained"] = True
             return
         c["update_credit"] += float(self.cfg["utd_ratio"]) * self.n
-        n_updates = int(math.floor(c["update_credit"]))
+        n_updates = math.floor(c["update_credit"])
         c["update_credit"] -= n_updates
         for _ in range(n_updates):
             self.last_train = self._update()
