@@ -34,7 +34,8 @@ versions and ``/proc/pressure/cpu`` (avg10) before and after.
 ``num_q``, bins, vmin/vmax, SimNorm groups, dropout, horizon, batch, discount 0.9833, ρ 0.5, loss coefficients
 (20, 0.1, 0.1), entropy 1e-4, scale τ 0.01, lr 3e-4, encoder lr scale 0.3, grad clip 20, target τ 0.01):
 
-* activation: torchrl's builders hard-code ``nn.Mish``. For presets with another activation (``tiny`` uses SiLU)
+* activation: torchrl's builders hard-code ``nn.Mish``; our ``mish`` is the same function computed as
+  x·tanh(softplus(x)) (faster on CPU: part of what is measured). For presets with another activation (``tiny`` uses SiLU)
   the script replaces every ``nn.Mish`` module in torchrl's built networks (and its Q-ensemble templates) by that
   activation; the table's ``note`` column says ``activation patched``.
 * dropout: both apply it after the first linear layer of each Q head only (Linear → Dropout → LayerNorm → act);

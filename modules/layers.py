@@ -13,7 +13,9 @@ class MishComposed(nn.Module):
         return x * torch.tanh(F.softplus(x))
 
 
-ACTIVATIONS = {"mish": nn.Mish, "mish_composed": MishComposed, "silu": nn.SiLU, "relu": nn.ReLU, "elu": nn.ELU}
+# "mish" is computed as x·tanh(softplus(x)) (the same function as nn.Mish, faster forward and backward on CPU);
+# "mish_builtin" is torch's kernel.
+ACTIVATIONS = {"mish": MishComposed, "mish_builtin": nn.Mish, "silu": nn.SiLU, "relu": nn.ReLU, "elu": nn.ELU}
 
 
 def activation(name: str) -> nn.Module:

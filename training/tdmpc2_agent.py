@@ -46,9 +46,10 @@ class TDMPC2Agent:
                                target_reward_key=target_reward_key, seed=seed + 2, **agent["loss"])
         self.loss.make_value_estimator(value.pop("name"), **value)
         groups = self.world_model.model_parameters()
+        fused = {"fused": True}  # one kernel over all parameters (CPU and CUDA): much cheaper for small models
         self.optim = torch.optim.Adam([{"params": groups["encoder"], "lr": self.lr * self.enc_lr_scale},
-                                       {"params": groups["model"], "lr": self.lr}], lr=self.lr)
-        self.pi_optim = torch.optim.Adam(groups["policy"], lr=self.lr, eps=1e-5)
+                                       {"params": groups["model"], "lr": self.lr}], lr=self.lr, **fused)
+        self.pi_optim = torch.optim.Adam(groups["policy"], lr=self.lr, eps=1e-5, **fused)
         self._model_params = groups["encoder"] + groups["model"]
         self._pi_params = groups["policy"]
 
