@@ -67,6 +67,7 @@ def test_every_experiment_trains_with_debug_tiny(name, tmp_path):
     ("agent.planner.num_pi_trajs=600", "num_pi_trajs"),
     ("env.action=discrete", "continuous"),
     ("+env.not_an_option=1", "not_an_option"),
+    ("buffer=tisb,buffer.amplify_targets=td_target", "amplified_key"),
 ])
 def test_bad_config_fails_at_start_up(override, message, tmp_path):
     from training.train import run
@@ -74,6 +75,14 @@ def test_bad_config_fails_at_start_up(override, message, tmp_path):
     with pytest.raises((ValueError, TypeError), match=message):
         run(_compose("debug=tiny", *override.split(",")), tmp_path)
     assert not (tmp_path / "checkpoint.pt").exists()
+
+
+def test_tisb_amplification_for_the_td_target_only(tmp_path):
+    from training.train import run
+
+    cfg = _compose("debug=tiny", "total_steps=120", "buffer=tisb", "buffer.amplify_targets=td_target",
+                   "buffer.options.amplified_key=[next,reward_amplified]")
+    assert run(cfg, tmp_path)["updates"] > 0
 
 
 def test_unknown_group_option_is_a_clear_hydra_error():

@@ -32,6 +32,11 @@ def validate(cfg: dict) -> None:
     need(cfg["buffer"]["kind"] in BUFFER_KINDS, f"buffer.kind must be one of {BUFFER_KINDS}")
     need(cfg["value"]["name"] in VALUES, f"value.name must be one of {VALUES}")
     need(cfg["intrinsic"]["name"] in INTRINSIC, f"intrinsic.name must be one of {INTRINSIC}")
+    targets = cfg["buffer"].get("amplify_targets", "both")
+    need(targets in ("both", "reward", "td_target"), "buffer.amplify_targets must be both, reward or td_target")
+    need(targets == "both" or cfg["buffer"].get("options", {}).get("amplified_key") is not None,
+         "buffer.amplify_targets=reward|td_target needs buffer.options.amplified_key (e.g. [next, reward_amplified])"
+         " so that the raw reward stays available to the other loss")
     frac = cfg["buffer"].get("options", {}).get("fraction")
     need(frac is None or 0.0 <= float(frac) <= 1.0, f"buffer.options.fraction must be in [0, 1], got {frac}")
     for key in ("total_steps", "num_envs", "batch_size", "segment_len"):
@@ -85,8 +90,11 @@ def make_agent(cfg: dict, env, device) -> TDMPC2Agent:
 
 def make_buffer(cfg: dict, slice_len: int, device):
     b = cfg["buffer"]
+    options = dict(b.get("options", {}))
+    if isinstance(options.get("amplified_key"), list):  # YAML lists → TensorDict nested keys
+        options["amplified_key"] = tuple(options["amplified_key"])
     return make_replay_buffer(b["kind"], int(cfg["buffer_capacity"]), int(cfg["batch_size"]), slice_len,
-                              device=device, seed=int(cfg["seed"]) + 3, **b.get("options", {}))
+                              device=device, seed=int(cfg["seed"]) + 3, **options)
 
 
 def default_device(name: str) -> torch.device:

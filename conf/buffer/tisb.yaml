@@ -1,6 +1,7 @@
 # Trauma-Inspired Safety Buffer: a share of windows with a puff in every batch, negative rewards x200 when sampled.
 kind: tisb
 amplify_targets: both     # which losses see amplified rewards: both (authors') | reward | td_target
+                          # (reward / td_target need options.amplified_key, so the raw reward survives)
 options:
   fraction: 0.5           # the paper's text; the authors' shipped config: 0.35 (buffer=tisb_release)
   mode: pool              # pool (the authors' 5B candidate pool) | anchored
