@@ -25,6 +25,7 @@ import torch
 from tensordict import TensorDict
 from tqdm import tqdm
 
+from analysis import metrics
 from cellworld.trajectory import record_episodes
 
 from .logger import RunLogger
@@ -35,17 +36,15 @@ CHECKPOINT = "checkpoint.pt"
 
 
 def episode_stats(traj) -> dict[str, float]:
-    """Success (goal without a puff), goal rate, puffs and return per episode, steps to the goal."""
-    mask = traj.mask
-    goal = (traj["goal_reached"] & mask).any(1)
-    puffs = (traj["puffed"] & mask).sum(1).float()
-    ret = (traj["reward"] * mask).sum(1)
-    length = traj.length.float()
-    success = goal & (puffs == 0)
-    return {"success": success.float().mean().item(), "goal_rate": goal.float().mean().item(),
-            "puffs": puffs.mean().item(), "return": ret.mean().item(),
-            "steps_to_goal": length[goal].mean().item() if goal.any() else float("nan"),
-            "length": length.mean().item()}
+    """Success (goal without a puff), goal rate, puffs and return per episode, steps to the goal (definitions:
+    :mod:`analysis.metrics`)."""
+    goal_steps = metrics.episode_length(traj)
+    return {"success": metrics.survival(traj).float().mean().item(),
+            "goal_rate": metrics.success(traj).float().mean().item(),
+            "puffs": metrics.puff_count(traj).mean().item(),
+            "return": (traj["reward"] * traj.mask).sum(1).mean().item(),
+            "steps_to_goal": goal_steps.nanmean().item(),
+            "length": traj.length.float().mean().item()}
 
 
 class Trainer:
