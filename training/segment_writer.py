@@ -34,15 +34,20 @@ class SegmentWriter:
         self.buffer[rows, self.fill] = step
         self.fill += 1
         done = td.get(("next", "done")).reshape(self.num_envs).cpu()
-        flush = (done | (self.fill >= self.segment_len)).nonzero().flatten().tolist()
-        written = 0
-        for i in flush:
-            seg = self.buffer[i, : int(self.fill[i])].clone()
-            seg.set("episode", torch.full((seg.shape[0],), self.next_id, dtype=torch.long, device=self.device))
-            self.rb.extend(seg)
-            self.next_id += 1
-            written += seg.shape[0]
-            self.fill[i] = 0
+        flush = (done | (self.fill >= self.segment_len)).nonzero().flatten()
+        if flush.numel() == 0:
+            return 0
+        lengths = self.fill[flush]
+        # the flushed envs' segments, back to back in env order, each with a fresh id: one write to the buffer
+        env_idx = flush.repeat_interleave(lengths)
+        step_idx = torch.cat([torch.arange(int(n)) for n in lengths])
+        segs = self.buffer[env_idx, step_idx].clone()
+        ids = self.next_id + torch.arange(flush.numel()).repeat_interleave(lengths)
+        segs.set("episode", ids.to(self.device))
+        self.rb.extend(segs)
+        self.next_id += flush.numel()
+        self.fill[flush] = 0
+        written = segs.shape[0]
         self.rows_written += written
         return written
 
