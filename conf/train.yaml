@@ -17,6 +17,7 @@ defaults:
 
 experiment_name: tdmpc2
 seed: 0
+resume: true              # an existing run directory resumes with its stored config; false: refuse to reuse one
 device: cpu               # cpu | cuda | cuda:1 | auto
 num_threads: 1            # torch threads; keep 1 under multirun (STACK.md §7), 2 for a lone run on 2 cores
 num_envs: 8               # arenas stepped together
@@ -47,6 +48,10 @@ hydra:
     dir: outputs/train/${experiment_name}/seed${seed}/${now:%Y-%m-%d_%H-%M-%S}
   sweep:
     dir: multirun/train/${now:%Y-%m-%d_%H-%M-%S}
-    subdir: ${experiment_name}/seed${seed}
+    subdir: ${run_id:${hydra.job.override_dirname}}   # one directory per job, named by its overrides
+  output_subdir: null     # the run writes .hydra/config.yaml and overrides.yaml itself, once (training.run_dir)
   job:
     chdir: false
+    config:
+      override_dirname:
+        exclude_keys: [resume, progress, num_threads]

@@ -2,7 +2,7 @@
 
 Input: a batch of B windows of H consecutive transitions, TensorDict shape [B, H], TED layout (see
 :mod:`replay`): ``observation``, ``action`` (env box), ``("next", "observation")``, ``("next", "reward")``,
-``("next", "terminated")``, optionally ``_weight`` [B, H] (PER importance weights, constant within a window).
+``("next", "terminated")``, optionally ``priority_weight`` [B, H] (PER importance weights, constant within a window; torchrl's key).
 
 Output (all scalars): ``loss_consistency``, ``loss_reward``, ``loss_value`` — already multiplied by their
 coefficients (20, 0.1, 0.1) — and ``loss_pi``, plus detached diagnostics. Gradients of ``loss_pi`` reach only
@@ -123,7 +123,7 @@ class TDMPC2Loss(LossModule):
         action = wm.to_agent(batch.get("action"))
         reward = batch.get(self.reward_key)
         terminated = batch.get(("next", "terminated"))
-        weight = batch.get("_weight", None)
+        weight = batch.get("priority_weight", None)
         weight = weight[:, 0].reshape(b) if weight is not None else None
         rho = self._weights(h, obs.device)
 

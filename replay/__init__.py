@@ -17,15 +17,17 @@ key                            shape/type  meaning
 =============================  ==========  ==================================================================
 
 A batch is B windows of H consecutive transitions (H+1 observations) of one episode, returned flat as [B·H],
-window by window, with ``"index"`` (storage rows) and, for PER, ``"_weight"`` (IS weight, constant per window).
+window by window, with ``"index"`` (storage rows) and, for PER, ``"priority_weight"``
+(IS weight, constant per window: the key torchrl's losses read).
 """
 from .buffers import BUFFER_KINDS, make_replay_buffer
 from .per import PrioritizedWindowSampler
 from .slice_sampler import WindowIndex, WindowSampler
-from .smirl import SMiRLTransform
+from .smirl import AddIntrinsicReward, SMiRLTransform
 from .tisb import NegativeRewardAmplifier, TISBSampler
 
 __all__ = [
+    "AddIntrinsicReward",
     "BUFFER_KINDS",
     "NegativeRewardAmplifier",
     "PrioritizedWindowSampler",

@@ -22,7 +22,7 @@ __all__ = ["PrioritizedWindowSampler"]
 class PrioritizedWindowSampler(WindowSampler):
     """PER over transitions (``slice_len=1``, model-free agents) or over H-step windows (priority per start).
 
-    Only valid window starts (see :class:`WindowSampler`) can be drawn. The sample carries ``"_weight"`` [B·H]
+    Only valid window starts (see :class:`WindowSampler`) can be drawn. The sample carries ``"priority_weight"`` [B·H]
     (the IS weight of its window, repeated over its H rows) and ``"index"`` (flat storage rows).
 
     ``update_priority(index, priority)``: ``priority`` holds one value per window (|δ|, e.g. the TD error of the
@@ -125,7 +125,7 @@ class PrioritizedWindowSampler(WindowSampler):
         if self.anneal_on_sample:
             self.step()
         starts = idx.starts[pick]
-        return self._expand(starts), {"_weight": weight.repeat_interleave(self.slice_len)}
+        return self._expand(starts), {"priority_weight": weight.repeat_interleave(self.slice_len)}
 
     def probabilities(self, storage: Storage) -> tuple[torch.Tensor, torch.Tensor]:
         """(valid starts [M], sampling probabilities P [M]) under the current priorities (for tests/logging)."""

@@ -4,8 +4,12 @@ Per env, a per-episode density over selected observation dims: an independent Ga
 std are those of the states seen so far in the current episode (std floored at ``std_floor``, arena units). It is
 reset at each env's episode start to hold only the reset state. At every step the intrinsic reward is
 ``r_s = clip(log p(s_{t+1}), −300, 300)`` under the density fitted **before** adding s_{t+1}; then s_{t+1} is
-added. It is written to ``("next","smirl_reward")`` and mixed into the reward: ``reward + coef·r_s`` (``"bonus"``)
-or ``coef·r_s`` (``"replace"``). The observation is augmented with the density's sufficient statistics and the
+added. r_s is written to ``("next","smirl_reward")`` and the bonus coef·r_s to ``("next","smirl_bonus")``; the reward
+becomes ``reward + coef·r_s`` (``"bonus"``), ``coef·r_s`` (``"replace"``) or stays the task reward (``"none"``).
+
+The training loop uses ``mode="none"``: the replay buffer then stores the task reward (what TISB labels and
+amplifies: puffs only, never a negative bonus) and :class:`AddIntrinsicReward`, a replay transform, adds the stored
+bonus to the sampled rewards the losses read. The observation is augmented with the density's sufficient statistics and the
 time index, ``[obs, mean (d), std (d), t/max_steps]``, so the reward is Markov in what the agent sees.
 
 Running sums (count [*B,1], Σx and Σx² [*B,d]) are float64 tensors updated for all envs at once; partial resets
@@ -21,7 +25,7 @@ from tensordict import TensorDictBase
 from torchrl.data import Composite, Unbounded
 from torchrl.envs.transforms import Transform
 
-__all__ = ["SMiRLTransform"]
+__all__ = ["AddIntrinsicReward", "SMiRLTransform"]
 
 _LOG_2PI = math.log(2.0 * math.pi)
 
@@ -32,7 +36,8 @@ class SMiRLTransform(Transform):
     Args:
         dims: observation dims modelled by the density, default (0, 1) = prey x, y of ``BotEvadeEnv``.
         coef: λ, scale of the intrinsic reward, default 0.01.
-        mode: ``"bonus"`` (reward + λ·r_s, default) or ``"replace"`` (λ·r_s).
+        mode: ``"bonus"`` (reward + λ·r_s, default), ``"replace"`` (λ·r_s) or ``"none"`` (task reward unchanged;
+            the bonus is only written to ``bonus_key``).
         std_floor: minimum std of each dim, default 0.01 (arena units).
         clip: r_s is clipped to [−clip, clip], default 300.
         max_steps: normaliser of the time feature t/max_steps; ``None`` reads the parent env's
@@ -40,13 +45,15 @@ class SMiRLTransform(Transform):
         augment: append [mean, std, t/max_steps] to the observation (default True).
         observation_key, reward_key: default ``"observation"`` and ``"reward"``.
         smirl_key: key of the logged intrinsic reward r_s (before λ), default ``"smirl_reward"``.
+        bonus_key: key of the bonus λ·r_s, default ``"smirl_bonus"``.
     """
 
     def __init__(self, dims: Sequence[int] = (0, 1), coef: float = 0.01, mode: str = "bonus",
                  std_floor: float = 0.01, clip: float = 300.0, max_steps: int | None = None, augment: bool = True,
-                 observation_key="observation", reward_key="reward", smirl_key="smirl_reward"):
-        if mode not in ("bonus", "replace"):
-            raise ValueError(f"SMiRL mode must be 'bonus' or 'replace', got {mode!r}")
+                 observation_key="observation", reward_key="reward", smirl_key="smirl_reward",
+                 bonus_key="smirl_bonus"):
+        if mode not in ("bonus", "replace", "none"):
+            raise ValueError(f"SMiRL mode must be 'bonus', 'replace' or 'none', got {mode!r}")
         dims = [int(d) for d in dims]
         if not dims or len(set(dims)) != len(dims) or min(dims) < 0:
             raise ValueError(f"SMiRL dims must be distinct non-negative indices, got {dims}")
@@ -60,6 +67,7 @@ class SMiRLTransform(Transform):
         self._max_steps = None if max_steps is None else int(max_steps)
         self.augment = bool(augment)
         self.observation_key, self.reward_key, self.smirl_key = observation_key, reward_key, smirl_key
+        self.bonus_key = bonus_key
         self.count: torch.Tensor | None = None     # [*B, 1] states in the density
         self.sum: torch.Tensor | None = None       # [*B, d] Σ x
         self.sumsq: torch.Tensor | None = None     # [*B, d] Σ x²
@@ -121,6 +129,7 @@ class SMiRLTransform(Transform):
         self.sumsq = torch.where(mask, x * x, self.sumsq)
         tensordict_reset.set(self.observation_key, self._augmented(obs))
         tensordict_reset.set(self.smirl_key, torch.zeros(*batch, 1, dtype=torch.float32, device=obs.device))
+        tensordict_reset.set(self.bonus_key, torch.zeros(*batch, 1, dtype=torch.float32, device=obs.device))
         return tensordict_reset
 
     def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase) -> TensorDictBase:
@@ -135,8 +144,10 @@ class SMiRLTransform(Transform):
         self.t = self.t + 1
         reward = next_tensordict.get(self.reward_key)
         bonus = (self.coef * r_s).to(reward.dtype).reshape(reward.shape)
-        next_tensordict.set(self.reward_key, reward + bonus if self.mode == "bonus" else bonus)
+        if self.mode != "none":
+            next_tensordict.set(self.reward_key, reward + bonus if self.mode == "bonus" else bonus)
         next_tensordict.set(self.smirl_key, r_s.to(torch.float32))
+        next_tensordict.set(self.bonus_key, bonus.to(torch.float32))
         next_tensordict.set(self.observation_key, self._augmented(obs))
         return next_tensordict
 
@@ -162,10 +173,48 @@ class SMiRLTransform(Transform):
         if self.augment:
             new = Unbounded(shape=(*shape[:-1], shape[-1] + 2 * self.d + 1), dtype=spec.dtype, device=spec.device)
             observation_spec[self.observation_key] = new
-        observation_spec[self.smirl_key] = Unbounded(shape=(*shape[:-1], 1), dtype=torch.float32,
-                                                     device=spec.device)
+        for key in (self.smirl_key, self.bonus_key):
+            observation_spec[key] = Unbounded(shape=(*shape[:-1], 1), dtype=torch.float32, device=spec.device)
         return observation_spec
 
     def extra_repr(self) -> str:
         return (f"dims={self.dims.tolist()}, coef={self.coef}, mode={self.mode!r}, std_floor={self.std_floor}, "
                 f"clip={self.clip}, augment={self.augment}")
+
+
+class AddIntrinsicReward(Transform):
+    """Replay-buffer transform: adds the stored intrinsic bonus to the **sampled** rewards the losses read.
+
+    Stored rows keep the task reward (so samplers such as TISB see puffs only); append this after any reward
+    transform (e.g. TISB's amplifier) so a puff is amplified and the bonus is not. ``mode="bonus"``:
+    r ← r + bonus; ``"replace"``: r ← bonus.
+
+    Args:
+        bonus_key: stored bonus, default ``("next", "smirl_bonus")``.
+        reward_keys: the sampled reward entries to change, default ``[("next", "reward")]`` (add TISB's
+            ``amplified_key`` when it writes one).
+        mode: ``"bonus"`` or ``"replace"``.
+    """
+
+    def __init__(self, bonus_key=("next", "smirl_bonus"), reward_keys=(("next", "reward"),), mode: str = "bonus"):
+        if mode not in ("bonus", "replace"):
+            raise ValueError(f"AddIntrinsicReward mode must be 'bonus' or 'replace', got {mode!r}")
+        reward_keys = list(reward_keys)
+        super().__init__(in_keys=[bonus_key, *reward_keys], out_keys=reward_keys)
+        self.bonus_key, self.reward_keys, self.mode = bonus_key, reward_keys, mode
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        bonus = tensordict.get(self.bonus_key)
+        for key in self.reward_keys:
+            reward = tensordict.get(key)
+            bonus_r = bonus.to(reward.dtype).reshape(reward.shape)
+            tensordict.set(key, reward + bonus_r if self.mode == "bonus" else bonus_r)
+        return tensordict
+
+    _call = forward
+
+    def _inv_call(self, tensordict):
+        return tensordict                                   # writes are stored unchanged
+
+    def extra_repr(self) -> str:
+        return f"bonus_key={self.bonus_key}, reward_keys={self.reward_keys}, mode={self.mode!r}"

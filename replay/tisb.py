@@ -47,12 +47,14 @@ class TISBSampler(WindowSampler):
         pool_factor: candidate pool size in batches (pool mode), default 5, must be >= 1.
         fill: anchored mode only, ``"uniform"`` (default) or ``"non_negative"``.
         reward_key: row key of the reward, default ``("next","reward")``.
-        slice_len, episode_key, done_key, weighting, seed: as in :class:`WindowSampler`.
+        weighting: ``"window"`` (default: every valid window equally likely; one transition for H = 1) or
+            ``"episode"`` (the authors' release: an episode, then a crop; oversamples short episodes).
+        slice_len, episode_key, done_key, seed: as in :class:`WindowSampler`.
     """
 
     def __init__(self, fraction: float = 0.5, mode: str = "pool", *, pool_factor: int = 5, fill: str = "uniform",
                  reward_key=("next", "reward"), slice_len: int = 3, episode_key="episode",
-                 done_key=("next", "done"), weighting: str = "episode", seed: int | None = None):
+                 done_key=("next", "done"), weighting: str = "window", seed: int | None = None):
         super().__init__(slice_len, episode_key=episode_key, done_key=done_key, weighting=weighting, seed=seed)
         fraction = float(fraction)
         if not 0.0 <= fraction <= 1.0:

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import pathlib
+import signal
 
 import pytest
 import torch
@@ -11,7 +12,7 @@ from omegaconf import OmegaConf
 from losses import VariancePenalizedTD0Estimator
 from training.agents.dqn import EpsilonGreedy
 from training.evaluate import load_agent
-from training.trainer import Trainer
+from training.trainer import RunInterrupted, Trainer
 
 CONF = str(pathlib.Path(__file__).resolve().parents[1] / "conf")
 
@@ -51,11 +52,24 @@ def test_agent_settings_follow_the_authors_scripts():
             iql["batch_size"], iql["env"]["observation"]) == (0.8, 100.0, 10, 256, "full11")
 
 
+class _StopAfter(Trainer):
+    """Receives SIGTERM (the flag its handler sets) after ``n`` updates."""
+
+    n = 40
+
+    def _update(self):
+        out = super()._update()
+        if self.counters["updates"] >= self.n:
+            self._stop = signal.SIGTERM
+        return out
+
+
 @pytest.mark.parametrize("name", ["sac", "iql"])
 def test_resume_equals_an_uninterrupted_run(tmp_path, name):
     straight = Trainer(_cfg(f"agent={name}"), tmp_path / "a")
     straight.run()
-    Trainer(_cfg(f"agent={name}", "total_steps=120"), tmp_path / "b").run()  # stops at the step-120 checkpoint
+    with pytest.raises(RunInterrupted, match="SIGTERM"):
+        _StopAfter(_cfg(f"agent={name}"), tmp_path / "b").run()       # checkpoints where the signal arrived
     resumed = Trainer(_cfg(f"agent={name}"), tmp_path / "b")
     resumed.run()
     a, b = straight.agent.loss.state_dict(), resumed.agent.loss.state_dict()

@@ -107,7 +107,7 @@ def test_is_weights_scale_the_model_losses():
     wm = _randomise(WorldModel(ModelConfig(**TINY)))
     batch = _batch()
     base = TDMPC2Loss(wm, seed=0)(batch.clone())
-    batch["_weight"] = torch.full((8, 3), 2.0)
+    batch["priority_weight"] = torch.full((8, 3), 2.0)
     doubled = TDMPC2Loss(wm, seed=0)(batch)
     for key in ("loss_consistency", "loss_reward", "loss_value"):
         torch.testing.assert_close(doubled[key], 2 * base[key])

@@ -59,7 +59,7 @@ def test_window_mode_draws_only_valid_starts_with_priority_frequencies():
     p = (pr.double() + 1e-6) ** 0.6
     assert (freq - p / p.sum()).abs().max() < 0.015
     # IS weight constant within a window
-    assert (s["_weight"] == s["_weight"][:, :1]).all()
+    assert (s["priority_weight"] == s["priority_weight"][:, :1]).all()
 
 
 def test_importance_weights_formula_and_flat_index_update():
@@ -76,8 +76,8 @@ def test_importance_weights_formula_and_flat_index_update():
     w_all = (N * P) ** -beta
     lookup = dict(zip(starts.tolist(), (w_all / w_all.max()).tolist()))
     expect = torch.tensor([lookup[i] for i in s["index"][:, 0].tolist()], dtype=torch.float32)
-    assert torch.allclose(s["_weight"][:, 0], expect, rtol=1e-5)
-    assert s["_weight"].max() <= 1.0
+    assert torch.allclose(s["priority_weight"][:, 0], expect, rtol=1e-5)
+    assert s["priority_weight"].max() <= 1.0
     with pytest.raises(ValueError, match="indices for"):
         rb.update_priority(torch.arange(5), torch.ones(3))
 

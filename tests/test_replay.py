@@ -156,7 +156,7 @@ def test_state_dict_round_trip(tmp_path, kind, opts):
         assert torch.equal(e["index"], g["index"])
         assert torch.equal(e["next", "reward"], g["next", "reward"])
         if kind == "per":
-            assert torch.equal(e["_weight"], g["_weight"])
+            assert torch.equal(e["priority_weight"], g["priority_weight"])
     if kind == "per":
         assert torch.equal(rb.sampler.priorities, fresh.sampler.priorities)
         assert rb.sampler.beta == fresh.sampler.beta

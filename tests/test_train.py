@@ -9,6 +9,7 @@ import time
 
 import pytest
 import torch
+import yaml
 from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 
@@ -124,14 +125,22 @@ def test_killed_run_resumes_exactly(tmp_path):
 
 
 def test_multirun_writes_one_directory_per_run(tmp_path):
+    """Every job of a sweep is its own run, whatever it sweeps over (here experiment and agent.lr), and a second
+    launch of the same sweep leaves the finished runs untouched."""
     cmd = [sys.executable, "-m", "training.train", "-m", "debug=tiny", "total_steps=120", "experiment=tdmpc2,tisb",
-           "seed=0,1", f"hydra.sweep.dir={tmp_path}"]
+           "agent.lr=1e-3,3e-4", "progress=false", f"hydra.sweep.dir={tmp_path}"]
     subprocess.run(cmd, cwd=ROOT, check=True, capture_output=True)
     runs = sorted(p.parent for p in tmp_path.rglob("summary.json"))
-    assert [str(p.relative_to(tmp_path)) for p in runs] == ["tdmpc2/seed0", "tdmpc2/seed1", "tisb/seed0",
-                                                             "tisb/seed1"]
+    assert sorted(p.name for p in runs) == sorted(f"agent.lr={lr},debug=tiny,experiment={e},total_steps=120"
+                                                  for e in ("tdmpc2", "tisb") for lr in ("0.001", "0.0003"))
     for p in runs:
-        assert (p / ".hydra" / "config.yaml").exists()
+        cfg = yaml.safe_load((p / ".hydra" / "config.yaml").read_text())
+        assert str(cfg["agent"]["lr"]) in p.name and cfg["experiment_name"] in p.name
+        assert len((p / "eval.csv").read_text().splitlines()) == 2       # header + the step-120 evaluation
+    before = {p: (p / "summary.json").read_bytes() for p in runs}
+    out = subprocess.run(cmd, cwd=ROOT, check=True, capture_output=True, text=True).stdout
+    assert out.count("nothing to do") == 4
+    assert {p: (p / "summary.json").read_bytes() for p in runs} == before
 
 
 def test_joblib_launcher_sweep(tmp_path):

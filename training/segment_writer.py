@@ -15,10 +15,11 @@ KEYS = ("observation", "action", ("next", "observation"), ("next", "reward"), ("
 
 
 class SegmentWriter:
-    def __init__(self, num_envs: int, segment_len: int, replay_buffer, device="cpu"):
+    def __init__(self, num_envs: int, segment_len: int, replay_buffer, device="cpu", extra_keys=()):
         if segment_len < 1:
             raise ValueError(f"segment_len must be >= 1, got {segment_len}")
         self.num_envs, self.segment_len, self.rb = int(num_envs), int(segment_len), replay_buffer
+        self.keys = KEYS + tuple(extra_keys)  # e.g. ("next", "smirl_bonus")
         self.device = torch.device(device)
         self.buffer: TensorDictBase | None = None
         self.fill = torch.zeros(self.num_envs, dtype=torch.long)
@@ -27,7 +28,7 @@ class SegmentWriter:
 
     def add(self, td: TensorDictBase) -> int:
         """Add one batched step (the td returned by ``env.step``: root keys + ``"next"``). Returns rows written."""
-        step = td.select(*KEYS).to(self.device)
+        step = td.select(*self.keys).to(self.device)
         if self.buffer is None:
             self.buffer = step.unsqueeze(1).expand(self.num_envs, self.segment_len).clone().zero_()
         rows = torch.arange(self.num_envs)

@@ -5,7 +5,7 @@ import torch
 from torchrl.envs import TransformedEnv
 
 from cellworld import BotEvadeConfig, BotEvadeEnv
-from replay import BUFFER_KINDS, SMiRLTransform, make_replay_buffer
+from replay import BUFFER_KINDS, AddIntrinsicReward, SMiRLTransform, make_replay_buffer
 
 from .agents import AGENTS
 
@@ -72,11 +72,14 @@ def validate(cfg: dict) -> None:
 
 
 def make_env(env_cfg: dict, num_envs: int, device, intrinsic: dict | None = None, **overrides):
-    """The batched BotEvade env (with the SMiRL transform when ``intrinsic.name == "smirl"``)."""
+    """The batched BotEvade env (with the SMiRL transform when ``intrinsic.name == "smirl"``).
+
+    The env's reward stays the task reward; SMiRL's bonus travels under ``("next", "smirl_bonus")`` and is added
+    to the sampled rewards by the replay buffer (:func:`make_buffer`), so TISB never reads a bonus as a puff."""
     env = BotEvadeEnv(num_envs=num_envs, device=device, **{**env_cfg, **overrides})
     if intrinsic is not None and intrinsic["name"] == "smirl":
-        opts = {k: v for k, v in intrinsic.items() if k != "name"}
-        return TransformedEnv(env, SMiRLTransform(**opts))
+        opts = {k: v for k, v in intrinsic.items() if k not in ("name", "mode")}
+        return TransformedEnv(env, SMiRLTransform(mode="none", **opts))
     return env
 
 
@@ -89,13 +92,21 @@ def make_agent(cfg: dict, env, device):
     return AGENTS[cfg["agent"]["name"]].from_config({**cfg, "discount": resolve_discount(cfg)}, env, device)
 
 
-def make_buffer(cfg: dict, slice_len: int, device):
+def make_buffer(cfg: dict, slice_len: int, device, planned_updates: int | None = None):
+    """The replay buffer of ``buffer`` (+ SMiRL's sample-time bonus). PER's ``beta_steps: null`` becomes
+    ``planned_updates`` (β advances once per update, so it reaches ``beta_end`` at the run's last update)."""
     b = cfg["buffer"]
     options = dict(b.get("options", {}))
     if isinstance(options.get("amplified_key"), list):  # YAML lists → TensorDict nested keys
         options["amplified_key"] = tuple(options["amplified_key"])
-    return make_replay_buffer(b["kind"], int(cfg["buffer_capacity"]), int(cfg["batch_size"]), slice_len,
-                              device=device, seed=int(cfg["seed"]) + 3, **options)
+    if b["kind"] == "per" and options.get("beta_steps") is None:
+        options["beta_steps"] = max(1, int(planned_updates or 1))
+    rb = make_replay_buffer(b["kind"], int(cfg["buffer_capacity"]), int(cfg["batch_size"]), slice_len,
+                            device=device, seed=int(cfg["seed"]) + 3, **options)
+    if cfg["intrinsic"]["name"] == "smirl":  # after TISB's amplifier: puffs are amplified, the bonus is not
+        keys = [("next", "reward")] + ([options["amplified_key"]] if options.get("amplified_key") else [])
+        rb.append_transform(AddIntrinsicReward(("next", "smirl_bonus"), keys, mode=cfg["intrinsic"].get("mode", "bonus")))
+    return rb
 
 
 def default_device(name: str) -> torch.device:

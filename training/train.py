@@ -9,29 +9,73 @@
     python -m training.train -m experiment=tdmpc2,per,tisb,smirl,vp_tdmpc2 seed=0,1,2   # ablation sweep
     python -m training.train -m hydra/launcher=local ...      # the same with parallel joblib workers
 
-Each run writes to its Hydra directory: the resolved config (.hydra/), train.csv, eval.csv, checkpoint.pt,
-rollouts.traj.pt (last evaluation) and summary.json. Rerunning with ``hydra.run.dir=<that dir>`` resumes it.
+Each run writes to its own directory (printed at start): the resolved config and overrides (``.hydra/``, written
+once), train.csv, eval.csv, checkpoint.pt, rollouts.traj.pt (last evaluation) and summary.json. A multirun job's
+directory is named by its overrides (``<sweep dir>/<override_dirname>``), so every job is its own run and
+re-launching a sweep resumes unfinished jobs and skips finished ones. ``hydra.run.dir=<dir>`` alone resumes a run
+with its stored config; other overrides that change it are refused (:mod:`training.run_dir`). SIGINT / SIGTERM
+checkpoint and exit (code 128 + signal); under submitit, its preemption signal checkpoints and requeues.
 """
 from __future__ import annotations
 
+import hashlib
 import os
+import re
+import sys
 
 import hydra
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 
-os.environ.setdefault("RL_WARNINGS", "0")  # torchrl's C++ extension does not load on torch 2.13 (STACK.md §2)
+os.environ.setdefault("RL_WARNINGS", "0")  # torchrl's C++ extension does not load on torch 2.13
 
 
-def run(cfg: DictConfig, run_dir: str) -> dict:
+def run_id(override_dirname: str) -> str:
+    """A multirun job's directory name: its overrides (``hydra.job.override_dirname``), made path-safe; a hash is
+    appended when characters had to be replaced or the name was cut, so two jobs never share a directory."""
+    if not override_dirname:
+        return "defaults"
+    safe = re.sub(r"[^A-Za-z0-9=,._+\-]", "-", override_dirname)
+    if safe == override_dirname and len(safe) <= 120:
+        return safe
+    return f"{safe[:100]}-{hashlib.sha1(override_dirname.encode()).hexdigest()[:8]}"
+
+
+if not OmegaConf.has_resolver("run_id"):
+    OmegaConf.register_new_resolver("run_id", run_id)
+
+
+def _compose(overrides: list[str]) -> dict:
+    from hydra import compose
+
+    return OmegaConf.to_container(compose(config_name="train", overrides=overrides), resolve=True)
+
+
+def run(cfg: DictConfig, run_dir: str, overrides: list[str] = ()) -> dict:
+    """Open (or resume) the run in ``run_dir`` and train it; see the module docstring."""
+    from .run_dir import RunLock, open_run
     from .trainer import Trainer
 
-    return Trainer(OmegaConf.to_container(cfg, resolve=True), run_dir).run()
+    print(f"run directory: {run_dir}", flush=True)
+    resolved = OmegaConf.to_container(cfg, resolve=True)
+    with RunLock(run_dir):
+        return Trainer(open_run(run_dir, resolved, list(overrides), _compose), run_dir).run()
 
 
 @hydra.main(version_base="1.3", config_path="../conf", config_name="train")
 def main(cfg: DictConfig) -> float:
-    summary = run(cfg, HydraConfig.get().runtime.output_dir)
+    from .run_dir import RunDirError
+    from .trainer import RunInterrupted
+
+    hc = HydraConfig.get()
+    try:
+        summary = run(cfg, hc.runtime.output_dir, list(hc.overrides.task))
+    except RunDirError as e:
+        print(f"error: {e}", file=sys.stderr, flush=True)
+        sys.exit(2)
+    except RunInterrupted as e:
+        print(str(e), file=sys.stderr, flush=True)
+        sys.exit(128 + e.signum)
     steps = "" if summary["offline"] else f"{summary['step']} env steps, "
     print(f"{cfg.experiment_name} seed {cfg.seed}: {steps}{summary['updates']} updates, "
           f"eval success {summary.get('eval_success', float('nan')):.2f}, puffs {summary.get('eval_puffs', 0):.2f} "

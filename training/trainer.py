@@ -7,11 +7,15 @@ Schedule (env steps = transitions summed over the N envs):
 3. then ``utd_ratio`` updates per env step (fractional ratios accumulate), acting with the agent's policy;
 4. every ``eval.every`` env steps: ``eval.episodes`` episodes on a separate eval env (same options, but
    ``episode_mode=terminate`` so an episode ends at the goal), without exploration noise; logged to eval.csv;
-5. every ``checkpoint.every`` env steps and at the end: ``checkpoint.pt`` in the run directory with everything
-   needed to continue exactly — model, optimisers, replay buffer, writer, env and planner state, all generators,
-   counters. Starting again with the same run directory resumes from it.
+5. every ``checkpoint.every`` env steps, at the end, and on SIGINT / SIGTERM (and submitit's preemption signal):
+   ``checkpoint.pt`` in the run directory with everything needed to continue exactly — model, optimisers, replay
+   buffer, writer, env and planner state, all generators, counters. Starting again with the same run directory
+   resumes from it (CSV rows after the checkpoint's step are dropped, so no step appears twice); a directory
+   without a checkpoint starts from scratch (leftover logs removed); a finished run (``summary.json`` with
+   ``"finished": true``) is left untouched.
 
-At the end the last evaluation's episodes are saved as ``rollouts.traj.pt`` (the analysis format).
+Every evaluation's episodes are saved as ``rollouts.traj.pt`` (the analysis format), so at the end it holds the
+final evaluation.
 
 Offline agents (``agent=bc|cql|iql``) skip collection: the replay buffer holds the ``data`` transitions, a "step"
 is one update (``total_steps``, ``eval.every`` and ``checkpoint.every`` count updates) and evaluation runs in the
@@ -24,6 +28,8 @@ import json
 import math
 import os
 import pathlib
+import signal
+import threading
 import time
 
 import torch
@@ -38,6 +44,50 @@ from .segment_writer import SegmentWriter
 from .setup import base_env, default_device, make_agent, make_buffer, make_dataset, make_env, validate
 
 CHECKPOINT = "checkpoint.pt"
+OUTPUTS = ("train.csv", "eval.csv", "summary.json", "rollouts.traj.pt")  # what a fresh start removes
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+
+class RunInterrupted(Exception):
+    """Training stopped by a signal after writing its checkpoint (rerun the same command to resume)."""
+
+    def __init__(self, signum: int, step: int, run_dir):
+        self.signum, self.step, self.run_dir = int(signum), int(step), run_dir
+        super().__init__(f"stopped by {signal.Signals(signum).name} at step {step}: checkpoint saved in {run_dir}; "
+                         "rerun the same command to resume")
+
+
+def json_safe(obj):
+    """NaN / inf → None, recursively (JSON has no NaN)."""
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: json_safe(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [json_safe(v) for v in obj]
+    return obj
+
+
+def write_json(path, obj) -> None:
+    pathlib.Path(path).write_text(json.dumps(json_safe(obj), indent=2, allow_nan=False))
+
+
+def planned_updates(cfg: dict, num_envs: int, seed_steps: int, pretrain_updates: int) -> int:
+    """The number of updates an uninterrupted run makes (the loop's schedule, replayed on counters only)."""
+    total, n, ratio = int(cfg["total_steps"]), int(num_envs), float(cfg["utd_ratio"])
+    step, credit, updates, pretrained = 0, 0.0, 0, False
+    while step < total:
+        step += n
+        if step < seed_steps:
+            continue
+        if not pretrained:
+            updates, pretrained = updates + pretrain_updates, True
+            continue
+        credit += ratio * n
+        k = math.floor(credit)
+        credit -= k
+        updates += k
+    return updates
 
 
 def episode_stats(traj) -> dict[str, float]:
@@ -66,16 +116,6 @@ class Trainer:
                                  episode_mode="terminate")
         self.agent = make_agent(cfg, self.eval_env, self.device)
         self.offline = bool(self.agent.offline)
-        if self.offline:
-            data = make_dataset(cfg, self.device)
-            self.rb = make_buffer({**cfg, "buffer_capacity": data.shape[0]}, self.agent.slice_len, self.device)
-            self.rb.extend(data)
-            self.env, self.n, self.writer = None, 1, None
-        else:
-            self.env = make_env(cfg["env"], int(cfg["num_envs"]), self.device, cfg["intrinsic"])
-            self.rb = make_buffer(cfg, self.agent.slice_len, self.device)
-            self.n = base_env(self.env).num_envs
-            self.writer = SegmentWriter(self.n, int(cfg["segment_len"]), self.rb, self.device)
         ep_len = int(cfg["env"]["max_steps"])
         self.seed_steps = int(cfg["seed_steps"]) if cfg.get("seed_steps") is not None else max(1000, 5 * ep_len)
         self.pretrain_updates = (int(cfg["pretrain_updates"]) if cfg.get("pretrain_updates") is not None
@@ -83,7 +123,18 @@ class Trainer:
         self.action_gen = torch.Generator(device=self.device).manual_seed(seed)
         if self.offline:  # no collection: pretraining and random steps do not apply
             self.seed_steps, self.pretrain_updates, self.td = 0, 0, None
+            data = make_dataset(cfg, self.device)
+            self.rb = make_buffer({**cfg, "buffer_capacity": data.shape[0]}, self.agent.slice_len, self.device,
+                                  planned_updates=int(cfg["total_steps"]))
+            self.rb.extend(data)
+            self.env, self.n, self.writer = None, 1, None
         else:
+            self.env = make_env(cfg["env"], int(cfg["num_envs"]), self.device, cfg["intrinsic"])
+            self.n = base_env(self.env).num_envs
+            self.rb = make_buffer(cfg, self.agent.slice_len, self.device,
+                                  planned_updates(cfg, self.n, self.seed_steps, self.pretrain_updates))
+            extra = [("next", "smirl_bonus")] if cfg["intrinsic"]["name"] == "smirl" else []
+            self.writer = SegmentWriter(self.n, int(cfg["segment_len"]), self.rb, self.device, extra_keys=extra)
             self.env.set_seed(seed)
             self.td = self.env.reset()
         self.is_init = torch.ones(self.n, 1, dtype=torch.bool, device=self.device)
@@ -91,6 +142,7 @@ class Trainer:
                          "evals": 0, "wall_s": 0.0}
         self.last_eval: dict = {}
         self.last_train: dict = {}
+        self._stop: int | None = None  # the signal that asked the loop to stop
 
     # ------------------------------------------------------------------ checkpoint
     @property
@@ -156,9 +208,9 @@ class Trainer:
         h = self.agent.slice_len
         batch, info = self.rb.sample(return_info=True)
         batch = batch.reshape(-1, h) if h > 1 else batch  # [B, H] windows; [B] transitions for H = 1
-        metrics, td_error = self.agent.update(batch)
+        metrics, priority = self.agent.update(batch)
         if self.cfg["buffer"]["kind"] == "per":
-            self.rb.update_priority(batch.get("index").reshape(-1, h)[:, 0], td_error.detach())
+            self.rb.update_priority(batch.get("index").reshape(-1, h)[:, 0], priority.detach())
         if "negative_share" in info:
             metrics["negative_share"] = float(info["negative_share"])
         self.counters["updates"] += 1
@@ -199,16 +251,87 @@ class Trainer:
         self.counters["evals"] += 1
         self.last_eval = stats
         self.logger.log("eval", self.counters["step"], stats)
-        return stats, traj
+        traj.meta.update(seed=int(self.cfg["seed"]), notes=f"evaluation after {self.counters['step']} env steps")
+        traj.save(self.dir / "rollouts.traj.pt")
+        return stats
 
     # ------------------------------------------------------------------ main
+    def _summary_path(self) -> pathlib.Path:
+        return self.dir / "summary.json"
+
+    def finished_summary(self) -> dict | None:
+        """The summary of a run that already finished in this directory, else None."""
+        path = self._summary_path()
+        if not path.exists():
+            return None
+        try:
+            summary = json.loads(path.read_text())
+        except ValueError:
+            return None
+        return summary if summary.get("finished") else None
+
+    def _on_signal(self, signum, frame) -> None:
+        self._stop = signum
+
+    def _install_signal_handlers(self) -> dict:
+        """SIGINT / SIGTERM (and SIGUSR2 when submitit handles it) only set a flag: the loop stops at the next step
+        boundary, checkpoints and exits. Returns the previous handlers."""
+        if threading.current_thread() is not threading.main_thread():
+            return {}
+        sigs = list(STOP_SIGNALS)
+        usr2 = getattr(signal, "SIGUSR2", None)
+        if usr2 is not None and callable(signal.getsignal(usr2)):  # submitit's checkpoint-and-requeue handler
+            sigs.append(usr2)
+        return {s: signal.signal(s, self._on_signal) for s in sigs}
+
+    def _start_fresh(self) -> None:
+        removed = [name for name in OUTPUTS if (self.dir / name).exists()]
+        for name in removed:
+            (self.dir / name).unlink()
+        if removed:
+            print(f"no checkpoint in {self.dir}: starting from scratch (removed {', '.join(removed)} of an earlier "
+                  "attempt)", flush=True)
+
     def run(self) -> dict:
+        done = self.finished_summary()
+        if done is not None:
+            print(f"{self.dir} finished at step {done['step']}: nothing to do (its results are left as they are)",
+                  flush=True)
+            return done
         cfg, c = self.cfg, self.counters
         resumed = self.checkpoint_path.exists()
         if resumed:
             self.load()
+            print(f"resuming {self.dir} from step {c['step']}", flush=True)
+        else:
+            self._start_fresh()
         self.logger = RunLogger(self.dir, wandb=cfg["logger"].get("wandb"), config=cfg,
                                 resume_step=c["step"] if resumed else None)
+        previous = self._install_signal_handlers()
+        try:
+            self._loop()
+        finally:
+            for s, h in previous.items():
+                signal.signal(s, h)
+        if self._stop is not None:
+            self.save()
+            self.logger.close()
+            handler = previous.get(self._stop)
+            if self._stop not in STOP_SIGNALS and callable(handler):
+                handler(self._stop, None)        # submitit: requeue this job (it exits here)
+            raise RunInterrupted(self._stop, c["step"], self.dir)
+        if self.last_eval.get("step") != c["step"]:  # stopped by the time limit between evaluations
+            self.evaluate()
+            self.save()
+        summary = {"finished": True, "step": c["step"], "updates": c["updates"], "episodes": c["episodes"],
+                   "offline": self.offline, "wall_s": round(c["wall_s"], 2),
+                   **{f"eval_{k}": v for k, v in self.last_eval.items()}}
+        write_json(self._summary_path(), summary)
+        self.logger.close()
+        return summary
+
+    def _loop(self) -> None:
+        cfg, c = self.cfg, self.counters
         total, every_eval = int(cfg["total_steps"]), int(cfg["eval"]["every"])
         every_ckpt, every_log = int(cfg["checkpoint"]["every"]), int(cfg["log_every"])
         bar = tqdm(total=total, initial=c["step"], desc=cfg.get("experiment_name") or "train",
@@ -218,13 +341,11 @@ class Trainer:
         next_eval = (c["step"] // every_eval + 1) * every_eval
         next_ckpt = (c["step"] // every_ckpt + 1) * every_ckpt
         next_log = (c["step"] // every_log + 1) * every_log
-        traj = None
+        time_limit = cfg.get("time_limit_s")
         try:
-            time_limit = cfg.get("time_limit_s")
-            while c["step"] < total:
+            while c["step"] < total and self._stop is None:
                 if time_limit is not None and c["wall_s"] >= float(time_limit):
-                    total = c["step"]  # stop cleanly: final evaluation and checkpoint below
-                    break
+                    break  # stop cleanly: final evaluation and checkpoint in run()
                 if self.offline:
                     self.last_train = self._update()
                     c["step"] += 1
@@ -242,23 +363,13 @@ class Trainer:
                                                              "episodes": c["episodes"], "wall_s": c["wall_s"]})
                 if c["step"] >= next_eval or c["step"] >= total:
                     next_eval += every_eval
-                    stats, traj = self.evaluate()
+                    stats = self.evaluate()
                     t_last = time.perf_counter()  # evaluation time is not training time
+                    loss = self.last_train.get("loss_model", self.last_train.get("loss_total", float("nan")))
                     bar.set_postfix(success=f"{stats['success']:.2f}", puffs=f"{stats['puffs']:.2f}",
-                                    loss=f"{self.last_train.get('loss_model', self.last_train.get('loss_total', float('nan'))):.3f}",
-                                    upd=c["updates"])
+                                    loss=f"{loss:.3f}", upd=c["updates"])
                 if c["step"] >= next_ckpt or c["step"] >= total:
                     next_ckpt += every_ckpt
                     self.save()
         finally:
             bar.close()
-        if traj is None or self.last_eval.get("step") != c["step"]:  # stopped early or resumed a finished run
-            _, traj = self.evaluate()
-            self.save()
-        traj.meta.update(seed=int(cfg["seed"]), notes=f"final evaluation after {c['step']} env steps")
-        traj.save(self.dir / "rollouts.traj.pt")
-        summary = {"step": c["step"], "updates": c["updates"], "episodes": c["episodes"], "offline": self.offline,
-                   "wall_s": round(c["wall_s"], 2), **{f"eval_{k}": v for k, v in self.last_eval.items()}}
-        (self.dir / "summary.json").write_text(json.dumps(summary, indent=2))
-        self.logger.close()
-        return summary

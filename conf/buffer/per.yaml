@@ -4,5 +4,5 @@ options:
   alpha: 0.6
   beta: 0.4
   beta_end: 1.0
-  beta_steps: ${total_steps}
+  beta_steps: null        # null: the run's number of updates (β reaches beta_end at the last update)
   eps: 1.0e-6

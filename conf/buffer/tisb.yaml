@@ -10,3 +10,6 @@ options:
   amplify: true
   amplification: 200.0
   amplified_key: null     # null: overwrite ("next","reward") in the sample; or e.g. [next, reward_amplified]
+  weighting: window       # the unit TISB draws: every valid window of agent.horizon transitions equally likely
+                          # (one transition for the model-free agents), like buffer=uniform; episode = an episode,
+                          # then a crop (the authors' release; oversamples short episodes)

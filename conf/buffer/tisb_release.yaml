@@ -9,3 +9,4 @@ options:
   amplify: true
   amplification: 200.0
   amplified_key: null     # null: overwrite ("next","reward") in the sample; or e.g. [next, reward_amplified]
+  weighting: episode      # the authors' release: an episode, then a crop (see buffer/tisb.yaml)

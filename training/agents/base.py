@@ -5,7 +5,8 @@ An agent is anything with
 * ``act(td, explore=True)``: write ``"action"`` into the batched env TensorDict (exploring while collecting);
 * ``eval_policy(mpc=True)``: a context manager yielding a deterministic policy callable for
   :func:`cellworld.trajectory.record_episodes` (it restores the agent's acting state afterwards);
-* ``update(batch)`` → ``(metrics: dict[str, float], td_error: Tensor[B] | None)`` on a [B, H] window batch;
+* ``update(batch)`` → ``(metrics: dict[str, float], priority: Tensor[B] | None)`` on a [B, H] window batch,
+  ``priority`` = |δ| per window (PER adds ε);
 * ``slice_len`` (H, transitions per replay window), ``offline`` (trained from a fixed dataset),
   ``state_dict()`` / ``load_state_dict()`` (everything needed to resume exactly);
 * class attributes ``action_space`` (``"continuous"`` | ``"discrete"``), ``buffers``, ``values`` and
@@ -44,6 +45,7 @@ class TorchRLAgent:
     buffers = ("uniform", "per", "tisb")
     values = ("td",)
     intrinsics = ("none", "smirl")
+    td_error_squared = False  # the loss writes δ² under "td_error" (DQN, discrete CQL, discrete IQL): PER takes √
 
     def __init__(self, loss, actor, lr: float, grad_clip_norm: float | None = None, updater=None, device="cpu"):
         self.device = torch.device(device)
@@ -99,8 +101,18 @@ class TorchRLAgent:
             self.updater.step()
         metrics.update({k: float(v.detach().mean()) for k, v in out.items() if v.numel() == 1})
         metrics["loss_total"] = float(total.detach())
+        return metrics, self.priority(batch)
+
+    def priority(self, batch: TensorDictBase) -> torch.Tensor | None:
+        """|δ| per transition [B] from the loss's ``"td_error"`` (None when the loss writes none, e.g. BC).
+
+        torchrl writes δ² for DQN / discrete CQL / discrete IQL and |δ| for SAC; critic ensembles are reduced by
+        torchrl with the max over critics, so for SAC and IQL this is the largest critic's |δ|."""
         td_error = batch.get("td_error", None)
-        return metrics, None if td_error is None else td_error.detach().reshape(batch.shape[0], -1).mean(-1)
+        if td_error is None:
+            return None
+        err = td_error.detach().reshape(batch.shape[0], -1).float()
+        return (err.clamp_min(0).sqrt() if self.td_error_squared else err.abs()).mean(-1)
 
     def state_dict(self) -> dict:
         state = {"loss": self.loss.state_dict(), "optim": self.optim.state_dict()}

@@ -17,6 +17,7 @@ from .offline import OfflineAgent
 
 class CQLAgent(OfflineAgent):
     values = ("td", "variance_penalized")
+    td_error_squared = True
 
     def __init__(self, obs_dim: int, num_actions: int, hidden=(256, 256), lr: float = 1e-3, tau: float = 0.005,
                  loss_function: str = "l2", grad_clip_norm: float | None = None, discount: float = 0.99,

@@ -63,6 +63,7 @@ class DiscreteQAgent(TorchRLAgent):
     """Shared acting of Q-learning agents: greedy over ``action_value``, ε-greedy while exploring."""
 
     action_space = "discrete"
+    td_error_squared = True
 
     def __init__(self, loss, qnet, lr, grad_clip_norm, updater, explorer: EpsilonGreedy | None, device):
         super().__init__(loss, qnet, lr, grad_clip_norm, updater, device)

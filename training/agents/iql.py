@@ -15,6 +15,8 @@ from .offline import OfflineAgent
 
 
 class IQLAgent(OfflineAgent):
+    td_error_squared = True
+
     def __init__(self, obs_dim: int, num_actions: int, hidden=(256, 256), lr: float = 3e-4, expectile: float = 0.8,
                  temperature: float = 100.0, num_qvalue_nets: int = 2, loss_function: str = "l2",
                  target_update: int = 10, grad_clip_norm: float | None = 100.0, discount: float = 0.99, device="cpu"):
