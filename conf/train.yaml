@@ -12,6 +12,7 @@ defaults:
   - intrinsic: none
   - logger: csv
   - data: null             # offline datasets for agent=bc|cql|iql (they default to data=mice)
+  - preset: null           # cpu | paper: the sizes of the paper's comparison (training.reproduce)
   - experiment: null
   - debug: null
 

@@ -1,0 +1,175 @@
+"""``python -m training.reproduce``: the paper's comparison in one command — sweep, then the study's report.
+
+    python -m training.reproduce ablation tisb_sweep                 # CPU preset, 2 local joblib workers
+    python -m training.reproduce ablation --preset paper --launcher slurm hydra.launcher.partition=gpu device=cuda
+    python -m training.reproduce ablation --analyze-only             # re-make results/ablation from finished runs
+
+A **study** (``conf/study/<name>.yaml``) names its conditions (each a list of overrides), seeds and contrasts.
+For each study this command
+
+1. launches the runs through Hydra multirun (``python -m training.train -m``), one multirun per group of
+   conditions that differ in one override, all seeds at once, into one sweep directory per preset
+   (``outputs/reproduce/<preset>``). Every run directory is named by its overrides, so a run shared by two
+   studies (e.g. TISB at f = 0.5 in the ablation and the fraction sweep) runs once, finished runs are skipped and
+   interrupted ones resume: re-running the command after an interruption continues where it stopped;
+2. writes ``results/<study>/`` with :func:`analysis.study.write_study`: ``summary.json`` (seed-level means and
+   bootstrap CIs), the HTML behaviour report with its figures, learning curves, contrasts and a README with the
+   command, commit, machine, wall-clock and CPU load.
+
+Extra ``key=value`` arguments are passed to every training run (and become part of the run directories' names).
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import pathlib
+import shlex
+import subprocess
+import sys
+import time
+
+import yaml
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+STUDIES = ROOT / "conf" / "study"
+
+#: per preset: overrides of every run, extra overrides of variance-penalised runs, default launcher
+PRESETS = {
+    "cpu": {"overrides": ["preset=cpu"], "vp": ["value.grid_size=4"], "launcher": "local"},
+    "paper": {"overrides": ["preset=paper"], "vp": [], "launcher": "slurm"},
+}
+
+
+def load_study(name: str) -> dict:
+    path = STUDIES / f"{name}.yaml"
+    if not path.exists():
+        known = ", ".join(sorted(p.stem for p in STUDIES.glob("*.yaml")))
+        raise SystemExit(f"unknown study {name!r} (known: {known})")
+    study = yaml.safe_load(path.read_text())
+    for key in ("conditions", "seeds"):
+        if not study.get(key):
+            raise SystemExit(f"{path}: needs a non-empty {key!r}")
+    study["name"] = name
+    return study
+
+
+def _split(override: str) -> tuple[str, str]:
+    key, _, value = override.partition("=")
+    return key, value
+
+
+def is_variance_penalized(overrides: list[str]) -> bool:
+    """Whether a condition's runs use the variance-penalised target (its experiment or its value group)."""
+    from hydra import compose, initialize_config_dir
+
+    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
+        return compose(config_name="train", overrides=list(overrides)).value.name == "variance_penalized"
+
+
+def condition_overrides(study: dict, preset: str, extra: list[str]) -> dict[str, list[str]]:
+    """condition → the full override list of its runs (seed excluded)."""
+    p = PRESETS[preset]
+    out = {}
+    for name, ovr in study["conditions"].items():
+        ovr = [str(o) for o in ovr]
+        vp = p["vp"] if is_variance_penalized(ovr) else []
+        out[name] = [*p["overrides"], *ovr, *vp, *extra]
+    return out
+
+
+def sweep_commands(conditions: dict[str, list[str]], seeds, sweep_dir, launcher: str) -> list[list[str]]:
+    """Multirun command lines covering every (condition, seed): conditions whose overrides differ in the value of
+    one key are joined into one sweep (``key=a,b,c``), the others get one each."""
+    groups: dict[tuple, list[list[str]]] = {}
+    for ovr in conditions.values():
+        groups.setdefault(tuple(_split(o)[0] for o in ovr), []).append(ovr)
+    cmds = []
+    for keys, members in groups.items():
+        fixed, varying = [], []
+        for i, key in enumerate(keys):
+            values = list(dict.fromkeys(m[i].partition("=")[2] for m in members))
+            (fixed if len(values) == 1 else varying).append((key, values))
+        if len(varying) > 1:   # not a one-key sweep: one multirun per condition
+            batches = [[(k, [_split(o)[1]]) for k, o in zip(keys, m)] for m in members]
+        else:
+            batches = [fixed + varying]
+        for batch in batches:
+            args = [f"{k}={','.join(v)}" for k, v in batch]
+            cmds.append([sys.executable, "-m", "training.train", "-m", f"hydra/launcher={launcher}", *args,
+                         f"seed={','.join(str(s) for s in seeds)}", "progress=false",
+                         f"hydra.sweep.dir={sweep_dir}"])
+    return cmds
+
+
+def launch(cmds: list[list[str]], log_path: pathlib.Path, dry_run: bool = False) -> list[int]:
+    """Run the multirun commands one after another (each runs its jobs in parallel), output appended to
+    ``log_path``. Returns their exit codes."""
+    codes = []
+    log_path.parent.mkdir(parents=True, exist_ok=True)
+    for cmd in cmds:
+        line = shlex.join(cmd[1:])
+        print(f"$ python {line}", flush=True)
+        if dry_run:
+            continue
+        with log_path.open("a") as log:
+            log.write(f"\n$ python {line}\n")
+            log.flush()
+            t0 = time.time()
+            code = subprocess.call(cmd, cwd=ROOT, stdout=log, stderr=subprocess.STDOUT)
+            log.write(f"# exit {code} after {time.time() - t0:.0f} s\n")
+        codes.append(code)
+        if code != 0:
+            print(f"  exit code {code}: see {log_path}", flush=True)
+    return codes
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], formatter_class=argparse.RawTextHelpFormatter)
+    ap.add_argument("studies", nargs="+", help=f"study names ({', '.join(sorted(p.stem for p in STUDIES.glob('*.yaml')))})")
+    ap.add_argument("--preset", default="cpu", choices=sorted(PRESETS))
+    ap.add_argument("--launcher", default=None, help="hydra/launcher: local (joblib), slurm (submitit), basic "
+                                                     "(one run at a time); default: the preset's")
+    ap.add_argument("--sweep-dir", default=None, help="where the runs live (default outputs/reproduce/<preset>)")
+    ap.add_argument("--results", default=str(ROOT / "results"), help="where results/<study>/ is written")
+    ap.add_argument("--analyze-only", action="store_true", help="skip training; report on the finished runs")
+    ap.add_argument("--no-analyze", action="store_true", help="train only")
+    ap.add_argument("--dry-run", action="store_true", help="print the multirun commands and stop")
+    ap.add_argument("overrides", nargs="*", default=[], help=argparse.SUPPRESS)
+    args, extra = ap.parse_known_args(argv)
+    extra = [*args.overrides, *extra]
+    bad = [e for e in extra if "=" not in e or e.startswith("-")]
+    if bad:
+        ap.error(f"unrecognised arguments {bad}: extra arguments must be key=value overrides")
+    names = [s for s in args.studies if "=" not in s]
+    extra = [s for s in args.studies if "=" in s] + extra
+    preset = args.preset
+    launcher = args.launcher or PRESETS[preset]["launcher"]
+    sweep_dir = pathlib.Path(args.sweep_dir or ROOT / "outputs" / "reproduce" / preset).resolve()
+    studies = [load_study(n) for n in names]
+    command = shlex.join(["python", "-m", "training.reproduce", *(sys.argv[1:] if argv is None else argv)])
+    t0 = time.time()
+    failed = []
+    if not args.analyze_only:
+        for study in studies:
+            conds = condition_overrides(study, preset, extra)
+            cmds = sweep_commands(conds, study["seeds"], sweep_dir, launcher)
+            print(f"{study['name']}: {len(conds)} conditions x {len(study['seeds'])} seeds in {sweep_dir}",
+                  flush=True)
+            codes = launch(cmds, sweep_dir / "reproduce.log", dry_run=args.dry_run)
+            failed += [c for c in codes if c != 0]
+    if args.dry_run or args.no_analyze:
+        return 0
+    from analysis.study import write_study
+
+    for study in studies:
+        conds = condition_overrides(study, preset, extra)
+        out = pathlib.Path(args.results) / study["name"]
+        res = write_study(study, conds, sweep_dir, out, command=command, preset=preset,
+                          wall_s=time.time() - t0)
+        print(f"{study['name']}: {res['complete']}/{res['expected']} runs finished -> {out}", flush=True)
+    return 1 if failed else 0
+
+
+if __name__ == "__main__":
+    os.environ.setdefault("RL_WARNINGS", "0")
+    sys.exit(main())
