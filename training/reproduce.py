@@ -134,6 +134,10 @@ def main(argv=None) -> int:
     ap.add_argument("--analyze-only", action="store_true", help="skip training; report on the finished runs")
     ap.add_argument("--no-analyze", action="store_true", help="train only")
     ap.add_argument("--dry-run", action="store_true", help="print the multirun commands and stop")
+    ap.add_argument("--runs-commit", default=None, help="the commit the runs were trained at (for the README; "
+                                                        "default: this checkout's)")
+    ap.add_argument("--load-log", default=None, help="a file of 'unix-time load1 load5 load15' lines sampled "
+                                                     "while the runs trained (for the README's CPU load)")
     ap.add_argument("overrides", nargs="*", default=[], help=argparse.SUPPRESS)
     args, extra = ap.parse_known_args(argv)
     extra = [*args.overrides, *extra]
@@ -165,7 +169,7 @@ def main(argv=None) -> int:
         conds = condition_overrides(study, preset, extra)
         out = pathlib.Path(args.results) / study["name"]
         res = write_study(study, conds, sweep_dir, out, command=command, preset=preset,
-                          wall_s=time.time() - t0)
+                          wall_s=time.time() - t0, runs_commit=args.runs_commit, load_log=args.load_log)
         print(f"{study['name']}: {res['complete']}/{res['expected']} runs finished -> {out}", flush=True)
     return 1 if failed else 0
 

@@ -1,0 +1,8 @@
+# A seconds-long study for tests and a first try: python -m training.reproduce smoke debug=tiny
+title: "Smoke study: TD-MPC2 vs TISB"
+seeds: [0, 1]
+conditions:
+  tdmpc2: [experiment=tdmpc2]
+  tisb: [experiment=tisb]
+contrasts:
+  - [tisb, tdmpc2]
