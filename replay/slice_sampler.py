@@ -206,7 +206,7 @@ class WindowSampler(Sampler):
         torch.save(self.state_dict(), os.path.join(path, _STATE_FILE))
 
     def loads(self, path) -> None:
-        self.load_state_dict(torch.load(os.path.join(path, _STATE_FILE), weights_only=False))
+        self.load_state_dict(torch.load(os.path.join(path, _STATE_FILE), weights_only=True))
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}(slice_len={self.slice_len}, weighting={self.weighting!r})"

@@ -149,7 +149,7 @@ def test_state_dict_round_trip(tmp_path, kind, opts):
     expected = [rb.sample() for _ in range(4)]
 
     fresh = make_replay_buffer(kind, 64, batch_size=8, slice_len=3, seed=999, **opts)
-    fresh.load_state_dict(torch.load(tmp_path / "rb.pt", weights_only=False))
+    fresh.load_state_dict(torch.load(tmp_path / "rb.pt", weights_only=True))
     assert len(fresh) == len(rb)
     got = [fresh.sample() for _ in range(4)]
     for e, g in zip(expected, got):

@@ -13,6 +13,7 @@ from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 
 from cellworld.trajectory import Trajectories
+from training.checkpoint import load_checkpoint
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 CONF = str(ROOT / "conf")
@@ -109,11 +110,11 @@ def test_killed_run_resumes_exactly(tmp_path):
         time.sleep(0.05)
     proc.send_signal(signal.SIGKILL)
     proc.wait()
-    step_at_kill = torch.load(ckpt, weights_only=False)["counters"]["step"]
+    step_at_kill = load_checkpoint(ckpt)["counters"]["step"]
     assert step_at_kill < 600
     subprocess.run(_cmd(resumed), cwd=ROOT, check=True, capture_output=True)
-    a = torch.load(straight / "checkpoint.pt", weights_only=False)
-    b = torch.load(resumed / "checkpoint.pt", weights_only=False)
+    a = load_checkpoint(straight / "checkpoint.pt")
+    b = load_checkpoint(resumed / "checkpoint.pt")
     assert a["counters"]["step"] == b["counters"]["step"] == 600
     assert a["counters"]["updates"] == b["counters"]["updates"]
     for k, v in a["agent"]["world_model"].items():

@@ -12,6 +12,7 @@ from __future__ import annotations
 import json
 import os
 import pathlib
+import sys
 
 import hydra
 import torch
@@ -21,15 +22,24 @@ from omegaconf import DictConfig
 os.environ.setdefault("RL_WARNINGS", "0")
 
 
+def _checkpoint_of(run_dir) -> pathlib.Path:
+    path = pathlib.Path(run_dir) / "checkpoint.pt"
+    if not path.is_file():
+        raise FileNotFoundError(f"no checkpoint.pt in {str(run_dir)!r}: pass the directory of a training run")
+    return path
+
+
 def load_agent(run_dir, device="cpu"):
     """(training config, agent with the checkpoint's weights) of a training run directory."""
+    from .checkpoint import CheckpointError, load_checkpoint
     from .setup import make_agent, make_env
 
-    path = pathlib.Path(run_dir) / "checkpoint.pt"
-    if not path.exists():
-        raise FileNotFoundError(f"no checkpoint.pt in {run_dir!r}: pass the directory of a training run")
-    state = torch.load(path, weights_only=False, map_location=device)
-    cfg = state["config"]
+    path = _checkpoint_of(run_dir)
+    state = load_checkpoint(path, map_location=device)
+    cfg = state.get("config")
+    if not isinstance(cfg, dict) or not {"env", "intrinsic", "agent"} <= cfg.keys() or "agent" not in state:
+        raise CheckpointError(f"{path}: not a training checkpoint (needs 'agent' and a 'config' with env, intrinsic "
+                              "and agent)")
     env = make_env(cfg["env"], 1, device, cfg["intrinsic"])
     agent = make_agent(cfg, env, device)
     agent.load_state_dict(state["agent"])
@@ -87,4 +97,11 @@ def main(cfg: DictConfig) -> None:
 
 
 if __name__ == "__main__":
+    # check run_dir before Hydra creates <run_dir>/evaluate/<time> (a typo must not leave a directory behind)
+    for arg in sys.argv[1:]:
+        if arg.startswith("run_dir="):
+            try:
+                _checkpoint_of(arg.split("=", 1)[1])
+            except FileNotFoundError as err:
+                sys.exit(f"error: {err}")
     main()

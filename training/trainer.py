@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import pathlib
 import time
 
@@ -33,6 +32,7 @@ from tqdm import tqdm
 from analysis import metrics
 from cellworld.trajectory import record_episodes
 
+from .checkpoint import load_checkpoint, save_checkpoint
 from .logger import RunLogger
 from .segment_writer import SegmentWriter
 from .setup import base_env, default_device, make_agent, make_buffer, make_dataset, make_env, validate
@@ -107,12 +107,10 @@ class Trainer:
                  "td": self.td.to_dict() if online else None, "is_init": self.is_init,
                  "action_gen": self.action_gen.get_state(), "torch_rng": torch.get_rng_state(),
                  "last_eval": self.last_eval, "config": self.cfg}
-        tmp = self.checkpoint_path.with_suffix(".tmp")
-        torch.save(state, tmp)
-        os.replace(tmp, self.checkpoint_path)  # atomic: a kill never leaves a half-written checkpoint
+        save_checkpoint(self.checkpoint_path, state)  # atomic; refuses anything but tensors and plain containers
 
     def load(self) -> None:
-        state = torch.load(self.checkpoint_path, weights_only=False, map_location=self.device)
+        state = load_checkpoint(self.checkpoint_path, map_location=self.device)
         self.counters.update(state["counters"])  # in place: run() holds a reference
         self.agent.load_state_dict(state["agent"])
         self.rb.load_state_dict(state["rb"])

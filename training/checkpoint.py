@@ -1,0 +1,83 @@
+"""Checkpoint files that never run code: tensors and plain containers only, loaded with ``weights_only=True``.
+
+A run directory may come from someone else; ``torch.load(weights_only=False)`` would unpickle (and run) whatever
+its ``checkpoint.pt`` holds. So :func:`save_checkpoint` refuses a state with anything but tensors, ``None``,
+``bool``/``int``/``float``/``str``, ``torch.dtype``/``torch.Size`` and ``dict``/``list``/``tuple`` of these
+(naming the first offending entry), writes atomically (a kill never leaves half a file), and
+:func:`load_checkpoint` reads with ``weights_only=True``. Every failure to read is a :class:`CheckpointError`
+naming the file and what to do.
+"""
+from __future__ import annotations
+
+import os
+import re
+import pathlib
+
+import torch
+
+_SCALARS = (type(None), bool, int, float, str, torch.dtype, torch.Size)
+
+
+class CheckpointError(ValueError):
+    """A checkpoint cannot be written or read safely (non-plain content, corrupt or truncated file)."""
+
+
+def non_plain(obj, where: str = "state") -> str | None:
+    """The key path of the first entry of ``obj`` that is not a tensor or plain container (None: all plain)."""
+    if isinstance(obj, torch.Tensor):
+        return None if type(obj) in (torch.Tensor, torch.nn.Parameter) else f"{where} ({type(obj).__name__})"
+    if isinstance(obj, _SCALARS):
+        return None
+    if isinstance(obj, dict):
+        for k, v in obj.items():
+            if not isinstance(k, (str, int)):
+                return f"{where} key {k!r} ({type(k).__name__})"
+            bad = non_plain(v, f"{where}[{k!r}]")
+            if bad:
+                return bad
+        return None
+    if isinstance(obj, (list, tuple)):
+        for i, v in enumerate(obj):
+            bad = non_plain(v, f"{where}[{i}]")
+            if bad:
+                return bad
+        return None
+    return f"{where} ({type(obj).__module__}.{type(obj).__qualname__})"
+
+
+def save_checkpoint(path, state: dict) -> pathlib.Path:
+    """Write ``state`` (tensors and plain containers only, else :class:`CheckpointError`) atomically to ``path``."""
+    path = pathlib.Path(path)
+    bad = non_plain(state)
+    if bad:
+        raise CheckpointError(f"{path}: refusing to save a checkpoint holding {bad}: checkpoints hold tensors and "
+                              "plain containers only (convert it with .tolist(), dict(...) or state_dict())")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp")
+    torch.save(state, tmp)
+    os.replace(tmp, path)
+    return path
+
+
+def load_checkpoint(path, map_location=None) -> dict:
+    """Read a checkpoint written by :func:`save_checkpoint` with ``weights_only=True`` (no code is unpickled)."""
+    path = pathlib.Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: no such checkpoint file")
+    try:
+        state = torch.load(path, map_location=map_location, weights_only=True)
+    except Exception as e:  # noqa: BLE001: torch raises pickle, zip, runtime and OS errors alike
+        text = str(e)
+        unsafe = re.search(r"(unsupported GLOBAL|Unsupported global)[^\n]*", text)
+        if unsafe:
+            raise CheckpointError(
+                f"{path}: refused: it holds objects other than tensors and plain containers, which could run code "
+                f"when loaded ({unsafe.group(0)}). Do not load it unless you trust whoever wrote it; retrain, or "
+                "re-save the state from a trusted copy with training.checkpoint.save_checkpoint") from None
+        lines = [ln.strip() for ln in text.splitlines() if ln.strip() and not ln.startswith("Check the documentation")]
+        raise CheckpointError(f"{path}: not a readable checkpoint ({type(e).__name__}: "
+                              f"{(lines[-1] if lines else '')[:200]}); the file is corrupt or truncated: restore it "
+                              "from a copy, or delete it to start the run afresh") from None
+    if not isinstance(state, dict):
+        raise CheckpointError(f"{path}: a checkpoint must hold a dict, got {type(state).__name__}")
+    return state
