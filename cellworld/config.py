@@ -3,6 +3,8 @@ cellworld_game 0.0.187–0.0.193, see docs/ENVIRONMENT_FIDELITY.md); each altern
 text / the real rig or as a convenience."""
 from __future__ import annotations
 
+import math
+import numbers
 from dataclasses import asdict, dataclass, fields
 from typing import Union
 
@@ -92,16 +94,27 @@ class BotEvadeConfig:
     backend: str = "auto"
 
     def __post_init__(self):
-        for name, choices in _CHOICES.items():
-            value = getattr(self, name)
-            if value not in choices:
-                raise ValueError(f"BotEvadeConfig.{name}={value!r} is not one of {list(choices)}")
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if f.name in _CHOICES:
+                # type first: 10.0 == 10 and True == 1 would pass the membership test
+                if type(value) not in (int, str) or value not in _CHOICES[f.name]:
+                    raise ValueError(f"BotEvadeConfig.{f.name}={value!r} is not one of {list(_CHOICES[f.name])}")
+            elif f.type == "bool" and not isinstance(value, bool):
+                raise TypeError(f"BotEvadeConfig.{f.name} must be true or false, got {value!r}")
+            elif f.type == "int" and (isinstance(value, bool) or not isinstance(value, numbers.Integral)):
+                raise TypeError(f"BotEvadeConfig.{f.name} must be an integer, got {value!r}")
+            elif f.type == "float" and (isinstance(value, bool) or not isinstance(value, numbers.Real)
+                                        or not math.isfinite(value)):
+                raise ValueError(f"BotEvadeConfig.{f.name} must be a finite number, got {value!r}")
+            elif f.type == "str" and not isinstance(value, str):
+                raise TypeError(f"BotEvadeConfig.{f.name} must be a string, got {value!r}")
         for name in ("capture_radius", "goal_radius", "cooldown_s", "wait_jitter", "prey_speed", "prey_turn_speed",
                      "predator_speed_ratio", "predator_turn_ratio"):
             if not float(getattr(self, name)) >= 0:
                 raise ValueError(f"BotEvadeConfig.{name} must be >= 0, got {getattr(self, name)!r}")
-        if int(self.max_steps) < 1:
-            raise ValueError(f"BotEvadeConfig.max_steps must be >= 1, got {self.max_steps!r}")
+        if not 1 <= self.max_steps < 2 ** 31:
+            raise ValueError(f"BotEvadeConfig.max_steps must be in [1, 2^31), got {self.max_steps!r}")
         if not 0 < float(self.fov_deg) <= 360:
             raise ValueError(f"BotEvadeConfig.fov_deg must be in (0, 360], got {self.fov_deg!r}")
 

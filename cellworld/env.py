@@ -72,6 +72,7 @@ class BotEvadeEnv(EnvBase):
         self.world = self.engine.world
         self._make_specs()
         self._obs_dim = 10 if self.config.observation == "paper10" else 11
+        self._ended: torch.Tensor | None = None  # [N, 1] done flags of the last step (cleared by reset)
 
     @property
     def num_envs(self) -> int:
@@ -109,6 +110,8 @@ class BotEvadeEnv(EnvBase):
             mask = tensordict.get("_reset").reshape(self.num_envs).to(self.device)
         if mask is None:
             mask = torch.ones(self.num_envs, dtype=torch.bool, device=self.device)
+        if self._ended is not None:
+            self._ended = self._ended & ~mask.reshape(-1, 1)
         kernel = self.engine.kernel
         if kernel is not None:  # reset and outputs in one C call
             out = self._empty_outputs(with_reward=False)
@@ -118,15 +121,21 @@ class BotEvadeEnv(EnvBase):
         return self._observe(with_reward=False)
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        ended = self._ended
         kernel = self.engine.kernel
         if kernel is not None:  # checks, destinations, all substeps and outputs in one C call
             action = self._checked_action(tensordict.get("action"))
             out = self._empty_outputs(with_reward=True)
             kernel.step(self.engine.state, action, self.config.action, out)
-            return self._as_tensordict(out)
-        dest = self._destinations(tensordict.get("action"))
-        self.engine.step(dest)
-        return self._observe(with_reward=True)
+            td = self._as_tensordict(out)
+        else:
+            self.engine.step(self._destinations(tensordict.get("action")))
+            td = self._observe(with_reward=True)
+        if ended is not None and bool(ended.any()):
+            # an env stepped after its episode ended (without a reset) stays done and earns nothing more
+            td.set("reward", td.get("reward").masked_fill(ended, 0.0))
+        self._ended = td.get("done")
+        return td
 
     # ------------------------------------------------------------------ actions and observations
     def _checked_action(self, action: torch.Tensor) -> torch.Tensor:

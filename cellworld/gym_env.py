@@ -2,6 +2,8 @@
 batched TorchRL environment (:class:`cellworld.env.BotEvadeEnv` with ``num_envs=1``); no second implementation."""
 from __future__ import annotations
 
+import math
+
 import gymnasium
 import numpy as np
 import torch
@@ -45,7 +47,14 @@ class BotEvadeGymEnv(gymnasium.Env):
 
     def step(self, action):
         if self.env.config.action == "discrete":
-            a = torch.as_tensor(np.asarray(action), dtype=torch.long).reshape(1)
+            raw = np.asarray(action)
+            ok = raw.size == 1 and raw.dtype != bool and np.issubdtype(raw.dtype, np.number)
+            value = float(raw.reshape(-1)[0]) if ok else math.nan
+            if not value.is_integer():
+                raise ValueError(f"a discrete BotEvade action is one integer free-cell index in [0, "
+                                 f"{self.action_space.n}), got {action!r}")
+            # out of range stays out of range (the env raises or clips it, per invalid_action), without overflow
+            a = torch.tensor([int(min(max(value, -1), self.action_space.n))], dtype=torch.long)
         else:
             a = torch.as_tensor(np.asarray(action, dtype=np.float32)).reshape(1, -1)
         td = self.env.step(TensorDict(action=a.to(self.env.device), batch_size=[1]))["next"]
