@@ -30,9 +30,12 @@ as the env reports it); the original script evaluated it before the update (0 at
 ``cooldown="original"``.
 
 Validation raises :class:`MouseDataError` (a ``ValueError``) naming the file and the problem: not JSON, missing
-keys or fields, non-numeric or non-finite values, no prey (or, unless ``allow_missing_predator``, no robot)
-samples, unknown agent names, time stamps going backwards, coordinates outside the arena (e.g. raw rig units),
-and a world that does not match (``occlusions`` of an Experiment JSON or the world in the file name).
+keys or fields, values that are not finite JSON numbers (``true``, strings, NaN), ``captures`` that is not a
+list of numbers, no prey (or, unless ``allow_missing_predator``, no robot) samples, unknown agent names, time
+stamps going backwards, coordinates outside the arena (e.g. raw rig units), and a world that does not match
+(``occlusions`` of an Experiment JSON or the world in the file name). Size limits are checked before anything is
+allocated: :data:`MAX_FILE_BYTES` per decompressed file, ``max_samples`` samples per episode and
+``max_duration_s`` seconds per track (options of :class:`MouseOptions`), so one bad file cannot exhaust memory.
 """
 from __future__ import annotations
 
@@ -58,6 +61,10 @@ START_PREVIOUS = (0.0, 0.5)
 AGENTS = ("prey", "predator")
 #: tolerance (arena units) for tracked points just outside the arena wall
 ARENA_TOLERANCE = 0.05
+#: limits checked before anything is allocated: a real episode lasts minutes at ~90 Hz (a few thousand samples)
+MAX_DURATION_S = 3600.0
+MAX_SAMPLES = 2_000_000
+MAX_FILE_BYTES = 512 * 2 ** 20
 
 _NAME = re.compile(r"^(?P<prefix>[A-Za-z0-9]+)_(?P<date>\d{8})_(?P<time>\d{4})_(?P<subject>[^_]+)_"
                    r"(?P<world>\d+_\d+)_(?P<phase>[A-Za-z]+)(?P<iteration>\d+)"
@@ -80,14 +87,19 @@ class MouseOptions:
     predator_match: str = "before"
     cooldown: str = "env"
     allow_missing_predator: bool = False
+    max_duration_s: float = MAX_DURATION_S
+    max_samples: int = MAX_SAMPLES
 
     def __post_init__(self):
         if self.predator_match not in ("before", "after"):
             raise ValueError(f"predator_match must be 'before' or 'after', got {self.predator_match!r}")
         if self.cooldown not in ("env", "original"):
             raise ValueError(f"cooldown must be 'env' or 'original', got {self.cooldown!r}")
-        if not self.dt > 0:
-            raise ValueError(f"dt must be > 0, got {self.dt}")
+        if not (math.isfinite(self.dt) and self.dt > 0):
+            raise ValueError(f"dt must be a finite number > 0, got {self.dt}")
+        if not (0 < self.max_duration_s < math.inf and self.max_samples >= 1):
+            raise ValueError(f"max_duration_s and max_samples must be positive and finite, got "
+                             f"{self.max_duration_s}, {self.max_samples}")
 
 
 def parse_name(name: str) -> dict | None:
@@ -112,17 +124,19 @@ def fixture_paths() -> list[pathlib.Path]:
     return sorted(pathlib.Path(str(p)) for p in root.iterdir() if str(p).endswith((".json", ".json.gz")))
 
 
-def read_json(path) -> object:
-    """Read a ``.json`` or gzip-compressed ``.json.gz`` file, raising :class:`MouseDataError` on bad content."""
+def read_json(path, max_bytes: int = MAX_FILE_BYTES) -> object:
+    """Read a ``.json`` or gzip-compressed ``.json.gz`` file (at most ``max_bytes`` after decompression), raising
+    :class:`MouseDataError` on bad content."""
     path = pathlib.Path(path)
     try:
-        if path.suffix == ".gz":
-            with gzip.open(path, "rt", encoding="utf-8") as f:
-                return json.load(f)
-        return json.loads(path.read_text(encoding="utf-8"))
+        with (gzip.open(path, "rb") if path.suffix == ".gz" else open(path, "rb")) as f:
+            data = f.read(max_bytes + 1)
+        if len(data) > max_bytes:
+            raise MouseDataError(f"{path}: larger than {max_bytes} bytes (decompressed); not a mouse episode file")
+        return json.loads(data.decode("utf-8"))
     except FileNotFoundError:
         raise
-    except (json.JSONDecodeError, UnicodeDecodeError, OSError, EOFError) as e:
+    except (json.JSONDecodeError, UnicodeDecodeError, OSError, EOFError, RecursionError) as e:
         raise MouseDataError(f"{path}: not a valid JSON file ({type(e).__name__}: {e})") from e
 
 
@@ -137,19 +151,24 @@ def _tracks(episode: dict, where: str, opts: MouseOptions) -> dict[str, dict[str
     samples = episode["trajectories"]
     if not isinstance(samples, list):
         raise MouseDataError(f"{where}: 'trajectories' must be a list of samples")
+    if len(samples) > opts.max_samples:
+        raise MouseDataError(f"{where}: {len(samples)} samples, more than max_samples={opts.max_samples}")
     cols: dict[str, list[list[float]]] = {a: [] for a in AGENTS}
     for i, s in enumerate(samples):
         try:
             name = s["agent_name"]
-            row = [float(s["time_stamp"]), float(s["location"]["x"]), float(s["location"]["y"]),
-                   float(s.get("rotation", 0.0)), float(s.get("frame", -1))]
+            loc = s["location"]
+            if not isinstance(loc, dict):
+                raise TypeError("location must be an object {x, y}")
+            row = [_number(s["time_stamp"], "time_stamp"), _number(loc["x"], "location.x"),
+                   _number(loc["y"], "location.y"), _number(s.get("rotation", 0.0), "rotation"),
+                   _number(s.get("frame", -1), "frame")]
         except (KeyError, TypeError, ValueError) as e:
             raise MouseDataError(f"{where}: sample {i} is malformed ({type(e).__name__}: {e}); each sample needs "
-                                 "time_stamp, agent_name, location {x, y} (rotation, frame optional)") from e
-        if name not in cols:
+                                 "time_stamp, agent_name, location {x, y} (rotation, frame optional), all numbers "
+                                 "finite") from e
+        if not isinstance(name, str) or name not in cols:
             raise MouseDataError(f"{where}: sample {i} has unknown agent_name {name!r} (expected one of {AGENTS})")
-        if not all(math.isfinite(v) for v in row):
-            raise MouseDataError(f"{where}: sample {i} ({name}) has a non-finite value: {row}")
         cols[name].append(row)
     if not cols["prey"]:
         raise MouseDataError(f"{where}: no 'prey' samples")
@@ -170,6 +189,10 @@ def _tracks(episode: dict, where: str, opts: MouseOptions) -> dict[str, dict[str
             raise MouseDataError(f"{where}: {name} time stamps are not monotonic: sample {j} of the {name} track is "
                                  f"at {float(tr['t'][j]):.6g} s after {float(tr['t'][j - 1]):.6g} s "
                                  f"({back.numel()} such places)")
+        span = float(tr["t"][-1] - tr["t"][0])
+        if span > opts.max_duration_s:
+            raise MouseDataError(f"{where}: the {name} time stamps span {span:.6g} s, more than max_duration_s="
+                                 f"{opts.max_duration_s:g} (time stamps must be seconds since the episode start)")
         xy = torch.stack([tr["x"], tr["y"]], -1)
         out = geo.distance_to_wall(xy) < -ARENA_TOLERANCE
         if bool(out.any()):
@@ -179,6 +202,29 @@ def _tracks(episode: dict, where: str, opts: MouseOptions) -> dict[str, dict[str
                                  "(0.5, 0.5), circumradius 0.5), not raw rig coordinates")
         tracks[name] = tr
     return tracks
+
+
+def _number(value, field: str) -> float:
+    """A finite JSON number as float (``true``, strings, null and NaN/inf are refused)."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise TypeError(f"{field} must be a number, got {value!r}")
+    out = float(value)
+    if not math.isfinite(out):
+        raise ValueError(f"{field} must be finite, got {value!r}")
+    return out
+
+
+def _captures(episode: dict, where: str) -> list:
+    """The episode's ``captures`` (a list of numbers; missing or null: none)."""
+    caps = episode.get("captures")
+    if caps is None:
+        return []
+    if not isinstance(caps, list):
+        raise MouseDataError(f"{where}: 'captures' must be a list, got {type(caps).__name__}")
+    try:
+        return [_number(c, "captures[]") if not isinstance(c, int) or isinstance(c, bool) else c for c in caps]
+    except (TypeError, ValueError) as e:
+        raise MouseDataError(f"{where}: bad 'captures' entry ({e})") from e
 
 
 def _clean_predator(tr: dict) -> dict:
@@ -202,6 +248,7 @@ def _check_world(world: str, where: str, name_info: dict | None, declared: str |
 def convert_episode(episode: dict, world: World, opts: MouseOptions = MouseOptions(), where: str = "episode") -> dict:
     """One validated Episode JSON dict → a dict of per-sample tensors (L + 1 samples) for :func:`from_episodes`."""
     tracks = _tracks(episode, where, opts)
+    captures = _captures(episode, where)
     prey = tracks["prey"]
     pt = prey["t"]
     # prey ticks: first frame at or after t0 + k·dt, until none is left
@@ -287,7 +334,7 @@ def convert_episode(episode: dict, world: World, opts: MouseOptions = MouseOptio
         "observation": obs10.to(f32), "observation_full11": obs11.to(f32),
         "action": action, "cell": cell, "time_s": (prey_time - prey_time[0]).to(f32), "reward": reward,
         "_info": {"samples": int(n), "duration_s": float(prey_time[-1] - prey_time[0]), "has_predator": has_pred,
-                  "raw_prey_samples": int(pt.numel()), "captures": list(episode.get("captures") or [])},
+                  "raw_prey_samples": int(pt.numel()), "captures": captures},
     }
 
 

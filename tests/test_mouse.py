@@ -168,7 +168,15 @@ def test_experiment_json(tmp_path):
     ('{"trajectories": [{"agent_name": "prey", "time_stamp": 0, "location": {"x": 0.1, "y": 0.5}}]}',
      "no 'predator' samples"),
     ('{"trajectories": [{"agent_name": "prey", "time_stamp": "NaN", "location": {"x": 0.1, "y": 0.5}}]}',
-     "non-finite"),
+     "time_stamp must be a number"),
+    ('{"trajectories": [{"agent_name": "prey", "time_stamp": NaN, "location": {"x": 0.1, "y": 0.5}}]}',
+     "time_stamp must be finite"),
+    ('{"trajectories": [{"agent_name": "prey", "time_stamp": 0, "location": {"x": true, "y": 0.5}}]}',
+     "location.x must be a number"),
+    ('{"trajectories": [{"agent_name": "prey", "time_stamp": 0, "location": [0.1, 0.5]}]}', "location must be"),
+    ('{"trajectories": [{"agent_name": ["prey"], "time_stamp": 0, "location": {"x": 0.1, "y": 0.5}}]}',
+     "unknown agent_name"),
+    ('[[[[[[[[[[' * 20000, "not a valid JSON"),
 ])
 def test_malformed_files(tmp_path, content, match):
     p = tmp_path / "bad.json"
@@ -194,3 +202,34 @@ def test_time_going_backwards_outside_arena_and_wrong_world(tmp_path):
     assert not bool(tr["predator_visible"].any())
     with pytest.raises(FileNotFoundError):
         load_mouse([tmp_path / "missing.json"])
+
+
+def _two_agents(*prey_times):
+    return {"trajectories": [sample(t, "prey", 0.1 + 0.01 * i, 0.5) for i, t in enumerate(prey_times)]
+            + [sample(0.0, "predator", 0.5, 0.14)]}
+
+
+def test_huge_time_stamps_are_refused_before_resampling(tmp_path):
+    """A time stamp of 1e12 s would resample into ~4e12 ticks; the duration limit refuses it first."""
+    with pytest.raises(MouseDataError, match="prey time stamps span 1e\\+12 s, more than max_duration_s"):
+        load_mouse([write(tmp_path, _two_agents(0.0, 1e12))])
+    assert len(load_mouse([write(tmp_path, _two_agents(0.0, 10.0))])) == 1
+    with pytest.raises(MouseDataError, match="max_samples=2"):
+        load_mouse([write(tmp_path, _two_agents(0.0, 0.1, 0.2))], max_samples=2)
+
+
+@pytest.mark.parametrize("captures, ok", [("str", False), ({"a": 1}, False), ([1, "x"], False), ([True], False),
+                                          (None, True), ([], True), ([3, 7.5], True)])
+def test_captures_must_be_a_list_of_numbers(tmp_path, captures, ok):
+    p = write(tmp_path, {**_two_agents(0.0, 0.3), "captures": captures})
+    if ok:
+        assert load_mouse([p]).meta["episodes"][0]["captures"] == (captures or [])
+    else:
+        with pytest.raises(MouseDataError, match="captures"):
+            load_mouse([p])
+
+
+def test_oversized_file_is_refused(tmp_path):
+    p = write(tmp_path, _two_agents(*[0.1 * i for i in range(20)]))
+    with pytest.raises(MouseDataError, match="larger than 100 bytes"):
+        read_json(p, max_bytes=100)
