@@ -202,12 +202,62 @@ class Trajectories:
             raise ValueError(f"{path}: not a readable trajectory file ({type(e).__name__}: {e})") from e
         if not isinstance(blob, dict) or blob.get("format") != FORMAT:
             raise ValueError(f"{path}: not a {FORMAT} file (format={blob.get('format') if isinstance(blob, dict) else type(blob).__name__!r})")
-        if int(blob.get("version", 0)) > VERSION:
-            raise ValueError(f"{path}: format version {blob['version']} is newer than this code ({VERSION})")
+        _check_blob(blob, path)
         e, t = blob["batch_size"]
         steps = TensorDict(blob["tensors"], batch_size=[e, t])
         eps = TensorDict(blob["episode_tensors"], batch_size=[e])
         return Trajectories(steps, eps, blob["meta"])
+
+
+#: per-step keys whose valid entries must be finite
+_FINITE_KEYS = ("prey_pose", "predator_pose", "observation", "reward")
+
+
+def _check_blob(blob: dict, path) -> None:
+    """Validate a loaded trajectory file's types, shapes and values (before building anything from it)."""
+    def bad(msg):
+        raise ValueError(f"{path}: invalid trajectory file: {msg}")
+
+    version = blob.get("version", 0)
+    if isinstance(version, bool) or not isinstance(version, int) or version > VERSION:
+        bad(f"format version {version!r} is not an integer <= {VERSION} (this code's)")
+    size = blob.get("batch_size")
+    if (not isinstance(size, (list, tuple)) or len(size) != 2
+            or not all(isinstance(x, int) and not isinstance(x, bool) and x >= 0 for x in size)):
+        bad(f"batch_size must be [E, T] of non-negative integers, got {size!r}")
+    e, t = size
+    for group, lead in (("tensors", (e, t)), ("episode_tensors", (e,))):
+        tensors = blob.get(group)
+        if not isinstance(tensors, dict):
+            bad(f"{group!r} must be a dict of tensors")
+        for k, v in tensors.items():
+            if not isinstance(v, torch.Tensor) or tuple(v.shape[:len(lead)]) != lead:
+                bad(f"{group}[{k!r}] must be a tensor with leading shape {list(lead)}, got "
+                    f"{tuple(v.shape) if isinstance(v, torch.Tensor) else type(v).__name__}")
+    steps, eps = blob["tensors"], blob["episode_tensors"]
+    missing = [k for k in STEP_KEYS + ("action",) if k not in steps] + [k for k in EPISODE_KEYS if k not in eps]
+    if missing:
+        bad(f"missing keys {missing}")
+    if not isinstance(blob.get("meta"), dict) or not isinstance(blob["meta"].get("episodes", []), list):
+        bad("'meta' must be a dict (with 'episodes' a list)")
+    length, mask = eps["length"], steps["mask"]
+    if length.dtype != torch.int64 or mask.dtype != torch.bool or mask.dim() != 2:
+        bad("'length' must be int64 [E] and 'mask' bool [E, T]")
+    if e and (int(length.min()) < 0 or int(length.max()) >= t):
+        bad(f"episode lengths must be in [0, T - 1 = {t - 1}], got {length.min().item()}..{length.max().item()}")
+    if not torch.equal(mask, torch.arange(t).unsqueeze(0) <= length.unsqueeze(1)):
+        bad("'mask' does not match 'length'")
+    for k in ("prey_pose", "predator_pose"):
+        if steps[k].dim() != 3 or steps[k].shape[-1] != 3:
+            bad(f"{k!r} must be [E, T, 3], got {tuple(steps[k].shape)}")
+    for k in _FINITE_KEYS:
+        v = steps[k]
+        if not v.dtype.is_floating_point:
+            bad(f"{k!r} must be floating point, got {v.dtype}")
+        valid = v[mask] if v.dim() >= 2 else v
+        if not bool(torch.isfinite(valid).all()):
+            e_bad = int(torch.nonzero(~torch.isfinite(v).reshape(e, t, -1).all(-1) & mask)[0, 0])
+            bad(f"{k!r} has NaN or infinite values in episode {e_bad}")
 
 
 def _pad_time(td: TensorDictBase, t: int) -> TensorDictBase:

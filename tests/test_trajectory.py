@@ -1,6 +1,10 @@
 """The shared trajectory format and record_episodes."""
+import pathlib
+
 import pytest
 import torch
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from cellworld import BotEvadeEnv
 from cellworld.trajectory import Trajectories, from_episodes, record_episodes
@@ -105,3 +109,78 @@ def test_from_episodes_pads():
 def test_policy_must_write_action():
     with pytest.raises(KeyError, match="action"):
         record_episodes(BotEvadeEnv(num_envs=2), lambda td: td, 1)
+
+
+def _saved(tmp_path, rollout, **edit):
+    """The rollout's file with blob entries replaced (``tensors__key=value`` edits a tensor)."""
+    tr, _ = rollout
+    p = tr.save(tmp_path / "r.traj.pt")
+    blob = torch.load(p, weights_only=True)
+    for k, v in edit.items():
+        group, _, key = k.partition("__")
+        if key:
+            blob[group][key] = v
+        else:
+            blob[group] = v
+    torch.save(blob, p)
+    return p
+
+
+def _nan_prey(tr):
+    pose = tr["prey_pose"].clone()
+    pose[1, 2, 0] = float("nan")
+    return pose
+
+
+@pytest.mark.parametrize("edit, match", [
+    (lambda tr: {"tensors__prey_pose": _nan_prey(tr)}, "'prey_pose' has NaN or infinite values in episode 1"),
+    (lambda tr: {"tensors__reward": tr["reward"].clone().fill_(float("inf"))}, "'reward' has NaN"),
+    (lambda tr: {"tensors__prey_pose": tr["prey_pose"][:, :-1]}, "leading shape"),
+    (lambda tr: {"tensors__observation": "x"}, "must be a tensor"),
+    (lambda tr: {"episode_tensors__length": tr.length + 100}, "episode lengths"),
+    (lambda tr: {"tensors__mask": ~tr.mask}, "'mask' does not match"),
+    (lambda tr: {"batch_size": [5, -1]}, "batch_size"),
+    (lambda tr: {"batch_size": "5x4"}, "batch_size"),
+    (lambda tr: {"meta": [1]}, "'meta' must be a dict"),
+    (lambda tr: {"version": 99}, "version"),
+])
+def test_load_validates_shapes_and_values(tmp_path, rollout, edit, match):
+    p = _saved(tmp_path, rollout, **edit(rollout[0]))
+    with pytest.raises(ValueError, match=match) as err:
+        Trajectories.load(p)
+    assert str(p) in str(err.value)
+
+
+def test_analyze_fails_on_nan_poses(tmp_path, rollout):
+    import subprocess
+    import sys
+
+    p = _saved(tmp_path, rollout, tensors__prey_pose=_nan_prey(rollout[0]))
+    res = subprocess.run([sys.executable, "-m", "analysis.analyze", f"inputs=[{p}]", "mouse.enabled=false", "progress=false",
+                          f"hydra.run.dir={tmp_path / 'report'}"], capture_output=True, text=True, timeout=300,
+                         cwd=pathlib.Path(__file__).resolve().parents[1])
+    assert res.returncode != 0 and "NaN" in res.stderr and not (tmp_path / "report" / "metrics.json").exists()
+
+
+@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(key=st.sampled_from(["prey_pose", "predator_pose", "observation", "reward", "mask", "length"]),
+       value=st.sampled_from([float("nan"), float("inf"), -1.0, 1e30, 0.0, 7.0]), where=st.integers(0, 10 ** 6))
+def test_fuzz_corrupted_trajectory_files(tmp_path, rollout, key, value, where):
+    """Any single edited value either loads into a consistent object or raises ValueError naming the file."""
+    tr, _ = rollout
+    group = "episode_tensors" if key == "length" else "tensors"
+    t = tr[key].clone()
+    flat = t.reshape(-1)
+    if t.dtype == torch.bool:
+        value = bool(value)
+    elif not t.dtype.is_floating_point:
+        value = int(value) if abs(value) < 2 ** 62 else -1
+    flat[where % flat.numel()] = value
+    p = _saved(tmp_path, rollout, **{f"{group}__{key}": t})
+    try:
+        back = Trajectories.load(p)
+    except ValueError as e:
+        assert str(p) in str(e)
+        return
+    m = back.mask
+    assert bool(torch.isfinite(back["prey_pose"][m]).all()) and bool((back.length < back.horizon).all())
