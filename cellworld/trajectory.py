@@ -324,7 +324,8 @@ def from_episodes(episodes: Sequence[dict], meta: dict | None = None) -> Traject
 @torch.no_grad()
 def record_episodes(env, policy: Callable[[TensorDictBase], TensorDictBase], num_episodes: int, *,
                     seed: int | None = None, condition: str | None = None, source: str = "agent",
-                    notes: str = "", progress: bool = False, max_env_steps: int | None = None) -> Trajectories:
+                    notes: str = "", progress: bool = False, max_env_steps: int | None = None,
+                    on_step: Callable | None = None, on_episode: Callable | None = None) -> Trajectories:
     """Roll the batched env with ``policy`` until ``num_episodes`` episodes are complete; return them.
 
     Args:
@@ -339,6 +340,11 @@ def record_episodes(env, policy: Callable[[TensorDictBase], TensorDictBase], num
         condition, source, notes: stored in ``meta``.
         progress: show a tqdm bar over finished episodes.
         max_env_steps: optional safety cap on batched steps (raises if reached before enough episodes end).
+        on_step: ``on_step(k, steps, next_td)`` after batched step ``k``, with ``steps`` the list of
+            ``(env_index, episode_id, t)`` of the chosen episodes that took their step ``t`` and ``next_td`` the
+            env's ``"next"`` TensorDict (to write results as they happen).
+        on_episode: ``on_episode(episode)`` with each chosen episode (a one-episode :class:`Trajectories`) as soon
+            as it ends, so a crash later loses none of the finished ones.
 
     Returned episodes are the first ``num_episodes`` episodes to **start**, ordered by (start step, env index):
     choosing them at their start (not at their end) keeps the sample unbiased: taking the first episodes to
@@ -366,6 +372,7 @@ def record_episodes(env, policy: Callable[[TensorDictBase], TensorDictBase], num
         from tqdm import tqdm
         bar = tqdm(total=num_episodes, desc=f"rollouts {condition or source}", unit="ep", mininterval=1.0)
     k = 0
+    eid_of = list(range(min(n, num_episodes))) + [-1] * max(0, n - num_episodes)  # chosen episode of each env
     while len(finished) < num_episodes:
         if max_env_steps is not None and k >= int(max_env_steps):
             raise RuntimeError(f"record_episodes: {len(finished)}/{num_episodes} episodes after {k} batched steps")
@@ -377,14 +384,22 @@ def record_episodes(env, policy: Callable[[TensorDictBase], TensorDictBase], num
         out, td = env.step_and_maybe_reset(td)
         nxt = out.get("next")
         nexts.append(nxt.select(*_ENV_STATE_KEYS, "reward").cpu())
+        if on_step is not None:
+            on_step(k, [(i, eid_of[i], k - int(start_step[i])) for i in range(n) if chosen[i]], nxt)
         done = nxt.get("done").reshape(n).cpu()
         for i in torch.nonzero(done).squeeze(-1).tolist():
             if chosen[i]:
-                finished[(int(start_step[i]), i)] = k
+                s0 = int(start_step[i])
+                finished[(s0, i)] = k
+                if on_episode is not None:
+                    ep = _episode(torch.stack(roots[s0:], 0), torch.stack(nexts[s0:], 0), 0, k - s0, i,
+                                  eid_of[i], seed)
+                    on_episode(from_episodes([ep], _meta(env, seed, source, condition, notes, [(s0, i)])))
                 if bar is not None:
                     bar.update(1)
             start_step[i] = k + 1
             chosen[i] = len(started) < num_episodes
+            eid_of[i] = len(started) if chosen[i] else -1
             if chosen[i]:
                 started.append((k + 1, i))
         is_init = done.reshape(n, 1).to(env.device)
@@ -393,26 +408,34 @@ def record_episodes(env, policy: Callable[[TensorDictBase], TensorDictBase], num
         bar.close()
     root_stack = torch.stack(roots, 0)  # [K, N]
     next_stack = torch.stack(nexts, 0)
-    episodes = []
-    for eid, (s0, i) in enumerate(started):
-        s1 = finished[(s0, i)]
-        state = {key: torch.cat([root_stack[s0, i].get(key).unsqueeze(0), next_stack[s0:s1 + 1, i].get(key)], 0)
-                 for key in _ENV_STATE_KEYS}
-        act = root_stack[s0:s1 + 1, i].get("action")
-        state["action"] = torch.cat([act, torch.zeros_like(act[:1]) - (0 if act.dtype.is_floating_point else 1)], 0)
-        state["reward"] = torch.cat([torch.zeros(1), next_stack[s0:s1 + 1, i].get("reward").reshape(-1)], 0)
-        for key in ("predator_visible", "puffed", "goal_reached"):
-            state[key] = state[key].reshape(-1)
-        state.update(episode_id=eid, seed=-1 if seed is None else int(seed), env_index=i)
-        episodes.append(state)
+    episodes = [_episode(root_stack, next_stack, s0, finished[(s0, i)], i, eid, seed)
+                for eid, (s0, i) in enumerate(started)]
+    return from_episodes(episodes, _meta(env, seed, source, condition, notes, started))
+
+
+def _episode(root_stack, next_stack, s0: int, s1: int, i: int, eid: int, seed) -> dict:
+    """Episode ``eid`` of env ``i`` over batched steps ``s0..s1`` of stacked [K, N] records, for
+    :func:`from_episodes`."""
+    state = {key: torch.cat([root_stack[s0, i].get(key).unsqueeze(0), next_stack[s0:s1 + 1, i].get(key)], 0)
+             for key in _ENV_STATE_KEYS}
+    act = root_stack[s0:s1 + 1, i].get("action")
+    state["action"] = torch.cat([act, torch.zeros_like(act[:1]) - (0 if act.dtype.is_floating_point else 1)], 0)
+    state["reward"] = torch.cat([torch.zeros(1), next_stack[s0:s1 + 1, i].get("reward").reshape(-1)], 0)
+    for key in ("predator_visible", "puffed", "goal_reached"):
+        state[key] = state[key].reshape(-1)
+    state.update(episode_id=eid, seed=-1 if seed is None else int(seed), env_index=i)
+    return state
+
+
+def _meta(env, seed, source: str, condition, notes: str, started) -> dict:
+    """The metadata of :func:`record_episodes` for the episodes ``started`` [(start step, env)]."""
     cfg = env.config
     substeps = cfg.substeps
-    meta = {"world": cfg.world, "source": source, "condition": condition or source,
+    return {"world": cfg.world, "source": source, "condition": condition or source,
             "seed": None if seed is None else int(seed),
             "dt_s": 0.025 * substeps if isinstance(substeps, int) else 0.25,
             "observation_layout": cfg.observation,
             "action_space": cfg.action, "max_steps": int(cfg.max_steps), "notes": notes,
-            "config": cfg.to_dict(), "num_envs": n,
+            "config": cfg.to_dict(), "num_envs": env.num_envs,
             "episodes": [{"unit": str(-1 if seed is None else int(seed)), "start_step": s0, "env_index": i}
                          for (s0, i) in started]}
-    return from_episodes(episodes, meta)

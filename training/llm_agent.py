@@ -15,11 +15,17 @@ Writes to the run directory (``outputs/llm_agent/<backend>/<time>/``):
   model statistics (parse-failure rate, fallbacks, latency, tokens);
 * ``episode.gif`` (the arena, as elsewhere in the project) and ``llm_view.gif`` (the picture the model is shown,
   captioned with its thoughts) of the first episode.
+
+Nothing finished is lost to a crash: ``steps.csv`` gets each row as its step ends (re-sorted by episode at the
+end) and ``rollouts.traj.pt`` is rewritten after each finished episode. A failing model or endpoint does not
+end the run: the step falls back to staying in place, with the error in its row. Give the OpenAI key as
+``OPENAI_API_KEY``; a ``backend.api_key=...`` override is redacted from ``.hydra/*.yaml`` (and ``multirun.yaml``).
 """
 from __future__ import annotations
 
 import csv
 import json
+import logging
 import math
 import os
 import pathlib
@@ -32,6 +38,7 @@ from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 
 os.environ.setdefault("RL_WARNINGS", "0")
+log = logging.getLogger(__name__)
 
 #: columns of steps.csv, in order
 STEP_COLUMNS = ("episode", "step", "env_index", "call", "prey_x", "prey_y", "predator_visible", "predator_x",
@@ -39,6 +46,23 @@ STEP_COLUMNS = ("episode", "step", "env_index", "call", "prey_x", "prey_y", "pre
                 "action_wait", "fallback", "attempts", "errors", "flags", "thoughts", "latency_s", "prompt_tokens",
                 "completion_tokens", "model", "reward", "puffed", "goal_reached", "done", "next_prey_x",
                 "next_prey_y", "reply")
+
+
+def step_row(r: dict, episode: int, t: int, nxt, i: int) -> dict:
+    """One steps.csv row: policy record ``r`` of step ``t`` of ``episode``, with the transition of env ``i`` in
+    ``nxt`` (a TensorDict or mapping with ``reward``, ``puffed``, ``goal_reached``, ``done`` [N, ...] and
+    ``prey_pose`` [N, 3])."""
+    ax, ay, aw = r["action"]
+    return {
+        **{k: r[k] for k in ("env_index", "call", "prey_x", "prey_y", "predator_visible", "predator_x",
+                             "predator_y", "move_x", "move_y", "requested_step", "clipped", "clamped",
+                             "fallback", "attempts", "thoughts", "latency_s", "prompt_tokens",
+                             "completion_tokens", "reply")},
+        "episode": episode, "step": t, "action_x": ax, "action_y": ay, "action_wait": aw,
+        "errors": " | ".join(r["errors"]), "flags": " ".join(r["flags"]), "model": r.get("model", ""),
+        "reward": float(nxt["reward"][i]), "puffed": bool(nxt["puffed"][i]),
+        "goal_reached": bool(nxt["goal_reached"][i]), "done": bool(nxt["done"][i]),
+        "next_prey_x": float(nxt["prey_pose"][i][0]), "next_prey_y": float(nxt["prey_pose"][i][1])}
 
 
 def step_rows(traj, records: list[dict]) -> list[dict]:
@@ -50,31 +74,70 @@ def step_rows(traj, records: list[dict]) -> list[dict]:
     rows = []
     for e, info in enumerate(traj.meta["episodes"]):
         s0, i = int(info["start_step"]), int(info["env_index"])
-        prey = traj["prey_pose"][e]
         for t in range(int(traj.length[e])):
             r = by_key.get((s0 + t, i))
             if r is None:
                 raise KeyError(f"no policy record for episode {e} step {t} (call {s0 + t}, env {i})")
-            ax, ay, aw = r["action"]
-            rows.append({
-                **{k: r[k] for k in ("env_index", "call", "prey_x", "prey_y", "predator_visible", "predator_x",
-                                     "predator_y", "move_x", "move_y", "requested_step", "clipped", "clamped",
-                                     "fallback", "attempts", "thoughts", "latency_s", "prompt_tokens",
-                                     "completion_tokens", "reply")},
-                "episode": e, "step": t, "action_x": ax, "action_y": ay, "action_wait": aw,
-                "errors": " | ".join(r["errors"]), "flags": " ".join(r["flags"]), "model": r.get("model", ""),
-                "reward": float(traj["reward"][e, t + 1]), "puffed": bool(traj["puffed"][e, t + 1]),
-                "goal_reached": bool(traj["goal_reached"][e, t + 1]), "done": bool(traj["done"][e, t + 1]),
-                "next_prey_x": float(prey[t + 1, 0]), "next_prey_y": float(prey[t + 1, 1])})
+            nxt = {k: traj[k][e, t + 1].unsqueeze(0) for k in ("reward", "puffed", "goal_reached", "done",
+                                                                 "prey_pose")}
+            rows.append(step_row(r, int(traj["episode_id"][e]), t, nxt, 0))
     return rows
 
 
+def _csv_value(v):
+    return round(v, 5) if isinstance(v, float) and math.isfinite(v) else v
+
+
 def write_csv(rows: list[dict], path) -> None:
-    with open(path, "w", newline="") as f:
+    """Write ``rows`` to ``path`` (atomically: a crash leaves the previous file)."""
+    tmp = pathlib.Path(str(path) + ".tmp")
+    with open(tmp, "w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=list(STEP_COLUMNS))
         w.writeheader()
         for row in rows:
-            w.writerow({k: (round(v, 5) if isinstance(v, float) and math.isfinite(v) else v) for k, v in row.items()})
+            w.writerow({k: _csv_value(v) for k, v in row.items()})
+    os.replace(tmp, path)
+
+
+class StepWriter:
+    """Appends steps.csv rows as the steps happen (flushed each step), so a crash loses at most the current one."""
+
+    def __init__(self, path):
+        self.file = open(path, "w", newline="")
+        self.csv = csv.DictWriter(self.file, fieldnames=list(STEP_COLUMNS))
+        self.csv.writeheader()
+
+    def write(self, rows: list[dict]) -> None:
+        for row in rows:
+            self.csv.writerow({k: _csv_value(v) for k, v in row.items()})
+        self.file.flush()
+
+    def close(self) -> None:
+        self.file.close()
+
+
+REDACTED = "***REDACTED***"
+
+
+def redact_key(cfg: DictConfig) -> None:
+    """Remove ``backend.api_key`` (given on the command line) from the config files Hydra wrote for this job
+    (``.hydra/*.yaml``) and for its sweep (``multirun.yaml``): the key is never stored in an output."""
+    key = cfg.backend.get("api_key") if "backend" in cfg else None
+    if not key:
+        return
+    from hydra.types import RunMode
+
+    hc = HydraConfig.get()
+    files = []
+    if hc.output_subdir is not None:
+        files += sorted((pathlib.Path(hc.runtime.output_dir) / hc.output_subdir).glob("*.yaml"))
+    if hc.mode == RunMode.MULTIRUN:
+        files.append(pathlib.Path(hc.sweep.dir) / "multirun.yaml")
+    for f in files:
+        if f.is_file() and key in (text := f.read_text()):
+            f.write_text(text.replace(key, REDACTED))
+    log.warning("backend.api_key was given in the config: redacted from %s; prefer the OPENAI_API_KEY environment "
+                "variable", ", ".join(map(str, files)) or "nothing")
 
 
 def episode_summary(traj) -> dict:
@@ -129,7 +192,7 @@ def llm_view_frames(world, traj, rows: list[dict], episode: int, size: int = 512
 def run(cfg: DictConfig, out_dir) -> dict:
     from cellworld import BotEvadeEnv
     from cellworld.render import write_video
-    from cellworld.trajectory import record_episodes
+    from cellworld.trajectory import Trajectories, record_episodes
     from modules.llm import LLMPolicy, make_backend
 
     from .evaluate import _replay_frames
@@ -151,18 +214,33 @@ def run(cfg: DictConfig, out_dir) -> dict:
                        max_retries=a.max_retries, image_size=a.image_size, text_obstacles=a.text_obstacles,
                        puff_radius=env.config.capture_radius, goal=tuple(env.engine.goal.tolist()),
                        goal_radius=env.config.goal_radius, seed=int(cfg.seed), device=cfg.device)
+    finished: list = []
+
+    def on_step(k, steps, nxt):
+        recs = {r["env_index"]: r for r in policy.records[-env.num_envs:]}  # this call's records
+        writer.write([step_row(recs[i], eid, t, nxt, i) for i, eid, t in steps])
+
+    def on_episode(episode):
+        finished.append(episode)
+        finished.sort(key=lambda e: int(e["episode_id"][0]))
+        Trajectories.cat(finished).save(out / "rollouts.traj.pt")
+
+    writer = StepWriter(out / "steps.csv")
     t0 = time.perf_counter()
-    traj = record_episodes(env, policy, int(cfg.episodes), seed=int(cfg.seed), condition=f"llm-{backend.name}",
-                           source="llm", progress=bool(cfg.progress),
-                           notes=f"LLM agent, backend {backend_cfg['kind']} ({backend.name}), "
-                                 f"{'picture' if policy.vision else 'text scene'}")
+    try:
+        traj = record_episodes(env, policy, int(cfg.episodes), seed=int(cfg.seed), condition=f"llm-{backend.name}",
+                               source="llm", progress=bool(cfg.progress), on_step=on_step, on_episode=on_episode,
+                               notes=f"LLM agent, backend {backend_cfg['kind']} ({backend.name}), "
+                                     f"{'picture' if policy.vision else 'text scene'}")
+    finally:
+        writer.close()
     rollout_s = time.perf_counter() - t0
     traj.meta.update(llm={"backend": backend_cfg["kind"], "model": backend.name, "vision": policy.vision,
                           "max_step": policy.max_step, "step_rule": policy.step_rule,
                           "max_retries": policy.max_retries})
     traj.save(out / "rollouts.traj.pt")
     rows = step_rows(traj, policy.records)
-    write_csv(rows, out / "steps.csv")
+    write_csv(rows, out / "steps.csv")  # the same rows, in episode order
     summary = {**episode_summary(traj), "backend": backend_cfg["kind"], "model": backend.name,
                "vision": policy.vision, "seed": int(cfg.seed), "max_steps": int(env.config.max_steps),
                "model_load_s": load_s, "rollout_s": rollout_s, **policy.stats(),
@@ -179,6 +257,7 @@ def run(cfg: DictConfig, out_dir) -> dict:
 
 @hydra.main(version_base="1.3", config_path="../conf", config_name="llm_agent")
 def main(cfg: DictConfig) -> None:
+    redact_key(cfg)
     out = HydraConfig.get().runtime.output_dir
     s = run(cfg, out)
     print(f"{s['episodes']} episodes of the LLM agent ({s['backend']}: {s['model']}): success {s['success_rate']:.2f}, "

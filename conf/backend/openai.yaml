@@ -3,11 +3,11 @@
 kind: openai
 model: null               # null: $OPENAI_MODEL or gpt-4o
 base_url: null
-api_key: null             # prefer the OPENAI_API_KEY environment variable (keeps the key out of the config log)
+api_key: null             # use the OPENAI_API_KEY environment variable; a key given here is redacted from .hydra/
+timeout_s: 60             # deadline of one request (connect to last byte), not per read
 vision: true              # the paper sends the picture; false sends the text scene (text-only models)
 temperature: 0.0
 max_tokens: 200
-timeout_s: 60
 max_retries: 3            # retries of transient HTTP failures (429, 5xx, timeouts), exponential back-off
 backoff_s: 1.0
 json_mode: true           # response_format={"type": "json_object"} (the paper's setting)

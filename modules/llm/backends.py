@@ -28,6 +28,10 @@ class Completion:
     model: str = ""
 
 
+class BackendError(RuntimeError):
+    """A backend could not produce a completion (after its own retries); the policy falls back for the step."""
+
+
 class ChatBackend:
     """Interface: ``complete(messages, json_mode=True, seed=None) -> Completion``.
 

@@ -5,27 +5,40 @@ to ``<base_url>/chat/completions`` with ``Authorization: Bearer <api_key>`` and 
 and ``usage``. Configuration: arguments first, else the environment variables ``OPENAI_BASE_URL``,
 ``OPENAI_API_KEY`` (and ``OPENAI_MODEL``); the base URL defaults to ``https://api.openai.com/v1``. A key is
 required except for loopback endpoints (127.0.0.1 / localhost / ::1, e.g. ``python -m modules.llm.server``).
-Transient failures (connection errors, timeouts, HTTP 408/409/429/5xx) are retried ``max_retries`` times with
-exponential back-off; other HTTP errors raise :class:`OpenAIError` at once. No other host is ever contacted.
+Transient failures (connection errors, timeouts, HTTP 408/409/429/5xx, a body that is not a chat completion) are
+retried ``max_retries`` times with exponential back-off; other HTTP errors (401, 404, ...) raise
+:class:`OpenAIError` at once, and so does every failure after the last retry (callers such as
+:class:`modules.llm.policy.LLMPolicy` then fall back).
+
+The key goes to the configured endpoint only: redirects are never followed (a 3xx is an error), environment
+proxies are not used, and the key is scrubbed from every error message. ``timeout_s`` is a deadline for the
+whole request (connect, send, headers and body), not per read: a server that trickles bytes is cut off.
+Bodies over :data:`MAX_BODY_BYTES` are refused.
 """
 from __future__ import annotations
 
+import http.client
 import json
 import os
+import socket
+import threading
 import time
-import urllib.error
 import urllib.parse
-import urllib.request
 
-from .backends import ChatBackend, Completion
+from .backends import BackendError, ChatBackend, Completion
 
 DEFAULT_BASE_URL = "https://api.openai.com/v1"
 _RETRY_STATUS = {408, 409, 429, 500, 502, 503, 504}
 _LOOPBACK = {"127.0.0.1", "localhost", "::1"}
+MAX_BODY_BYTES = 16 * 2 ** 20
 
 
-class OpenAIError(RuntimeError):
+class OpenAIError(BackendError):
     """The endpoint failed (after retries) or answered something that is not a chat completion."""
+
+
+class _Transient(Exception):
+    """A failure worth retrying (its message is the reason)."""
 
 
 class OpenAIBackend(ChatBackend):
@@ -38,7 +51,7 @@ class OpenAIBackend(ChatBackend):
         vision: send the picture (True) or the text scene (False).
         temperature: sampling temperature (0: near-greedy).
         max_tokens: completion token limit.
-        timeout_s: per-request timeout (s).
+        timeout_s: deadline of one request (s), from connecting to the last byte of the answer.
         max_retries: retries of transient failures; back-off ``backoff_s · 2^k`` seconds.
         json_mode: send ``response_format={"type": "json_object"}`` (the paper's setting).
         image_detail: ``"low"`` (paper), ``"high"`` or ``"auto"``.
@@ -64,6 +77,7 @@ class OpenAIBackend(ChatBackend):
         self.vision, self.temperature, self.max_tokens = bool(vision), float(temperature), int(max_tokens)
         self.timeout_s, self.max_retries, self.backoff_s = float(timeout_s), int(max_retries), float(backoff_s)
         self.json_mode, self.image_detail = bool(json_mode), image_detail
+        self.url = self.base_url + "/chat/completions"
 
     def _payload(self, messages: list[dict], json_mode: bool, seed: int | None) -> dict:
         msgs = []
@@ -80,38 +94,100 @@ class OpenAIBackend(ChatBackend):
             body["seed"] = int(seed)
         return body
 
+    def _scrub(self, text: str) -> str:
+        return text.replace(self.api_key, "***") if self.api_key else text
+
+    def _post(self, data: bytes, headers: dict) -> tuple[int, dict, bytes]:
+        """One POST to the endpoint under a whole-request deadline: (status, headers, body). A watchdog shuts the
+        socket down at the deadline, so no read can outlive it."""
+        u = urllib.parse.urlsplit(self.url)
+        cls = http.client.HTTPSConnection if u.scheme == "https" else http.client.HTTPConnection
+        conn = cls(u.hostname, u.port, timeout=self.timeout_s)
+        expired = threading.Event()
+        sock = []  # the connected socket (http.client hands it to the response and forgets it)
+
+        def cut():
+            expired.set()
+            for sk in sock:
+                try:
+                    sk.shutdown(socket.SHUT_RDWR)
+                except OSError:
+                    pass
+
+        watchdog = threading.Timer(self.timeout_s, cut)
+        watchdog.daemon = True
+        watchdog.start()
+        try:
+            conn.connect()
+            sock.append(conn.sock)
+            if expired.is_set():
+                raise TimeoutError
+            conn.request("POST", u.path + (f"?{u.query}" if u.query else ""), body=data, headers=headers)
+            response = conn.getresponse()
+            body = response.read(MAX_BODY_BYTES + 1)
+            if expired.is_set():
+                raise TimeoutError
+            return response.status, dict(response.getheaders()), body
+        except (OSError, http.client.HTTPException) as e:
+            if expired.is_set():
+                raise _Transient(f"no complete answer from {self.url} within {self.timeout_s:g} s") from None
+            raise _Transient(f"cannot reach {self.url}: {type(e).__name__}: {e}") from None
+        finally:
+            watchdog.cancel()
+            conn.close()
+
+    def _attempt(self, data: bytes, headers: dict) -> dict:
+        """One request → the parsed reply; raises :class:`_Transient` (retry) or :class:`OpenAIError` (do not)."""
+        status, reply_headers, body = self._post(data, headers)
+        detail = body[:300].decode(errors="replace")
+        if 300 <= status < 400:
+            raise OpenAIError(f"{self.url} answered HTTP {status} (redirect to {reply_headers.get('Location')!r}); "
+                              "redirects are not followed, so the key only goes to the configured endpoint: set "
+                              "base_url to the final address")
+        if status in _RETRY_STATUS or status >= 500:
+            raise _Transient(f"HTTP {status} from {self.url}: {detail}")
+        if status != 200:
+            raise OpenAIError(f"HTTP {status} from {self.url}: {detail}")
+        if len(body) > MAX_BODY_BYTES:
+            raise _Transient(f"{self.url} answered more than {MAX_BODY_BYTES} bytes")
+        try:
+            reply = json.loads(body.decode())
+        except (UnicodeDecodeError, json.JSONDecodeError, RecursionError) as e:
+            raise _Transient(f"{self.url} answered non-JSON ({e}): {detail}") from None
+        try:
+            content = reply["choices"][0]["message"]["content"]
+        except (KeyError, IndexError, TypeError):
+            raise _Transient(f"{self.url} answered without choices[0].message.content: {detail}") from None
+        if content is not None and not isinstance(content, str):
+            raise _Transient(f"{self.url} answered a non-text message content: {detail}")
+        return reply
+
     def complete(self, messages: list[dict], *, json_mode: bool = True, seed: int | None = None) -> Completion:
         data = json.dumps(self._payload(messages, json_mode, seed)).encode()
-        headers = {"Content-Type": "application/json"}
+        headers = {"Content-Type": "application/json", "Accept": "application/json"}
         if self.api_key:
             headers["Authorization"] = f"Bearer {self.api_key}"
-        url = self.base_url + "/chat/completions"
         start = time.perf_counter()
         last_error = None
         for attempt in range(self.max_retries + 1):
             if attempt:
                 time.sleep(self.backoff_s * 2 ** (attempt - 1))
-            request = urllib.request.Request(url, data=data, headers=headers, method="POST")
             try:
-                with urllib.request.urlopen(request, timeout=self.timeout_s) as response:
-                    reply = json.loads(response.read().decode())
+                reply = self._attempt(data, headers)
                 break
-            except urllib.error.HTTPError as e:
-                detail = e.read().decode(errors="replace")[:300]
-                last_error = f"HTTP {e.code} from {url}: {detail}"
-                if e.code not in _RETRY_STATUS:
-                    raise OpenAIError(last_error) from None
-            except (urllib.error.URLError, TimeoutError, ConnectionError) as e:
-                last_error = f"cannot reach {url}: {getattr(e, 'reason', e)}"
-            except json.JSONDecodeError as e:
-                raise OpenAIError(f"{url} answered non-JSON: {e}") from None
+            except _Transient as e:
+                last_error = str(e)
+            except OpenAIError as e:
+                raise OpenAIError(self._scrub(str(e))) from None
         else:
-            raise OpenAIError(f"{last_error} (gave up after {self.max_retries + 1} attempts)")
+            raise OpenAIError(self._scrub(f"{last_error} (gave up after {self.max_retries + 1} attempts)"))
         latency = time.perf_counter() - start
-        try:
-            text = reply["choices"][0]["message"]["content"] or ""
-        except (KeyError, IndexError, TypeError):
-            raise OpenAIError(f"{url} answered without choices[0].message.content: {str(reply)[:300]}") from None
-        usage = reply.get("usage") or {}
-        return Completion(text, int(usage.get("prompt_tokens", -1)), int(usage.get("completion_tokens", -1)),
-                          latency, str(reply.get("model", self.name)))
+        usage = reply.get("usage") if isinstance(reply, dict) else None
+        usage = usage if isinstance(usage, dict) else {}
+        return Completion(reply["choices"][0]["message"]["content"] or "", _count(usage.get("prompt_tokens")),
+                          _count(usage.get("completion_tokens")), latency, str(reply.get("model") or self.name))
+
+
+def _count(value) -> int:
+    """A token count from ``usage`` (-1 when missing or not a non-negative integer)."""
+    return value if isinstance(value, int) and not isinstance(value, bool) and value >= 0 else -1

@@ -11,7 +11,9 @@ Each call (one batched env step) loops over the N envs in Python (the model call
    reply and a correction request to the conversation and asks again, at most ``max_retries`` times;
 4. if no attempt succeeds, takes the **fallback action: stay in place** (the env's wait flag: action
    ``(x, y, 1)`` at the prey's position, i.e. the env's stay-with-jitter move), and reports ``none`` as the last
-   action next step.
+   action next step. A backend failure (:class:`~modules.llm.backends.BackendError`: the endpoint down, a 401,
+   a garbage answer, its own retries exhausted) counts as an unusable attempt, is logged, and is recorded in the
+   step's ``errors``: the run goes on.
 
 The env action is ``(x, y, wait=0)`` with (x, y) the destination in arena units (the env snaps it to the nearest
 free cell and walks there). Every step appends a row to :attr:`records` (thoughts, reply, latency, token counts,
@@ -19,12 +21,13 @@ attempts, errors); :meth:`stats` summarises them.
 """
 from __future__ import annotations
 
+import logging
 import time
 
 import torch
 from tensordict import TensorDictBase
 
-from .backends import ChatBackend
+from .backends import BackendError, ChatBackend
 from .prompt import (
     GOAL,
     MAX_STEP,
@@ -40,6 +43,7 @@ from .prompt import (
 )
 from .scene import png_data_url, render_scene
 
+log = logging.getLogger(__name__)
 REPAIR = ("Your reply could not be used ({error}). Answer with only the JSON object "
           '{{"move": [{{"x": <float>, "y": <float>}}], "thoughts": "<one line>"}}, with a move shorter than 0.2.')
 
@@ -113,11 +117,18 @@ class LLMPolicy:
         msgs = self.messages(prey_xy, predator_xy, predator_visible, last_move, first_step)
         rec = {"attempts": 0, "errors": [], "latency_s": 0.0, "prompt_tokens": 0, "completion_tokens": 0,
                "reply": "", "thoughts": "", "flags": [], "move_x": float("nan"), "move_y": float("nan"),
-               "requested_step": float("nan"), "clipped": False, "clamped": False, "fallback": False}
+               "requested_step": float("nan"), "clipped": False, "clamped": False, "fallback": False,
+               "backend_errors": 0}
         for _ in range(self.max_retries + 1):
-            comp = self.backend.complete(msgs, json_mode=True, seed=self.seed + self.model_calls)
             self.model_calls += 1
             rec["attempts"] += 1
+            try:
+                comp = self.backend.complete(msgs, json_mode=True, seed=self.seed + self.model_calls - 1)
+            except BackendError as e:
+                rec["errors"].append(f"backend: {e}")
+                rec["backend_errors"] += 1
+                log.warning("LLM backend failed (attempt %d of %d): %s", rec["attempts"], self.max_retries + 1, e)
+                continue
             rec["latency_s"] += comp.latency_s
             rec["prompt_tokens"] += max(comp.prompt_tokens, 0)
             rec["completion_tokens"] += max(comp.completion_tokens, 0)
@@ -136,6 +147,8 @@ class LLMPolicy:
         else:
             rec["fallback"] = True
             rec["action"] = (float(prey_xy[0]), float(prey_xy[1]), 1.0)
+            log.warning("no usable reply after %d attempts: staying in place (%s)", rec["attempts"],
+                        rec["errors"][-1] if rec["errors"] else "")
         if self.keep_messages:
             rec["messages"] = msgs
         return rec
@@ -178,10 +191,11 @@ class LLMPolicy:
         if not recs:
             return {"steps": 0, "model_calls": 0}
         calls = sum(r["attempts"] for r in recs)
-        failures = sum(len(r["errors"]) for r in recs)
+        backend_errors = sum(r["backend_errors"] for r in recs)
+        failures = sum(len(r["errors"]) for r in recs) - backend_errors
         ok = [r for r in recs if not r["fallback"]]
         return {
-            "steps": len(recs), "model_calls": calls, "parse_failures": failures,
+            "steps": len(recs), "model_calls": calls, "parse_failures": failures, "backend_errors": backend_errors,
             "parse_failure_rate": failures / calls, "fallback_rate": (len(recs) - len(ok)) / len(recs),
             "paper_format_share": sum(not r["flags"] for r in ok) / max(len(ok), 1),
             "clipped_share": sum(r["clipped"] for r in ok) / max(len(ok), 1),

@@ -1,0 +1,223 @@
+"""An untrusted LLM endpoint: the key goes to the configured endpoint only, requests have a deadline, every failure
+ends in bounded retries and the stay-in-place fallback, and finished steps and episodes are on disk. Loopback
+only (in-test servers on 127.0.0.1)."""
+import csv
+import json
+import pathlib
+import subprocess
+import sys
+import threading
+import time
+import typing
+from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
+
+import pytest
+import torch
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from cellworld import BotEvadeEnv
+from cellworld.trajectory import Trajectories, record_episodes
+from modules.llm import LLMPolicy
+from modules.llm.backends import FakeBackend
+from modules.llm.openai_client import OpenAIBackend, OpenAIError
+
+torch.set_num_threads(1)
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+KEY = "sk-test-0123456789"
+GOOD = {"model": "stub", "choices": [{"message": {"content": '{"move": [{"x": 0.1, "y": 0.5}]}'}}],
+        "usage": {"prompt_tokens": 7, "completion_tokens": 3}}
+
+
+class _Handler(BaseHTTPRequestHandler):
+    """Serves ``server.reply(handler)`` and records (path, Authorization) of every request."""
+
+    def log_message(self, *args):
+        pass
+
+    def do_POST(self):
+        self.rfile.read(int(self.headers.get("Content-Length", 0)))
+        self.server.seen.append((self.path, self.headers.get("Authorization")))
+        self.server.reply(self)
+
+    def send(self, code: int, body: bytes, headers=()):
+        self.send_response(code)
+        for k, v in headers:
+            self.send_header(k, v)
+        self.send_header("Content-Length", str(len(body)))
+        self.end_headers()
+        self.wfile.write(body)
+
+
+def _json(code=200, obj=GOOD):
+    return lambda h: h.send(code, json.dumps(obj).encode(), [("Content-Type", "application/json")])
+
+
+class _Server(ThreadingHTTPServer):
+    daemon_threads = True
+    seen: typing.ClassVar[list]
+
+
+def _servers():
+    """Factory of loopback servers (each on its own port), then shuts them all down."""
+    made = []
+
+    def make(reply):
+        srv = _Server(("127.0.0.1", 0), _Handler)
+        srv.seen, srv.reply = [], reply
+        threading.Thread(target=srv.serve_forever, kwargs={"poll_interval": 0.05}, daemon=True).start()
+        made.append(srv)
+        return srv, f"http://127.0.0.1:{srv.server_address[1]}/v1"
+
+    yield make
+    for srv in made:
+        srv.shutdown()
+        srv.server_close()
+
+
+servers = pytest.fixture(_servers)
+
+
+@pytest.fixture(scope="module")
+def fuzz_server():
+    factory = _servers()
+    yield next(factory)(None)
+    next(factory, None)  # shut down
+
+
+def _client(url, **kw):
+    return OpenAIBackend(base_url=url, api_key=KEY, vision=False, backoff_s=0.01, **{"max_retries": 1, **kw})
+
+
+MSG = [{"role": "user", "content": "hi"}]
+
+
+@pytest.mark.parametrize("code", [301, 302, 307, 308])
+def test_redirects_are_refused_and_the_key_never_leaves(servers, code):
+    other, other_url = servers(_json())
+    first, url = servers(lambda h: h.send(code, b"", [("Location", other_url + "/chat/completions")]))
+    with pytest.raises(OpenAIError, match=f"HTTP {code}.*redirects are not followed"):
+        _client(url, max_retries=3).complete(MSG)
+    assert first.seen == [("/v1/chat/completions", f"Bearer {KEY}")] and other.seen == []
+
+
+def test_deadline_covers_the_whole_request(servers):
+    def trickle(h):
+        h.send_response(200)
+        h.send_header("Content-Length", "1000")
+        h.end_headers()
+        for _ in range(40):  # one byte every 0.25 s: each read is fast, the answer never completes
+            try:
+                h.wfile.write(b" ")
+                h.wfile.flush()
+            except OSError:
+                return
+            time.sleep(0.25)
+
+    _, url = servers(trickle)
+    start = time.perf_counter()
+    with pytest.raises(OpenAIError, match="no complete answer .* within 1 s"):
+        _client(url, timeout_s=1.0, max_retries=0).complete(MSG)
+    assert time.perf_counter() - start < 2.5
+
+
+@pytest.mark.parametrize("reply, match", [
+    (lambda h: h.send(200, b"\x00garbage{"), "non-JSON"),
+    (_json(obj={"choices": []}), "without choices"),
+    (_json(obj={"choices": [{"message": {"content": ["a"]}}]}), "non-text"),
+    (_json(obj=[1, 2]), "without choices"),
+    (_json(503, {"error": "busy"}), "HTTP 503"),
+])
+def test_bad_answers_are_retried_a_bounded_number_of_times(servers, reply, match):
+    srv, url = servers(reply)
+    with pytest.raises(OpenAIError, match=f"{match}.*gave up after 3 attempts"):
+        _client(url, max_retries=2).complete(MSG)
+    assert len(srv.seen) == 3
+
+
+def test_auth_errors_are_not_retried_and_never_echo_the_key(servers):
+    srv, url = servers(lambda h: h.send(401, f"bad key {h.headers['Authorization']}".encode()))
+    with pytest.raises(OpenAIError, match=r"HTTP 401.*bad key Bearer \*\*\*") as err:
+        _client(url, max_retries=3).complete(MSG)
+    assert KEY not in str(err.value) and len(srv.seen) == 1
+
+
+@pytest.mark.parametrize("usage", [None, "x", {"prompt_tokens": None, "completion_tokens": "3"}, [], {"prompt_tokens": -5}])
+def test_odd_usage_gives_unknown_token_counts(servers, usage):
+    _, url = servers(_json(obj={**GOOD, "usage": usage}))
+    comp = _client(url).complete(MSG)
+    assert (comp.prompt_tokens, comp.completion_tokens) == (-1, -1) and comp.text.startswith("{")
+
+
+@pytest.mark.parametrize("reply", [lambda h: h.send(200, b"not json"), _json(401, {"error": "no"}),
+                                   _json(500, {"error": "down"})])
+def test_backend_failures_fall_back_to_staying_in_place(servers, reply):
+    _, url = servers(reply)
+    env = BotEvadeEnv(num_envs=1, max_steps=3)
+    policy = LLMPolicy(_client(url, max_retries=0), env.world, max_retries=1)
+    traj = record_episodes(env, policy, 1, seed=0, source="llm")
+    assert int(traj.length[0]) == 3 and all(r["fallback"] for r in policy.records)
+    assert all(r["backend_errors"] == 2 and r["errors"][0].startswith("backend: ") for r in policy.records)
+    assert policy.stats()["backend_errors"] == 6 and policy.stats()["parse_failures"] == 0
+    assert bool((traj["action"][0, :3, 2] == 1).all())  # the wait flag: stay in place
+
+
+_bodies = st.one_of(st.binary(max_size=64), st.recursive(
+    st.none() | st.booleans() | st.integers() | st.text(max_size=8),
+    lambda kids: st.lists(kids, max_size=3) | st.dictionaries(
+        st.sampled_from(["choices", "message", "content", "usage", "model", "prompt_tokens", "x"]), kids, max_size=3),
+    max_leaves=10).map(lambda o: json.dumps(o).encode()))
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(body=_bodies, code=st.sampled_from([200, 200, 200, 400, 404, 429, 500]))
+def test_fuzz_any_answer_is_a_completion_or_an_openai_error(fuzz_server, body, code):
+    srv, url = fuzz_server
+    srv.reply = lambda h: h.send(code, body)
+    try:
+        comp = _client(url, max_retries=0).complete(MSG)
+    except OpenAIError as e:
+        assert KEY not in str(e)
+        return
+    assert isinstance(comp.text, str) and isinstance(comp.prompt_tokens, int)
+
+
+class _Crash(FakeBackend):
+    """The fake model, until its call ``crash_at`` raises an unexpected error."""
+
+    crash_at = 7
+
+    def complete(self, messages, **kw):
+        if self.calls == self.crash_at:
+            raise KeyboardInterrupt
+        return super().complete(messages, **kw)
+
+
+def test_a_crash_keeps_the_finished_steps_and_episodes(tmp_path, monkeypatch):
+    import modules.llm
+    from training.llm_agent import run
+    from tests.test_llm_agent import _cfg
+
+    monkeypatch.setattr(modules.llm, "make_backend", lambda cfg, device="cpu": _Crash())
+    with pytest.raises(KeyboardInterrupt):
+        run(_cfg("backend=fake", "episodes=3", "env.max_steps=3", "gif=false", "progress=false"), tmp_path)
+    rows = list(csv.DictReader((tmp_path / "steps.csv").open()))
+    assert [(r["episode"], r["step"]) for r in rows] == [("0", "0"), ("0", "1"), ("0", "2"), ("1", "0"),
+                                                          ("1", "1"), ("1", "2"), ("2", "0")]
+    traj = Trajectories.load(tmp_path / "rollouts.traj.pt")
+    assert len(traj) == 2 and traj["episode_id"].tolist() == [0, 1] and traj.length.tolist() == [3, 3]
+
+
+def test_key_given_on_the_command_line_is_written_nowhere(servers, tmp_path):
+    _, url = servers(_json())
+    secret = "sk-cmdline-SECRET-42"
+    cmd = [sys.executable, "-m", "training.llm_agent", "backend=openai", f"backend.api_key={secret}",
+           f"backend.base_url={url}", "backend.vision=false", "episodes=1", "env.max_steps=2", "gif=false",
+           "progress=false", f"hydra.run.dir={tmp_path / 'run'}"]
+    res = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stderr[-2000:]
+    files = [p for p in (tmp_path / "run").rglob("*") if p.is_file()]
+    assert any(p.name == "overrides.yaml" for p in files) and (tmp_path / "run" / "steps.csv").exists()
+    leaks = [str(p) for p in files if secret.encode() in p.read_bytes()]
+    assert leaks == [] and secret not in res.stdout + res.stderr
+    assert "REDACTED" in (tmp_path / "run" / ".hydra" / "config.yaml").read_text()
