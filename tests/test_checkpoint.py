@@ -51,10 +51,13 @@ def test_crafted_checkpoint_is_refused_and_runs_nothing(tmp_path):
     _crafted(tmp_path / "checkpoint.pt", marker)
     with pytest.raises(CheckpointError, match="checkpoint.pt: refused"):
         load_checkpoint(tmp_path / "checkpoint.pt")
+    from analysis.policy_kl import kl_table
     from training.evaluate import load_agent
 
     with pytest.raises(CheckpointError, match="refused"):
         load_agent(tmp_path)
+    with pytest.raises(CheckpointError, match="refused"):
+        kl_table(str(tmp_path), [])
     assert not marker.exists()
 
 

@@ -4,6 +4,8 @@ import json
 
 import pytest
 import torch
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from analysis import metrics as M
 from analysis.mouse import MouseDataError, fixture_paths, load_mouse, parse_name, read_json, transitions
@@ -233,3 +235,29 @@ def test_oversized_file_is_refused(tmp_path):
     p = write(tmp_path, _two_agents(*[0.1 * i for i in range(20)]))
     with pytest.raises(MouseDataError, match="larger than 100 bytes"):
         read_json(p, max_bytes=100)
+
+
+_value = st.one_of(st.floats(0.0, 1.0), st.floats(allow_nan=True, allow_infinity=True), st.integers(-5, 10 ** 13),
+                   st.booleans(), st.none(), st.text(max_size=3), st.lists(st.integers(), max_size=2))
+_sample = st.fixed_dictionaries(
+    {"agent_name": st.sampled_from(["prey", "prey", "predator", "cat", 3]), "time_stamp": _value,
+     "location": st.one_of(st.fixed_dictionaries({"x": _value, "y": _value}), _value)},
+    optional={"rotation": _value, "frame": _value})
+_episode = st.fixed_dictionaries({"trajectories": st.lists(_sample, max_size=8)},
+                                 optional={"captures": st.one_of(_value, st.lists(_value, max_size=3))})
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(episode=st.one_of(_episode, _value, st.fixed_dictionaries({"episodes": st.lists(_episode, max_size=2)})))
+def test_fuzz_mouse_json_loads_or_fails_naming_the_file(tmp_path, episode):
+    """Any JSON document: a consistent trajectory set with finite values, or MouseDataError naming the file."""
+    p = write(tmp_path, episode, "fuzz.json")
+    try:
+        tr = load_mouse([p], allow_missing_predator=True)
+    except MouseDataError as e:
+        assert "fuzz.json" in str(e)
+        return
+    m = tr.mask
+    assert bool(torch.isfinite(tr["prey_pose"][m]).all()) and bool(torch.isfinite(tr["observation"][m]).all())
+    assert int(tr.length.max()) <= 3600 / 0.25 and all(isinstance(c, (int, float)) for i in tr.meta["episodes"]
+                                                       for c in i["captures"])
