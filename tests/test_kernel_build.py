@@ -66,6 +66,14 @@ def cache(monkeypatch, tmp_path):
     build.load.cache_clear()
 
 
+def _damage(lib, data: bytes):
+    """Replace ``lib`` by a new file holding ``data`` (never in place: the old file may be mapped by this
+    process, and truncating a mapped library is a Bus error)."""
+    tmp = lib.with_name(lib.name + ".damaged")
+    tmp.write_bytes(data)
+    os.replace(tmp, lib)
+
+
 def _rebuilt_with_one_warning(lib, match):
     with pytest.warns(RuntimeWarning, match=match) as record:
         assert build.build() == lib
@@ -75,12 +83,12 @@ def _rebuilt_with_one_warning(lib, match):
 
 
 def test_truncated_cached_library_is_rebuilt(cache):
-    cache.write_bytes(cache.read_bytes()[:4096])  # loading this would be a Bus error
+    _damage(cache, cache.read_bytes()[:4096])  # loading this would be a Bus error
     _rebuilt_with_one_warning(cache, "does not match its checksum")
 
 
 def test_garbage_or_unchecked_cached_library_is_rebuilt(cache):
-    cache.write_bytes(b"\x7fELF garbage")
+    _damage(cache, b"\x7fELF garbage")
     _rebuilt_with_one_warning(cache, "checksum")
     build._checksum_path(cache).unlink()  # e.g. a library cached by an older version
     _rebuilt_with_one_warning(cache, "no readable checksum")
@@ -89,7 +97,8 @@ def test_garbage_or_unchecked_cached_library_is_rebuilt(cache):
 def test_foreign_library_falls_back_to_torch_with_a_warning(cache, tmp_path):
     foreign = tmp_path / "foreign.c"
     foreign.write_text("int something_else(void) { return 1; }\n")
-    subprocess.run(["cc", "-shared", "-fPIC", str(foreign), "-o", str(cache)], check=True)
+    subprocess.run(["cc", "-shared", "-fPIC", str(foreign), "-o", str(tmp_path / "foreign.so")], check=True)
+    _damage(cache, (tmp_path / "foreign.so").read_bytes())
     build._checksum_path(cache).write_text(build._sha256(cache))  # passes the checksum: only the symbols differ
     build.load.cache_clear()
     with pytest.raises(KernelUnavailable, match="be_sizes"):
@@ -107,7 +116,7 @@ def test_cached_library_is_used_without_a_compiler(cache, monkeypatch, tmp_path)
         warnings.simplefilter("error")
         assert build.build() == cache
         assert BotEvadeEnv(num_envs=1).engine.backend == "c"
-    cache.write_bytes(b"broken")
+    _damage(cache, b"broken")
     with pytest.warns(RuntimeWarning, match="rebuilding"), pytest.raises(KernelUnavailable, match="no C compiler"):
         build.build()
 

@@ -142,7 +142,8 @@ def test_auth_errors_are_not_retried_and_never_echo_the_key(servers):
     assert KEY not in str(err.value) and len(srv.seen) == 1
 
 
-@pytest.mark.parametrize("usage", [None, "x", {"prompt_tokens": None, "completion_tokens": "3"}, [], {"prompt_tokens": -5}])
+@pytest.mark.parametrize("usage", [None, "x", [], {"prompt_tokens": None, "completion_tokens": "3"},
+                                   {"prompt_tokens": -5}])
 def test_odd_usage_gives_unknown_token_counts(servers, usage):
     _, url = servers(_json(obj={**GOOD, "usage": usage}))
     comp = _client(url).complete(MSG)
@@ -194,13 +195,17 @@ class _Crash(FakeBackend):
 
 
 def test_a_crash_keeps_the_finished_steps_and_episodes(tmp_path, monkeypatch):
+    from hydra import compose, initialize_config_dir
+
     import modules.llm
     from training.llm_agent import run
-    from tests.test_llm_agent import _cfg
 
+    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
+        cfg = compose(config_name="llm_agent", overrides=["backend=fake", "episodes=3", "env.max_steps=3",
+                                                          "gif=false", "progress=false"])
     monkeypatch.setattr(modules.llm, "make_backend", lambda cfg, device="cpu": _Crash())
     with pytest.raises(KeyboardInterrupt):
-        run(_cfg("backend=fake", "episodes=3", "env.max_steps=3", "gif=false", "progress=false"), tmp_path)
+        run(cfg, tmp_path)
     rows = list(csv.DictReader((tmp_path / "steps.csv").open()))
     assert [(r["episode"], r["step"]) for r in rows] == [("0", "0"), ("0", "1"), ("0", "2"), ("1", "0"),
                                                           ("1", "1"), ("1", "2"), ("2", "0")]

@@ -156,9 +156,9 @@ def test_analyze_fails_on_nan_poses(tmp_path, rollout):
     import sys
 
     p = _saved(tmp_path, rollout, tensors__prey_pose=_nan_prey(rollout[0]))
-    res = subprocess.run([sys.executable, "-m", "analysis.analyze", f"inputs=[{p}]", "mouse.enabled=false", "progress=false",
-                          f"hydra.run.dir={tmp_path / 'report'}"], capture_output=True, text=True, timeout=300,
-                         cwd=pathlib.Path(__file__).resolve().parents[1])
+    cmd = [sys.executable, "-m", "analysis.analyze", f"inputs=[{p}]", "mouse.enabled=false", "progress=false",
+           f"hydra.run.dir={tmp_path / 'report'}"]
+    res = subprocess.run(cmd, capture_output=True, text=True, timeout=300, cwd=pathlib.Path(__file__).parents[1])
     assert res.returncode != 0 and "NaN" in res.stderr and not (tmp_path / "report" / "metrics.json").exists()
 
 

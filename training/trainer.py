@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import pathlib
 import time
 

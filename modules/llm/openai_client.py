@@ -182,8 +182,7 @@ class OpenAIBackend(ChatBackend):
         else:
             raise OpenAIError(self._scrub(f"{last_error} (gave up after {self.max_retries + 1} attempts)"))
         latency = time.perf_counter() - start
-        usage = reply.get("usage") if isinstance(reply, dict) else None
-        usage = usage if isinstance(usage, dict) else {}
+        usage = reply.get("usage") if isinstance(reply.get("usage"), dict) else {}
         return Completion(reply["choices"][0]["message"]["content"] or "", _count(usage.get("prompt_tokens")),
                           _count(usage.get("completion_tokens")), latency, str(reply.get("model") or self.name))
 
