@@ -254,8 +254,7 @@ def _check_blob(blob: dict, path) -> None:
         v = steps[k]
         if not v.dtype.is_floating_point:
             bad(f"{k!r} must be floating point, got {v.dtype}")
-        valid = v[mask] if v.dim() >= 2 else v
-        if not bool(torch.isfinite(valid).all()):
+        if not bool(torch.isfinite(v[mask]).all()):
             e_bad = int(torch.nonzero(~torch.isfinite(v).reshape(e, t, -1).all(-1) & mask)[0, 0])
             bad(f"{k!r} has NaN or infinite values in episode {e_bad}")
 

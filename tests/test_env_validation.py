@@ -107,3 +107,22 @@ def test_fuzz_gym_discrete_actions(action):
 
 
 _GYM = BotEvadeGymEnv(action="discrete", max_steps=5)
+
+
+_ENV = {b: BotEvadeEnv(num_envs=2, max_steps=4, backend=b) for b in ("torch", "auto")}
+
+
+@settings(max_examples=40, deadline=None)
+@given(values=st.lists(st.floats(allow_nan=True, allow_infinity=True, width=32), min_size=6, max_size=6),
+       backend=st.sampled_from(["torch", "auto"]))
+def test_fuzz_continuous_actions(values, backend):
+    """Any float action batch either steps (all values in [0, 1]) or raises ValueError; the state stays finite."""
+    env = _ENV[backend]
+    env.reset()
+    action = torch.tensor(values, dtype=torch.float32).reshape(2, 3)
+    if bool(((action >= 0) & (action <= 1)).all()):
+        nxt = env.step(TensorDict(action=action, batch_size=[2]))["next"]
+        assert bool(torch.isfinite(nxt["observation"]).all())
+    else:
+        with pytest.raises(ValueError, match="NaN|must lie in"):
+            env.step(TensorDict(action=action, batch_size=[2]))
