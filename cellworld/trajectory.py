@@ -202,12 +202,61 @@ class Trajectories:
             raise ValueError(f"{path}: not a readable trajectory file ({type(e).__name__}: {e})") from e
         if not isinstance(blob, dict) or blob.get("format") != FORMAT:
             raise ValueError(f"{path}: not a {FORMAT} file (format={blob.get('format') if isinstance(blob, dict) else type(blob).__name__!r})")
-        if int(blob.get("version", 0)) > VERSION:
-            raise ValueError(f"{path}: format version {blob['version']} is newer than this code ({VERSION})")
+        _check_blob(blob, path)
         e, t = blob["batch_size"]
         steps = TensorDict(blob["tensors"], batch_size=[e, t])
         eps = TensorDict(blob["episode_tensors"], batch_size=[e])
         return Trajectories(steps, eps, blob["meta"])
+
+
+#: per-step keys whose valid entries must be finite
+_FINITE_KEYS = ("prey_pose", "predator_pose", "observation", "reward")
+
+
+def _check_blob(blob: dict, path) -> None:
+    """Validate a loaded trajectory file's types, shapes and values (before building anything from it)."""
+    def bad(msg):
+        raise ValueError(f"{path}: invalid trajectory file: {msg}")
+
+    version = blob.get("version", 0)
+    if isinstance(version, bool) or not isinstance(version, int) or version > VERSION:
+        bad(f"format version {version!r} is not an integer <= {VERSION} (this code's)")
+    size = blob.get("batch_size")
+    if (not isinstance(size, (list, tuple)) or len(size) != 2
+            or not all(isinstance(x, int) and not isinstance(x, bool) and x >= 0 for x in size)):
+        bad(f"batch_size must be [E, T] of non-negative integers, got {size!r}")
+    e, t = size
+    for group, lead in (("tensors", (e, t)), ("episode_tensors", (e,))):
+        tensors = blob.get(group)
+        if not isinstance(tensors, dict):
+            bad(f"{group!r} must be a dict of tensors")
+        for k, v in tensors.items():
+            if not isinstance(v, torch.Tensor) or tuple(v.shape[:len(lead)]) != lead:
+                bad(f"{group}[{k!r}] must be a tensor with leading shape {list(lead)}, got "
+                    f"{tuple(v.shape) if isinstance(v, torch.Tensor) else type(v).__name__}")
+    steps, eps = blob["tensors"], blob["episode_tensors"]
+    missing = [k for k in STEP_KEYS + ("action",) if k not in steps] + [k for k in EPISODE_KEYS if k not in eps]
+    if missing:
+        bad(f"missing keys {missing}")
+    if not isinstance(blob.get("meta"), dict) or not isinstance(blob["meta"].get("episodes", []), list):
+        bad("'meta' must be a dict (with 'episodes' a list)")
+    length, mask = eps["length"], steps["mask"]
+    if length.dtype != torch.int64 or mask.dtype != torch.bool or mask.dim() != 2:
+        bad("'length' must be int64 [E] and 'mask' bool [E, T]")
+    if e and (int(length.min()) < 0 or int(length.max()) >= t):
+        bad(f"episode lengths must be in [0, T - 1 = {t - 1}], got {length.min().item()}..{length.max().item()}")
+    if not torch.equal(mask, torch.arange(t).unsqueeze(0) <= length.unsqueeze(1)):
+        bad("'mask' does not match 'length'")
+    for k in ("prey_pose", "predator_pose"):
+        if steps[k].dim() != 3 or steps[k].shape[-1] != 3:
+            bad(f"{k!r} must be [E, T, 3], got {tuple(steps[k].shape)}")
+    for k in _FINITE_KEYS:
+        v = steps[k]
+        if not v.dtype.is_floating_point:
+            bad(f"{k!r} must be floating point, got {v.dtype}")
+        if not bool(torch.isfinite(v[mask]).all()):
+            e_bad = int(torch.nonzero(~torch.isfinite(v).reshape(e, t, -1).all(-1) & mask)[0, 0])
+            bad(f"{k!r} has NaN or infinite values in episode {e_bad}")
 
 
 def _pad_time(td: TensorDictBase, t: int) -> TensorDictBase:
@@ -274,7 +323,8 @@ def from_episodes(episodes: Sequence[dict], meta: dict | None = None) -> Traject
 @torch.no_grad()
 def record_episodes(env, policy: Callable[[TensorDictBase], TensorDictBase], num_episodes: int, *,
                     seed: int | None = None, condition: str | None = None, source: str = "agent",
-                    notes: str = "", progress: bool = False, max_env_steps: int | None = None) -> Trajectories:
+                    notes: str = "", progress: bool = False, max_env_steps: int | None = None,
+                    on_step: Callable | None = None, on_episode: Callable | None = None) -> Trajectories:
     """Roll the batched env with ``policy`` until ``num_episodes`` episodes are complete; return them.
 
     Args:
@@ -289,6 +339,11 @@ def record_episodes(env, policy: Callable[[TensorDictBase], TensorDictBase], num
         condition, source, notes: stored in ``meta``.
         progress: show a tqdm bar over finished episodes.
         max_env_steps: optional safety cap on batched steps (raises if reached before enough episodes end).
+        on_step: ``on_step(k, steps, next_td)`` after batched step ``k``, with ``steps`` the list of
+            ``(env_index, episode_id, t)`` of the chosen episodes that took their step ``t`` and ``next_td`` the
+            env's ``"next"`` TensorDict (to write results as they happen).
+        on_episode: ``on_episode(episode)`` with each chosen episode (a one-episode :class:`Trajectories`) as soon
+            as it ends, so a crash later loses none of the finished ones.
 
     Returned episodes are the first ``num_episodes`` episodes to **start**, ordered by (start step, env index):
     choosing them at their start (not at their end) keeps the sample unbiased: taking the first episodes to
@@ -316,6 +371,7 @@ def record_episodes(env, policy: Callable[[TensorDictBase], TensorDictBase], num
         from tqdm import tqdm
         bar = tqdm(total=num_episodes, desc=f"rollouts {condition or source}", unit="ep", mininterval=1.0)
     k = 0
+    eid_of = list(range(min(n, num_episodes))) + [-1] * max(0, n - num_episodes)  # chosen episode of each env
     while len(finished) < num_episodes:
         if max_env_steps is not None and k >= int(max_env_steps):
             raise RuntimeError(f"record_episodes: {len(finished)}/{num_episodes} episodes after {k} batched steps")
@@ -327,14 +383,22 @@ def record_episodes(env, policy: Callable[[TensorDictBase], TensorDictBase], num
         out, td = env.step_and_maybe_reset(td)
         nxt = out.get("next")
         nexts.append(nxt.select(*_ENV_STATE_KEYS, "reward").cpu())
+        if on_step is not None:
+            on_step(k, [(i, eid_of[i], k - int(start_step[i])) for i in range(n) if chosen[i]], nxt)
         done = nxt.get("done").reshape(n).cpu()
         for i in torch.nonzero(done).squeeze(-1).tolist():
             if chosen[i]:
-                finished[(int(start_step[i]), i)] = k
+                s0 = int(start_step[i])
+                finished[(s0, i)] = k
+                if on_episode is not None:
+                    ep = _episode(torch.stack(roots[s0:], 0), torch.stack(nexts[s0:], 0), 0, k - s0, i,
+                                  eid_of[i], seed)
+                    on_episode(from_episodes([ep], _meta(env, seed, source, condition, notes, [(s0, i)])))
                 if bar is not None:
                     bar.update(1)
             start_step[i] = k + 1
             chosen[i] = len(started) < num_episodes
+            eid_of[i] = len(started) if chosen[i] else -1
             if chosen[i]:
                 started.append((k + 1, i))
         is_init = done.reshape(n, 1).to(env.device)
@@ -343,26 +407,34 @@ def record_episodes(env, policy: Callable[[TensorDictBase], TensorDictBase], num
         bar.close()
     root_stack = torch.stack(roots, 0)  # [K, N]
     next_stack = torch.stack(nexts, 0)
-    episodes = []
-    for eid, (s0, i) in enumerate(started):
-        s1 = finished[(s0, i)]
-        state = {key: torch.cat([root_stack[s0, i].get(key).unsqueeze(0), next_stack[s0:s1 + 1, i].get(key)], 0)
-                 for key in _ENV_STATE_KEYS}
-        act = root_stack[s0:s1 + 1, i].get("action")
-        state["action"] = torch.cat([act, torch.zeros_like(act[:1]) - (0 if act.dtype.is_floating_point else 1)], 0)
-        state["reward"] = torch.cat([torch.zeros(1), next_stack[s0:s1 + 1, i].get("reward").reshape(-1)], 0)
-        for key in ("predator_visible", "puffed", "goal_reached"):
-            state[key] = state[key].reshape(-1)
-        state.update(episode_id=eid, seed=-1 if seed is None else int(seed), env_index=i)
-        episodes.append(state)
+    episodes = [_episode(root_stack, next_stack, s0, finished[(s0, i)], i, eid, seed)
+                for eid, (s0, i) in enumerate(started)]
+    return from_episodes(episodes, _meta(env, seed, source, condition, notes, started))
+
+
+def _episode(root_stack, next_stack, s0: int, s1: int, i: int, eid: int, seed) -> dict:
+    """Episode ``eid`` of env ``i`` over batched steps ``s0..s1`` of stacked [K, N] records, for
+    :func:`from_episodes`."""
+    state = {key: torch.cat([root_stack[s0, i].get(key).unsqueeze(0), next_stack[s0:s1 + 1, i].get(key)], 0)
+             for key in _ENV_STATE_KEYS}
+    act = root_stack[s0:s1 + 1, i].get("action")
+    state["action"] = torch.cat([act, torch.zeros_like(act[:1]) - (0 if act.dtype.is_floating_point else 1)], 0)
+    state["reward"] = torch.cat([torch.zeros(1), next_stack[s0:s1 + 1, i].get("reward").reshape(-1)], 0)
+    for key in ("predator_visible", "puffed", "goal_reached"):
+        state[key] = state[key].reshape(-1)
+    state.update(episode_id=eid, seed=-1 if seed is None else int(seed), env_index=i)
+    return state
+
+
+def _meta(env, seed, source: str, condition, notes: str, started) -> dict:
+    """The metadata of :func:`record_episodes` for the episodes ``started`` [(start step, env)]."""
     cfg = env.config
     substeps = cfg.substeps
-    meta = {"world": cfg.world, "source": source, "condition": condition or source,
+    return {"world": cfg.world, "source": source, "condition": condition or source,
             "seed": None if seed is None else int(seed),
             "dt_s": 0.025 * substeps if isinstance(substeps, int) else 0.25,
             "observation_layout": cfg.observation,
             "action_space": cfg.action, "max_steps": int(cfg.max_steps), "notes": notes,
-            "config": cfg.to_dict(), "num_envs": n,
+            "config": cfg.to_dict(), "num_envs": env.num_envs,
             "episodes": [{"unit": str(-1 if seed is None else int(seed)), "start_step": s0, "env_index": i}
                          for (s0, i) in started]}
-    return from_episodes(episodes, meta)

@@ -4,6 +4,8 @@ import json
 
 import pytest
 import torch
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from analysis import metrics as M
 from analysis.mouse import MouseDataError, fixture_paths, load_mouse, parse_name, read_json, transitions
@@ -168,7 +170,15 @@ def test_experiment_json(tmp_path):
     ('{"trajectories": [{"agent_name": "prey", "time_stamp": 0, "location": {"x": 0.1, "y": 0.5}}]}',
      "no 'predator' samples"),
     ('{"trajectories": [{"agent_name": "prey", "time_stamp": "NaN", "location": {"x": 0.1, "y": 0.5}}]}',
-     "non-finite"),
+     "time_stamp must be a number"),
+    ('{"trajectories": [{"agent_name": "prey", "time_stamp": NaN, "location": {"x": 0.1, "y": 0.5}}]}',
+     "time_stamp must be finite"),
+    ('{"trajectories": [{"agent_name": "prey", "time_stamp": 0, "location": {"x": true, "y": 0.5}}]}',
+     "location.x must be a number"),
+    ('{"trajectories": [{"agent_name": "prey", "time_stamp": 0, "location": [0.1, 0.5]}]}', "location must be"),
+    ('{"trajectories": [{"agent_name": ["prey"], "time_stamp": 0, "location": {"x": 0.1, "y": 0.5}}]}',
+     "unknown agent_name"),
+    ('[[[[[[[[[[' * 20000, "not a valid JSON"),
 ])
 def test_malformed_files(tmp_path, content, match):
     p = tmp_path / "bad.json"
@@ -194,3 +204,60 @@ def test_time_going_backwards_outside_arena_and_wrong_world(tmp_path):
     assert not bool(tr["predator_visible"].any())
     with pytest.raises(FileNotFoundError):
         load_mouse([tmp_path / "missing.json"])
+
+
+def _two_agents(*prey_times):
+    return {"trajectories": [sample(t, "prey", 0.1 + 0.01 * i, 0.5) for i, t in enumerate(prey_times)]
+            + [sample(0.0, "predator", 0.5, 0.14)]}
+
+
+def test_huge_time_stamps_are_refused_before_resampling(tmp_path):
+    """A time stamp of 1e12 s would resample into ~4e12 ticks; the duration limit refuses it first."""
+    with pytest.raises(MouseDataError, match="prey time stamps span 1e\\+12 s, more than max_duration_s"):
+        load_mouse([write(tmp_path, _two_agents(0.0, 1e12))])
+    assert len(load_mouse([write(tmp_path, _two_agents(0.0, 10.0))])) == 1
+    with pytest.raises(MouseDataError, match="max_samples=2"):
+        load_mouse([write(tmp_path, _two_agents(0.0, 0.1, 0.2))], max_samples=2)
+
+
+@pytest.mark.parametrize("captures, ok", [("str", False), ({"a": 1}, False), ([1, "x"], False), ([True], False),
+                                          (None, True), ([], True), ([3, 7.5], True)])
+def test_captures_must_be_a_list_of_numbers(tmp_path, captures, ok):
+    p = write(tmp_path, {**_two_agents(0.0, 0.3), "captures": captures})
+    if ok:
+        assert load_mouse([p]).meta["episodes"][0]["captures"] == (captures or [])
+    else:
+        with pytest.raises(MouseDataError, match="captures"):
+            load_mouse([p])
+
+
+def test_oversized_file_is_refused(tmp_path):
+    p = write(tmp_path, _two_agents(*[0.1 * i for i in range(20)]))
+    with pytest.raises(MouseDataError, match="larger than 100 bytes"):
+        read_json(p, max_bytes=100)
+
+
+_value = st.one_of(st.floats(0.0, 1.0), st.floats(allow_nan=True, allow_infinity=True), st.integers(-5, 10 ** 13),
+                   st.booleans(), st.none(), st.text(max_size=3), st.lists(st.integers(), max_size=2))
+_sample = st.fixed_dictionaries(
+    {"agent_name": st.sampled_from(["prey", "prey", "predator", "cat", 3]), "time_stamp": _value,
+     "location": st.one_of(st.fixed_dictionaries({"x": _value, "y": _value}), _value)},
+    optional={"rotation": _value, "frame": _value})
+_episode = st.fixed_dictionaries({"trajectories": st.lists(_sample, max_size=8)},
+                                 optional={"captures": st.one_of(_value, st.lists(_value, max_size=3))})
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(episode=st.one_of(_episode, _value, st.fixed_dictionaries({"episodes": st.lists(_episode, max_size=2)})))
+def test_fuzz_mouse_json_loads_or_fails_naming_the_file(tmp_path, episode):
+    """Any JSON document: a consistent trajectory set with finite values, or MouseDataError naming the file."""
+    p = write(tmp_path, episode, "fuzz.json")
+    try:
+        tr = load_mouse([p], allow_missing_predator=True)
+    except MouseDataError as e:
+        assert "fuzz.json" in str(e)
+        return
+    m = tr.mask
+    assert bool(torch.isfinite(tr["prey_pose"][m]).all()) and bool(torch.isfinite(tr["observation"][m]).all())
+    assert int(tr.length.max()) <= 3600 / 0.25 and all(isinstance(c, (int, float)) for i in tr.meta["episodes"]
+                                                       for c in i["captures"])
