@@ -4,9 +4,10 @@ A run directory is the identity of a run. :func:`open_run` is called once at sta
 
 * **new directory** — the resolved config and the command-line overrides are written once, to
   ``.hydra/config.yaml`` and ``.hydra/overrides.yaml`` (Hydra's own writer is off: ``hydra.output_subdir: null``);
-* **existing run** — the stored config is the one that runs. The overrides of this launch are applied on top of the
-  stored ones and recomposed; if that changes any key (other than :data:`RUNTIME_KEYS`) the launch is refused with
-  the differing keys, so ``hydra.run.dir=<dir>`` alone resumes, and ``seed=1`` on a seed-0 run is an error.
+* **existing run** — the stored config is the one that runs. A launch with the run's own overrides (a re-launched
+  sweep) or a subset of them (``hydra.run.dir=<dir>`` alone) resumes it; other overrides are applied on top of the
+  stored ones and recomposed, and if that changes any key (other than :data:`RUNTIME_KEYS`) the launch is refused
+  with the differing keys (``seed=1`` on a seed-0 run is an error).
   ``resume=false`` refuses any existing run (start fresh in a new directory).
 
 :class:`RunLock` keeps two processes from training in one directory (a sweep whose jobs share a folder fails
@@ -82,8 +83,8 @@ def open_run(run_dir, cfg: dict, overrides: list[str], compose: Callable[[list[s
                           "choose a new hydra.run.dir (or hydra.sweep.dir)")
     old = yaml.safe_load((run_dir / OVERRIDES).read_text()) or [] if (run_dir / OVERRIDES).exists() else []
     mine = [o for o in overrides if override_key(o) not in RUNTIME_KEYS]
-    merged = compose(list(old) + mine) if mine else stored
-    diff = config_diff(stored, merged)
+    # the run's own overrides (or a subset: hydra.run.dir alone) identify it, even if defaults changed since
+    diff = {} if set(mine) <= set(map(str, old)) else config_diff(stored, compose(list(old) + mine))
     if diff:
         lines = "\n".join(f"  {k}: {a!r} (stored) -> {b!r} (this launch)" for k, a, b in
                           ((k, *v) for k, v in list(diff.items())[:20]))

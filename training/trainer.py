@@ -26,7 +26,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import pathlib
 import signal
 import threading
