@@ -1,12 +1,17 @@
 """Hexagonal cellworld worlds: cells, occlusions, navigation tables and visibility, loaded from package data.
 
 A world is the fixed 331-cell hexagonal grid (11 rings, doubled hex coordinates) plus a set of occluded cells.
-World 21_05 (the paper's) ships the original next-hop table and cell visibility graph; for the other 789
-worlds both are computed here (documented approximations of the originals, which were never published):
+Its next-hop table and cell visibility graph come from one of three sources (``World.tables_source``, decided by
+:func:`tables_source`):
 
-* next hop: a neighbour on a shortest hop-count path of the 6-neighbour free-cell graph (ties to the lowest
-  cell id; the original's A* tie-breaking is unknown);
-* cell visibility: exact centre-to-centre line of sight against the occluded hexagons (touching blocks).
+* ``"original"``: the lab's own tables, shipped packed (``data/<name>.npz``): 21_05 (the paper's world) and
+  clump01_05 (whose next hops follow no rule we could reproduce: near-ties between candidates are broken by
+  rounding in a way no tested formula matches);
+* ``"lab_rule"``: the numbered worlds (``NN_MM``), computed with the lab's rules (:mod:`cellworld.lab_tables`:
+  the next-hop rule of the numbered worlds' tables and the lab's cell visibility), which reproduce the lab's
+  tables of 00_00, 00_09, 05_05, 10_05 and 15_05 exactly;
+* ``"approximated"``: the other named worlds (oasis, tunnel, …): visibility by the lab's rule, next hops by the
+  rule of the lab's published source (exact on 21_05, 1.2 % of pairs off on clump01_05, all near-ties).
 
 Derived tables, all computed once per world and process (``World.load`` is cached):
 
@@ -22,6 +27,7 @@ from __future__ import annotations
 
 import functools
 import json
+import re
 from dataclasses import dataclass, fields, replace
 from importlib import resources
 
@@ -29,6 +35,7 @@ import numpy as np
 import torch
 
 from . import geometry as geo
+from . import lab_tables
 
 #: robot body polygon vertices reach at most this far from its centre (arena units)
 BODY_REACH = 0.0270
@@ -81,7 +88,7 @@ class World:
         snap_any: [1000, 1000] long, nearest cell (free or not) of the lookup grid.
         los_candidates: [331, 331, K] long, candidate blocking occluders (index into ``occluder_centres``), -1 pad.
         occluder_centres: [O, 2] float64, centres of the occluded cells.
-        tables_source: ``"original"`` (shipped 21_05 tables) or ``"computed"``.
+        tables_source: ``"original"``, ``"lab_rule"`` or ``"approximated"`` (see the module docstring).
     """
 
     name: str
@@ -160,24 +167,24 @@ def _load_world(name: str) -> World:
     action_of_cell[free_ids] = torch.arange(free_ids.numel())
     occluder_centres = centres[occluded]
 
-    packed = _data_path(f"{name}.npz")
-    if packed.is_file():
-        with packed.open("rb") as f:
+    source = tables_source(name)
+    if source == "original":
+        with _data_path(f"{name}.npz").open("rb") as f:
             data = np.load(f)
             next_hop = torch.from_numpy(data["next_hop"].astype(np.int64))
             visibility = torch.from_numpy(np.unpackbits(data["visibility"], axis=1, count=n).astype(bool))
-        source = "original"
     else:
-        next_hop = _bfs_next_hop(coords, occluded)
-        visibility = _cell_visibility(centres, occluded, occluder_centres)
-        source = "computed"
+        locations = lab_cell_locations()
+        rule = "coordinates" if source == "lab_rule" else "locations"
+        next_hop = lab_tables.next_hop_table(coords, locations, occluded, CONNECTION_PATTERN, rule)
+        visibility = lab_tables.cell_visibility(locations, occluded)
 
     with _data_path("lookup.npz").open("rb") as f:  # shipped: computing them takes seconds
         lookup = np.load(f)
         snap_any = torch.from_numpy(lookup["snap_any"].astype(np.int64))
         shipped_free = lookup.get(f"snap_free_{name}")
         snap_free = (torch.from_numpy(shipped_free.astype(np.int64)) if shipped_free is not None
-                     else _lookup_table(centres, free_ids))
+                     else _lookup_table(centres, free_ids, snap_any))
     spawn = index["spawn_locations"].get(name)
     spawn_ids = torch.tensor(spawn, dtype=torch.long) if spawn else _default_spawn(centres, free_ids, visibility, snap_free)
     waypoints, count = _waypoint_table(next_hop, visibility)
@@ -186,6 +193,21 @@ def _load_world(name: str) -> World:
                  waypoints=waypoints, waypoint_count=count, snap_free=snap_free, snap_any=snap_any,
                  los_candidates=_los_candidates(centres, occluder_centres, snap_any), occluder_centres=occluder_centres,
                  tables_source=source)
+
+
+def tables_source(name: str) -> str:
+    """Where world ``name``'s next-hop table and visibility graph come from: ``"original"`` (shipped lab tables),
+    ``"lab_rule"`` (a numbered world ``NN_MM``: the lab's rules, verified exact on the lab's reference tables) or
+    ``"approximated"`` (any other world)."""
+    if _data_path(f"{name}.npz").is_file():
+        return "original"
+    return "lab_rule" if re.fullmatch(r"\d\d_\d\d", name) else "approximated"
+
+
+def lab_cell_locations() -> torch.Tensor:
+    """[331, 2] float64: the lab's stored canonical cell locations (they differ from :func:`geo.cell_centres` by
+    up to 7e-18, enough to flip a next-hop tie); the inputs of the lab's rules."""
+    return torch.tensor(_world_index()["cell_locations"], dtype=torch.float64)
 
 
 def _default_spawn(centres, free_ids, visibility, snap_free) -> torch.Tensor:
@@ -200,64 +222,30 @@ def _default_spawn(centres, free_ids, visibility, snap_free) -> torch.Tensor:
     return free_ids
 
 
-def _bfs_next_hop(coords: torch.Tensor, occluded: torch.Tensor) -> torch.Tensor:
-    """All-pairs next hop on shortest hop-count paths of the 6-neighbour free-cell graph (ties: lowest id)."""
-    n = coords.shape[0]
-    index = {tuple(c): i for i, c in enumerate(coords.tolist())}
-    neigh = torch.full((n, 6), -1, dtype=torch.long)
-    for i, (cx, cy) in enumerate(coords.tolist()):
-        for k, (dx, dy) in enumerate(CONNECTION_PATTERN):
-            j = index.get((cx + dx, cy + dy), -1)
-            if j >= 0 and not occluded[i] and not occluded[j]:
-                neigh[i, k] = j
-    adj = torch.zeros(n, n, dtype=torch.float32)
-    rows = torch.arange(n).unsqueeze(1).expand(n, 6)
-    ok = neigh >= 0
-    adj[rows[ok], neigh[ok]] = 1.0
-    inf = n + 1
-    dist = torch.full((n, n), inf, dtype=torch.long)
-    reach = torch.eye(n, dtype=torch.float32) * (~occluded).float().unsqueeze(1)
-    dist[reach.bool()] = 0
-    for k in range(1, n):
-        reach = ((reach + reach @ adj) > 0).float()
-        new = reach.bool() & (dist == inf)
-        if not new.any():
-            break
-        dist[new] = k
-    # next hop = the lowest-id neighbour one hop closer to dst
-    nb = neigh.clamp_min(0)
-    nb_dist = torch.where(ok.unsqueeze(-1), dist[nb], torch.full_like(dist[nb], inf))  # [n, 6, n]
-    closer = nb_dist == (dist.unsqueeze(1) - 1)
-    cand = torch.where(closer, nb.unsqueeze(-1).expand(-1, -1, n), torch.full_like(nb_dist, n))
-    hop = cand.min(1).values
-    src = torch.arange(n).unsqueeze(1).expand(n, n)
-    return torch.where((hop < n) & (dist < inf) & (dist > 0), hop, src)
+def _lookup_table(centres: torch.Tensor, ids: torch.Tensor, nearest: torch.Tensor | None = None) -> torch.Tensor:
+    """Nearest of the cells ``ids`` (ascending; float32 squared distance, ties to the lowest id) for every point
+    ((i+½)/1000, (j+½)/1000) of the lookup grid; indexed [i, j] (i along x).
 
-
-def _cell_visibility(centres, occluded, occluder_centres) -> torch.Tensor:
-    n = centres.shape[0]
-    vis = torch.zeros(n, n, dtype=torch.bool)
-    for a in range(0, n, 32):
-        p = centres[a:a + 32].unsqueeze(1)
-        vis[a:a + 32] = geo.line_of_sight(p, centres.unsqueeze(0), occluder_centres)
-    free = ~occluded
-    return vis & free.unsqueeze(0) & free.unsqueeze(1)
-
-
-def _lookup_table(centres: torch.Tensor, ids: torch.Tensor) -> torch.Tensor:
-    """Nearest of the cells ``ids`` (float32 squared distance, ties to the lowest id) for every point
-    ((i+½)/1000, (j+½)/1000) of the lookup grid; indexed [i, j] (i along x)."""
+    ``nearest``: the same table over all cells, if known. Where it names one of ``ids`` that cell is the answer
+    (no lower id of ``ids`` can tie with it, or it would have won there too), so only the other points are searched.
+    """
     g = (torch.arange(_LOOKUP, dtype=torch.float32) + 0.5) / _LOOKUP
     c = centres[ids].to(torch.float32)
-    table = torch.empty(_LOOKUP, _LOOKUP, dtype=torch.long)
-    # the nearest centre is always among those within one cell spacing of the nearest x column band, but a brute
-    # force over chunks of rows is simple and takes well under a second
-    for i0 in range(0, _LOOKUP, 50):
-        x = g[i0:i0 + 50].view(-1, 1, 1)
-        dx2 = (c[:, 0].view(1, 1, -1) - x) ** 2
-        dy2 = (c[:, 1].view(1, 1, -1) - g.view(1, -1, 1)) ** 2
-        table[i0:i0 + 50] = (dx2 + dy2).argmin(-1)
-    return ids[table]
+    if nearest is None:
+        todo = torch.ones(_LOOKUP, _LOOKUP, dtype=torch.bool)
+        table = torch.empty(_LOOKUP, _LOOKUP, dtype=torch.long)
+    else:
+        member = torch.zeros(centres.shape[0], dtype=torch.bool)
+        member[ids] = True
+        todo = ~member[nearest]
+        table = nearest.clone()
+    i, j = todo.nonzero(as_tuple=True)
+    found = torch.empty(i.numel(), dtype=torch.long)
+    for k in range(0, i.numel(), 50_000):
+        x, y = g[i[k:k + 50_000]].unsqueeze(-1), g[j[k:k + 50_000]].unsqueeze(-1)
+        found[k:k + 50_000] = ids[((c[:, 0] - x) ** 2 + (c[:, 1] - y) ** 2).argmin(-1)]
+    table[i, j] = found
+    return table
 
 
 def _waypoint_table(next_hop: torch.Tensor, visibility: torch.Tensor):

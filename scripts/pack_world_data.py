@@ -5,9 +5,13 @@ Run once by maintainers (needs a copy of germanespinosa/cellworld_data laid out 
     python scripts/pack_world_data.py ../shared/data/cellworld
 
 Writes
-* ``worlds.json``: {world name: sorted occluded cell ids} for every hexagonal world, plus shipped spawn lists;
-* ``21_05.npz``: the original next-hop table (``next_hop[src, dst]`` = next cell id) and the cell
-  visibility graph (``visibility[a, b]`` bool) of world 21_05.
+* ``worlds.json``: {world name: sorted occluded cell ids} for every hexagonal world, the shipped spawn lists and
+  the lab's canonical cell locations (exact float64, the inputs of ``cellworld.lab_tables``);
+* ``<world>.npz`` for the worlds whose original tables ship (``ORIGINAL``): the next-hop table
+  (``next_hop[src, dst]`` = next cell id, int16) and the cell visibility graph (``visibility[a, b]``, bit-packed
+  along b);
+* ``tests/data/lab_tables/<world>.npz`` for every world with lab tables in the source tree: the same next hops
+  and visibility, the fixtures that tests/test_lab_tables.py checks the lab rules against.
 """
 import json
 import pathlib
@@ -28,21 +32,38 @@ for f in sorted((src / "cell_group").glob("hexagonal.*.occlusions")):
     worlds[f.name[len("hexagonal."):-len(".occlusions")]] = sorted(json.loads(f.read_text()))
 for f in sorted((src / "cell_group").glob("hexagonal.*.spawn_locations")):
     spawns[f.name[len("hexagonal."):-len(".spawn_locations")]] = sorted(json.loads(f.read_text()))
-(out / "worlds.json").write_text(json.dumps({"occlusions": worlds, "spawn_locations": spawns}, separators=(",", ":")))
+implementation = json.loads((src / "world_implementation" / "hexagonal.canonical").read_text())
+locations = [[c["x"], c["y"]] for c in implementation["cell_locations"]]
+(out / "worlds.json").write_text(json.dumps({"occlusions": worlds, "spawn_locations": spawns,
+                                             "cell_locations": locations}, separators=(",", ":")))
 
-astar = json.loads((src / "paths" / "hexagonal.21_05.astar").read_text())
+#: worlds whose original tables ship in the package (21_05: the paper's; clump01_05: no rule reproduces it)
+ORIGINAL = ("21_05", "clump01_05")
 n = len(coords)
-next_hop = np.empty((n, n), dtype=np.int16)
-for i, m in enumerate(astar["moves"]):
-    s, d = divmod(i, n)
-    next_hop[s, d] = index.get((coords[s, 0] + m["x"], coords[s, 1] + m["y"]), s)
-vis_lists = json.loads((src / "graph" / "hexagonal.21_05.cell_visibility").read_text())
-visibility = np.zeros((n, n), dtype=bool)
-for a, ids in enumerate(vis_lists):
-    visibility[a, ids] = True
-np.savez_compressed(out / "21_05.npz", next_hop=next_hop, visibility=np.packbits(visibility, axis=1),
-                    steps=np.array(astar["steps"], dtype=np.int16).reshape(n, n))
-print(f"{len(worlds)} worlds, spawn lists for {sorted(spawns)}; wrote {out}")
+
+
+def lab_tables(world: str) -> dict:
+    """The lab's next-hop table (int16 cell ids; src itself for the move (0, 0)) and packed visibility graph."""
+    astar = json.loads((src / "paths" / f"hexagonal.{world}.astar").read_text())
+    next_hop = np.empty((n, n), dtype=np.int16)
+    for i, m in enumerate(astar["moves"]):
+        s, d = divmod(i, n)
+        next_hop[s, d] = index.get((coords[s, 0] + m["x"], coords[s, 1] + m["y"]), s)
+    visibility = np.zeros((n, n), dtype=bool)
+    for a, ids in enumerate(json.loads((src / "graph" / f"hexagonal.{world}.cell_visibility").read_text())):
+        visibility[a, ids] = True
+    return {"next_hop": next_hop, "visibility": np.packbits(visibility, axis=1)}
+
+
+fixtures = out.parents[1] / "tests" / "data" / "lab_tables"
+fixtures.mkdir(parents=True, exist_ok=True)
+for f in sorted((src / "paths").glob("hexagonal.*.astar")):
+    world = f.name[len("hexagonal."):-len(".astar")]
+    tables = lab_tables(world)
+    np.savez_compressed(fixtures / f"{world}.npz", **tables)
+    if world in ORIGINAL:
+        np.savez_compressed(out / f"{world}.npz", **tables)
+print(f"{len(worlds)} worlds, spawn lists for {sorted(spawns)}; wrote {out} and {fixtures}")
 
 # The 1000x1000 snapping lookups (nearest cell, and nearest free cell of 21_05) take seconds to compute, so the
 # ones every default run needs ship precomputed; tests/test_world.py checks them against a fresh computation.
