@@ -10,7 +10,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from cellworld import geometry as geo
-from cellworld.world import CONNECTION_PATTERN, World, grid_coordinates, list_worlds
+from cellworld import lab_tables
+from cellworld.world import CONNECTION_PATTERN, World, grid_coordinates, lab_cell_locations, list_worlds
 
 torch.set_num_threads(1)
 
@@ -279,16 +280,13 @@ def test_waypoints_random_pairs_other_worlds(other):
 
 # ---------------------------------------------------------------- other worlds
 
-def test_other_worlds_computed(other):
-    assert other.tables_source == "computed"
+def test_other_worlds_tables_source(other):
+    assert other.tables_source == ("original" if other.name == "clump01_05" else "lab_rule")
     assert other.num_cells == 331
     assert not bool(other.occluded[other.spawn_ids].any())
     assert len(set(other.spawn_ids.tolist())) == len(other.spawn_ids) > 0
-    # computed visibility is the exact centre-to-centre line of sight against the occluders
-    c = other.centres
-    los = geo.line_of_sight(c.unsqueeze(1), c.unsqueeze(0), other.occluder_centres)
-    free = ~other.occluded
-    assert torch.equal(other.visibility, los & free.unsqueeze(0) & free.unsqueeze(1))
+    # visibility is the lab's rule (tests/test_lab_tables.py: equal to the lab's own graphs)
+    assert torch.equal(other.visibility, lab_tables.cell_visibility(lab_cell_locations(), other.occluded))
 
 
 @needs_shared
@@ -386,4 +384,12 @@ def test_shipped_lookup_tables_equal_a_fresh_computation():
     from cellworld.world import _lookup_table
     w = World.load("21_05")
     assert torch.equal(w.snap_any, _lookup_table(w.centres, torch.arange(w.num_cells)))
+    assert torch.equal(w.snap_free, _lookup_table(w.centres, w.free_ids))
+
+
+@pytest.mark.parametrize("name", ["10_05", "00_09"])
+def test_lookup_shortcut_equals_the_full_search(name):
+    """Computed snap_free (searching only where the nearest cell is occluded) equals the brute force."""
+    from cellworld.world import _lookup_table
+    w = World.load(name)
     assert torch.equal(w.snap_free, _lookup_table(w.centres, w.free_ids))
