@@ -227,23 +227,38 @@ def _lookup_table(centres: torch.Tensor, ids: torch.Tensor, nearest: torch.Tenso
     ((i+½)/1000, (j+½)/1000) of the lookup grid; indexed [i, j] (i along x).
 
     ``nearest``: the same table over all cells, if known. Where it names one of ``ids`` that cell is the answer
-    (no lower id of ``ids`` can tie with it, or it would have won there too), so only the other points are searched.
+    (no lower id of ``ids`` can tie with it, or it would have won there too). A point assigned to another cell o
+    lies within reach(o) (the farthest point assigned to o) of o's centre, so only cells of ``ids`` within
+    min-distance(o) + 2·reach(o) of o can be its nearest; only those are compared, with the same float32 formula.
     """
+    n = centres.shape[0]
     g = (torch.arange(_LOOKUP, dtype=torch.float32) + 0.5) / _LOOKUP
     c = centres[ids].to(torch.float32)
     if nearest is None:
-        todo = torch.ones(_LOOKUP, _LOOKUP, dtype=torch.bool)
+        i, j = torch.ones(_LOOKUP, _LOOKUP, dtype=torch.bool).nonzero(as_tuple=True)
         table = torch.empty(_LOOKUP, _LOOKUP, dtype=torch.long)
+        candidates = torch.arange(ids.numel()).expand(n, -1)
+        own = torch.zeros(i.numel(), dtype=torch.long)
     else:
-        member = torch.zeros(centres.shape[0], dtype=torch.bool)
+        member = torch.zeros(n, dtype=torch.bool)
         member[ids] = True
-        todo = ~member[nearest]
+        i, j = (~member[nearest]).nonzero(as_tuple=True)
         table = nearest.clone()
-    i, j = todo.nonzero(as_tuple=True)
+        own = nearest[i, j]
+        xy = torch.stack([g[i], g[j]], -1).double()
+        reach = torch.zeros(n, dtype=torch.float64).scatter_reduce(0, own, (xy - centres[own]).norm(dim=-1), "amax")
+        d = torch.cdist(centres, centres[ids])  # [n, F]
+        near = d <= (d.min(1).values + 2 * reach + 1e-6).unsqueeze(1)
+        rank = torch.where(near, torch.arange(ids.numel()), ids.numel()).sort(1).values
+        candidates = rank[:, :int(near.sum(1).max())]  # ascending positions in ids, padded with len(ids)
+    c = torch.cat([c, torch.full((1, 2), torch.inf)])
     found = torch.empty(i.numel(), dtype=torch.long)
-    for k in range(0, i.numel(), 50_000):
-        x, y = g[i[k:k + 50_000]].unsqueeze(-1), g[j[k:k + 50_000]].unsqueeze(-1)
-        found[k:k + 50_000] = ids[((c[:, 0] - x) ** 2 + (c[:, 1] - y) ** 2).argmin(-1)]
+    step = max(1, 4_000_000 // candidates.shape[1])
+    for k in range(0, i.numel(), step):
+        cand = candidates[own[k:k + step]]                                     # [P, K]
+        x, y = g[i[k:k + step]].unsqueeze(-1), g[j[k:k + step]].unsqueeze(-1)
+        best = ((c[cand, 0] - x) ** 2 + (c[cand, 1] - y) ** 2).argmin(-1)
+        found[k:k + step] = ids[cand.gather(1, best.unsqueeze(1)).squeeze(1)]
     table[i, j] = found
     return table
 
