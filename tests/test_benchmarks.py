@@ -42,3 +42,10 @@ def test_env_throughput_smoke():
                            "--seconds", "0.2"], cwd=ROOT, check=True, capture_output=True, text=True, env=env)
     assert "| 2 | 1 | C kernel |" in proc.stdout and "| 2 | 1 | torch eager |" in proc.stdout
     assert "CPU pressure" in proc.stdout
+
+
+def test_world_tables_smoke():
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}  # the script imports this checkout's cellworld
+    proc = subprocess.run([sys.executable, "benchmarks/world_tables.py", "--worlds", "00_00", "oasis_14_02"], cwd=ROOT,
+                          env=env, check=True, capture_output=True, text=True)
+    assert "| 00_00 | lab_rule | 0 |" in proc.stdout and "| oasis_14_02 | approximated |" in proc.stdout
