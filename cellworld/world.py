@@ -13,7 +13,9 @@ Its next-hop table and cell visibility graph come from one of three sources (``W
 * ``"approximated"``: the other named worlds (oasis, tunnel, …): visibility by the lab's rule, next hops by the
   rule of the lab's published source (exact on 21_05, 1.2 % of pairs off on clump01_05, all near-ties).
 
-Derived tables, all computed once per world and process (``World.load`` is cached):
+Derived tables, all computed once per world and process (``World.load`` is cached); the computed next hops,
+visibility, ``snap_free`` and LOS candidates are also cached on disk (:mod:`cellworld.table_cache`), so a world's
+first load on a machine pays for them once:
 
 * ``waypoints[src, dst, k]``: the line-of-sight-thinned path from cell ``src`` to cell ``dst`` exactly as the
   original navigation builds it (walk the next-hop chain; a cell becomes a waypoint whenever the next cell is not
@@ -35,7 +37,7 @@ import numpy as np
 import torch
 
 from . import geometry as geo
-from . import lab_tables
+from . import lab_tables, table_cache
 
 #: robot body polygon vertices reach at most this far from its centre (arena units)
 BODY_REACH = 0.0270
@@ -168,30 +170,43 @@ def _load_world(name: str) -> World:
     occluder_centres = centres[occluded]
 
     source = tables_source(name)
+    with _data_path("lookup.npz").open("rb") as f:  # shipped: computing them takes seconds
+        lookup = np.load(f)
+        snap_any = torch.from_numpy(lookup["snap_any"].astype(np.int64))
+        shipped_free = lookup.get(f"snap_free_{name}")
+        snap_free = torch.from_numpy(shipped_free.astype(np.int64)) if shipped_free is not None else None
+    # what has to be computed comes from the on-disk cache (cellworld.table_cache) when it holds a valid entry
+    keys = (() if source == "original" else ("next_hop", "visibility")) \
+        + (() if snap_free is not None else ("snap_free",)) + ("los_candidates",)
+    entry = table_cache.entry_name(name)
+    tables = table_cache.load(entry, occluded, keys)
+    if tables is None:
+        tables = {}
+        if source != "original":
+            locations = lab_cell_locations()
+            rule = "coordinates" if source == "lab_rule" else "locations"
+            tables["next_hop"] = lab_tables.next_hop_table(coords, locations, occluded, CONNECTION_PATTERN, rule)
+            tables["visibility"] = lab_tables.cell_visibility(locations, occluded)
+        if snap_free is None:
+            tables["snap_free"] = _lookup_table(centres, free_ids, snap_any)
+        tables["los_candidates"] = _los_candidates(centres, occluder_centres, snap_any)
+        table_cache.store(entry, tables)
     if source == "original":
         with _data_path(f"{name}.npz").open("rb") as f:
             data = np.load(f)
             next_hop = torch.from_numpy(data["next_hop"].astype(np.int64))
             visibility = torch.from_numpy(np.unpackbits(data["visibility"], axis=1, count=n).astype(bool))
     else:
-        locations = lab_cell_locations()
-        rule = "coordinates" if source == "lab_rule" else "locations"
-        next_hop = lab_tables.next_hop_table(coords, locations, occluded, CONNECTION_PATTERN, rule)
-        visibility = lab_tables.cell_visibility(locations, occluded)
+        next_hop, visibility = tables["next_hop"], tables["visibility"]
+    snap_free = tables.get("snap_free", snap_free)
 
-    with _data_path("lookup.npz").open("rb") as f:  # shipped: computing them takes seconds
-        lookup = np.load(f)
-        snap_any = torch.from_numpy(lookup["snap_any"].astype(np.int64))
-        shipped_free = lookup.get(f"snap_free_{name}")
-        snap_free = (torch.from_numpy(shipped_free.astype(np.int64)) if shipped_free is not None
-                     else _lookup_table(centres, free_ids, snap_any))
     spawn = index["spawn_locations"].get(name)
     spawn_ids = torch.tensor(spawn, dtype=torch.long) if spawn else _default_spawn(centres, free_ids, visibility, snap_free)
     waypoints, count = _waypoint_table(next_hop, visibility)
     return World(name=name, coords=coords, centres=centres, occluded=occluded, free_ids=free_ids,
                  action_of_cell=action_of_cell, spawn_ids=spawn_ids, next_hop=next_hop, visibility=visibility,
                  waypoints=waypoints, waypoint_count=count, snap_free=snap_free, snap_any=snap_any,
-                 los_candidates=_los_candidates(centres, occluder_centres, snap_any), occluder_centres=occluder_centres,
+                 los_candidates=tables["los_candidates"], occluder_centres=occluder_centres,
                  tables_source=source)
 
 

@@ -1,9 +1,15 @@
-"""Test-wide settings: one torch thread (tests may run beside other processes), wandb offline, quiet torchrl."""
+"""Test-wide settings: one torch thread (tests may run beside other processes), wandb offline, quiet torchrl, and
+a private temporary cache directory (compiled kernel, world tables), so tests never read or write the user's cache."""
+import atexit
 import os
+import shutil
+import tempfile
 
 os.environ.setdefault("WANDB_MODE", "offline")
 os.environ.setdefault("WANDB_SILENT", "true")
 os.environ.setdefault("RL_WARNINGS", "0")
+os.environ["MICEBENCH_CACHE_DIR"] = tempfile.mkdtemp(prefix="micebench-test-cache-")
+atexit.register(shutil.rmtree, os.environ["MICEBENCH_CACHE_DIR"], ignore_errors=True)
 
 import torch  # noqa: E402
 

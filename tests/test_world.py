@@ -1,6 +1,7 @@
 """Worlds: cells, occlusions, navigation tables, visibility, spawn cells and snapping (cellworld.world)."""
 import collections
 import json
+import os
 import pathlib
 
 import numpy as np
@@ -393,3 +394,165 @@ def test_lookup_shortcut_equals_the_full_search(name):
     from cellworld.world import _lookup_table
     w = World.load(name)
     assert torch.equal(w.snap_free, _lookup_table(w.centres, w.free_ids))
+
+
+# ---------------------------------------------------------------- on-disk cache of computed tables
+
+def _fresh(name):
+    """World ``name`` built without the in-process cache (the on-disk cache is whatever MICEBENCH_CACHE_DIR says)."""
+    from cellworld.world import _load_world
+    return _load_world.__wrapped__(name)
+
+
+def _assert_same_world(a, b):
+    from dataclasses import fields
+    for f in fields(a):
+        x, y = getattr(a, f.name), getattr(b, f.name)
+        if isinstance(x, torch.Tensor):
+            assert x.dtype == y.dtype and torch.equal(x, y), f.name
+        else:
+            assert x == y, f.name
+
+
+def _no_computing(monkeypatch):
+    import cellworld.world as cw
+
+    def fail(*args, **kwargs):
+        raise AssertionError("computed although the cache holds the tables")
+    for mod, fn in ((lab_tables, "next_hop_table"), (lab_tables, "cell_visibility"), (cw, "_lookup_table"),
+                    (cw, "_los_candidates")):
+        monkeypatch.setattr(mod, fn, fail)
+
+
+@pytest.fixture
+def cache(monkeypatch, tmp_path):
+    from cellworld import table_cache
+    monkeypatch.setenv("MICEBENCH_CACHE_DIR", str(tmp_path / "micebench"))
+    monkeypatch.setattr(table_cache, "_warned", set())
+    return tmp_path / "micebench" / "world_tables"
+
+
+@pytest.mark.parametrize("name", ["10_05", "clump01_05"])
+def test_table_cache_hit_equals_a_fresh_computation(cache, monkeypatch, name):
+    from cellworld import table_cache
+    cold = _fresh(name)
+    entry = cache / table_cache.entry_name(name)
+    assert sorted(p.name for p in cache.iterdir()) == [entry.name]  # no temporary file left behind
+    assert stat_mode(cache) == 0o700
+    with np.load(entry) as f:  # compact: int16 ids, packed visibility; shipped originals are not copied
+        expected = ({"snap_free", "los_candidates"} if name == "clump01_05"
+                    else {"next_hop", "visibility", "snap_free", "los_candidates"})
+        assert set(f.files) == expected
+        assert all(f[k].dtype == (np.uint8 if k == "visibility" else np.int16) for k in f.files)
+    with monkeypatch.context() as m:
+        _no_computing(m)
+        cached = _fresh(name)
+    _assert_same_world(cached, cold)
+    _assert_same_world(cached, World.load(name))  # and equal to the session's world
+
+
+def stat_mode(path):
+    import stat
+    return stat.S_IMODE(path.stat().st_mode)
+
+
+def test_table_cache_name_follows_the_code(monkeypatch):
+    from cellworld import table_cache
+    name = table_cache.entry_name("10_05")
+    assert name.startswith("10_05-") and name.endswith(".npz") and name != table_cache.entry_name("10_06")
+    monkeypatch.setattr(table_cache, "FORMAT", table_cache.FORMAT + 1)
+    table_cache._code_digest.cache_clear()
+    try:
+        assert table_cache.entry_name("10_05") != name
+    finally:
+        monkeypatch.undo()
+        table_cache._code_digest.cache_clear()
+    assert table_cache.entry_name("10_05") == name
+
+
+def _corrupt_entries(path, name):
+    """Damaged versions of a valid entry: garbage, truncated, a missing key, a wrong dtype, invalid values."""
+    good = path.read_bytes()
+    with np.load(path) as f:
+        tables = {k: f[k] for k in f.files}
+    yield b"not an npz file"
+    yield good[: len(good) // 2]
+    yield b""
+    for change in ("drop", "dtype", "hop", "vis", "snap", "los"):
+        t = {k: v.copy() for k, v in tables.items()}
+        if change == "drop":
+            del t["los_candidates"]
+        elif change == "dtype":
+            t["next_hop"] = t["next_hop"].astype(np.int32)
+        elif change == "hop":
+            t["next_hop"][0, 330] = 330  # not a neighbour of cell 0
+        elif change == "vis":
+            t["visibility"][0, 0] ^= 0x40  # breaks the symmetry
+        elif change == "snap":
+            t["snap_free"][0, 0] = int(np.nonzero(World.load(name).occluded.numpy())[0][0])  # an occluded cell
+        else:
+            t["los_candidates"][5, 7, 0] = 331
+        buf = __import__("io").BytesIO()
+        np.savez_compressed(buf, **t)
+        yield buf.getvalue()
+
+
+def test_corrupted_table_cache_entry_is_recomputed(cache):
+    from cellworld import table_cache
+    name = "10_05"
+    reference = _fresh(name)
+    entry = cache / table_cache.entry_name(name)
+    good = entry.read_bytes()
+    for k, bad in enumerate(_corrupt_entries(entry, name)):
+        entry.write_bytes(bad)
+        _assert_same_world(_fresh(name), reference)
+        assert entry.read_bytes() != bad, k  # rewritten with a valid entry
+        with np.load(entry) as f, np.load(__import__("io").BytesIO(good)) as g:
+            assert all(np.array_equal(f[x], g[x]) for x in g.files)
+
+
+@pytest.mark.parametrize("problem", ["world_writable", "group_writable", "foreign_owner", "not_a_dir"])
+def test_unsafe_table_cache_dir_is_refused(cache, monkeypatch, problem):
+    from cellworld import table_cache
+    cache.parent.mkdir()
+    if problem == "not_a_dir":
+        cache.write_text("")
+    else:
+        cache.mkdir(mode=0o700)
+        if problem == "world_writable":
+            cache.chmod(0o777)
+        elif problem == "group_writable":
+            cache.chmod(0o770)
+        else:
+            uid = os.getuid()
+            monkeypatch.setattr(table_cache.os, "getuid", lambda: uid + 1)
+    with pytest.warns(RuntimeWarning, match="not using the world-table cache"):
+        w = _fresh("00_09")
+    _assert_same_world(w, World.load("00_09"))
+    if problem != "not_a_dir":
+        assert list(cache.iterdir()) == []  # nothing written there
+    import warnings
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        _fresh("00_00")  # one warning per directory and process
+
+
+def test_unwritable_table_cache_dir_just_computes(monkeypatch, tmp_path):
+    blocker = tmp_path / "a_file"
+    blocker.write_text("not a directory")
+    monkeypatch.setenv("MICEBENCH_CACHE_DIR", str(blocker / "micebench"))
+    import warnings
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        w = _fresh("10_05")
+    _assert_same_world(w, World.load("10_05"))
+    assert blocker.read_text() == "not a directory"
+
+
+def test_table_cache_dir_default(monkeypatch, tmp_path):
+    from cellworld import table_cache
+    monkeypatch.delenv("MICEBENCH_CACHE_DIR", raising=False)
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
+    assert table_cache.cache_dir() == tmp_path / "micebench" / "world_tables"
+    monkeypatch.setenv("MICEBENCH_CACHE_DIR", str(tmp_path / "elsewhere"))
+    assert table_cache.cache_dir() == tmp_path / "elsewhere" / "world_tables"
