@@ -16,17 +16,16 @@ from cellworld.world import CONNECTION_PATTERN, World, grid_coordinates, lab_cel
 
 torch.set_num_threads(1)
 
-SHARED = pathlib.Path(__file__).resolve().parents[2] / "shared" / "data" / "cellworld"
-needs_shared = pytest.mark.skipif(not SHARED.is_dir(), reason="original cellworld data not available")
+#: the original cellworld data the tests compare against, packed by scripts/pack_test_fixtures.py: lab_world.json
+#: (world configuration, canonical cell locations, some occlusion and spawn lists, all world names) and 21_05's
+#: A* step counts; the lab's next hops and visibility graphs are tests/data/lab_tables/<world>.npz
+DATA = pathlib.Path(__file__).resolve().parent / "data"
+LAB = json.loads((DATA / "lab_world.json").read_text())
 
 OCCLUDED_21_05 = [3, 18, 24, 34, 36, 48, 58, 68, 78, 82, 93, 116, 121, 123, 131, 141, 157, 163, 164, 171, 176, 204,
                   211, 230, 232, 237, 238, 245, 248, 260, 266, 276, 292, 313, 317, 325]
 OTHERS = ["00_00", "10_05", "clump01_05"]
 PAIRS = settings(max_examples=150, deadline=None)
-
-
-def _shared_json(*parts):
-    return json.loads(SHARED.joinpath(*parts).read_text())
 
 
 class _Lazy:
@@ -156,37 +155,26 @@ def test_grid_coordinates():
     assert torch.allclose(centres[0], torch.tensor([1 / 32, 0.5], dtype=torch.float64), atol=1e-15)
 
 
-@needs_shared
 def test_21_05_matches_original_data():
     w = W21
-    locations = _shared_json("world_implementation", "hexagonal.canonical")["cell_locations"]
-    original = torch.tensor([[c["x"], c["y"]] for c in locations], dtype=torch.float64)
+    original = torch.tensor(LAB["cell_locations"], dtype=torch.float64)
     assert (w.centres - original).abs().max() < 1e-12
-    config = _shared_json("world_configuration", "hexagonal")
-    assert w.coords.tolist() == [[c["x"], c["y"]] for c in config["cell_coordinates"]]
-    assert [(c["x"], c["y"]) for c in config["connection_pattern"]] == list(CONNECTION_PATTERN)
-    size = _shared_json("world_implementation", "hexagonal.canonical")["cell_transformation"]["size"]
-    assert 2 * geo.CELL_RADIUS == pytest.approx(size, abs=1e-12)
-    assert _shared_json("cell_group", "hexagonal.21_05.occlusions") == OCCLUDED_21_05
-    assert w.spawn_ids.tolist() == _shared_json("cell_group", "hexagonal.21_05.spawn_locations")
+    assert w.coords.tolist() == LAB["cell_coordinates"]
+    assert [tuple(c) for c in LAB["connection_pattern"]] == list(CONNECTION_PATTERN)
+    assert 2 * geo.CELL_RADIUS == pytest.approx(LAB["cell_size"], abs=1e-12)
+    assert LAB["occlusions"]["21_05"] == OCCLUDED_21_05
+    assert torch.nonzero(w.occluded).flatten().tolist() == OCCLUDED_21_05
+    assert w.spawn_ids.tolist() == LAB["spawn_locations"]["21_05"]
 
 
-@needs_shared
 def test_21_05_tables_match_original_data():
     w = W21
-    vis = _shared_json("graph", "hexagonal.21_05.cell_visibility")
-    original = torch.zeros(331, 331, dtype=torch.bool)
-    for a, row in enumerate(vis):
-        original[a, row] = True
-    original &= ~w.occluded.unsqueeze(0) & ~w.occluded.unsqueeze(1)
-    assert torch.equal(w.visibility, original)
-    astar = _shared_json("paths", "hexagonal.21_05.astar")
-    index = {tuple(c): i for i, c in enumerate(w.coords.tolist())}
-    moves = torch.tensor([[m["x"], m["y"]] for m in astar["moves"]]).view(331, 331, 2)
-    target = w.coords.unsqueeze(1) + moves
-    hop = torch.tensor([[index[tuple(c)] for c in row] for row in target.tolist()])
+    with np.load(DATA / "lab_tables" / "21_05.npz") as f:
+        hop = torch.from_numpy(f["next_hop"].astype(np.int64))
+        vis = torch.from_numpy(np.unpackbits(f["visibility"], axis=1, count=331).astype(bool))
+        steps = torch.from_numpy(np.load(DATA / "lab_21_05_steps.npz")["steps"].astype(np.int64))
+    assert torch.equal(w.visibility, vis & ~w.occluded.unsqueeze(0) & ~w.occluded.unsqueeze(1))
     assert torch.equal(w.next_hop, hop)
-    steps = torch.tensor(astar["steps"]).view(331, 331)
     free = ~w.occluded
     pair = free.unsqueeze(0) & free.unsqueeze(1)
     assert torch.equal(steps[pair], bfs(w)[pair])
@@ -290,9 +278,8 @@ def test_other_worlds_tables_source(other):
     assert torch.equal(other.visibility, lab_tables.cell_visibility(lab_cell_locations(), other.occluded))
 
 
-@needs_shared
 def test_other_worlds_occlusions_match_original(other):
-    original = _shared_json("cell_group", f"hexagonal.{other.name}.occlusions")
+    original = LAB["occlusions"][other.name]
     assert torch.nonzero(other.occluded).flatten().tolist() == sorted(original)
 
 
@@ -326,8 +313,7 @@ def test_clump01_05_uses_shipped_spawn_locations():
     shipped = json.loads((pathlib.Path(__file__).resolve().parents[1] / "cellworld" / "data" / "worlds.json")
                          .read_text())["spawn_locations"]["clump01_05"]
     assert w.spawn_ids.tolist() == shipped
-    if SHARED.is_dir():
-        assert shipped == _shared_json("cell_group", "hexagonal.clump01_05.spawn_locations")
+    assert shipped == sorted(LAB["spawn_locations"]["clump01_05"])
     # the shipped list is not what the default rule would give (free cells with x ≥ 0.4 hidden from the start)
     start = int(w.snap_free[50, 500])
     rule = [int(c) for c in w.free_ids if w.centres[c, 0] >= 0.4 and not w.visibility[start, c]]
@@ -341,9 +327,7 @@ def test_list_worlds():
     assert len(names) == 790 == len(set(names))
     assert "21_05" in names and "00_00" in names and "clump01_05" in names
     assert names == sorted(names)
-    if SHARED.is_dir():
-        shipped = {p.name[len("hexagonal."):-len(".occlusions")] for p in (SHARED / "cell_group").glob("*.occlusions")}
-        assert set(names) == shipped
+    assert names == LAB["worlds"]
 
 
 @pytest.mark.parametrize("name", ["nope", "21_99", "", "hexagonal.21_05"])
