@@ -121,7 +121,7 @@ def store(file_name: str, tables: dict[str, torch.Tensor]) -> bool:
             os.fsync(f.fileno())
         os.replace(tmp, path / file_name)
         return True
-    except OSError:
+    except Exception:  # full disk, permissions, ...: no cache entry, never a failed load
         if tmp is not None:
             try:
                 os.unlink(tmp)

@@ -540,3 +540,13 @@ def test_table_cache_dir_default(monkeypatch, tmp_path):
     assert table_cache.cache_dir() == tmp_path / "micebench" / "world_tables"
     monkeypatch.setenv("MICEBENCH_CACHE_DIR", str(tmp_path / "elsewhere"))
     assert table_cache.cache_dir() == tmp_path / "elsewhere" / "world_tables"
+
+
+def test_failed_table_cache_write_leaves_nothing(cache, monkeypatch):
+    from cellworld import table_cache
+
+    def full_disk(*args, **kwargs):
+        raise OSError(28, "No space left on device")
+    monkeypatch.setattr(table_cache.np, "savez_compressed", full_disk)
+    _assert_same_world(_fresh("00_00"), World.load("00_00"))
+    assert list(cache.iterdir()) == []  # the temporary file is removed, no entry appears
