@@ -1,6 +1,7 @@
 """Worlds: cells, occlusions, navigation tables, visibility, spawn cells and snapping (cellworld.world)."""
 import collections
 import json
+import os
 import pathlib
 
 import numpy as np
@@ -10,21 +11,21 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from cellworld import geometry as geo
-from cellworld.world import CONNECTION_PATTERN, World, grid_coordinates, list_worlds
+from cellworld import lab_tables
+from cellworld.world import CONNECTION_PATTERN, World, grid_coordinates, lab_cell_locations, list_worlds
 
 torch.set_num_threads(1)
 
-SHARED = pathlib.Path(__file__).resolve().parents[2] / "shared" / "data" / "cellworld"
-needs_shared = pytest.mark.skipif(not SHARED.is_dir(), reason="original cellworld data not available")
+#: the original cellworld data the tests compare against, packed by scripts/pack_test_fixtures.py: lab_world.json
+#: (world configuration, canonical cell locations, some occlusion and spawn lists, all world names) and 21_05's
+#: A* step counts; the lab's next hops and visibility graphs are tests/data/lab_tables/<world>.npz
+DATA = pathlib.Path(__file__).resolve().parent / "data"
+LAB = json.loads((DATA / "lab_world.json").read_text())
 
 OCCLUDED_21_05 = [3, 18, 24, 34, 36, 48, 58, 68, 78, 82, 93, 116, 121, 123, 131, 141, 157, 163, 164, 171, 176, 204,
                   211, 230, 232, 237, 238, 245, 248, 260, 266, 276, 292, 313, 317, 325]
 OTHERS = ["00_00", "10_05", "clump01_05"]
 PAIRS = settings(max_examples=150, deadline=None)
-
-
-def _shared_json(*parts):
-    return json.loads(SHARED.joinpath(*parts).read_text())
 
 
 class _Lazy:
@@ -154,37 +155,26 @@ def test_grid_coordinates():
     assert torch.allclose(centres[0], torch.tensor([1 / 32, 0.5], dtype=torch.float64), atol=1e-15)
 
 
-@needs_shared
 def test_21_05_matches_original_data():
     w = W21
-    locations = _shared_json("world_implementation", "hexagonal.canonical")["cell_locations"]
-    original = torch.tensor([[c["x"], c["y"]] for c in locations], dtype=torch.float64)
+    original = torch.tensor(LAB["cell_locations"], dtype=torch.float64)
     assert (w.centres - original).abs().max() < 1e-12
-    config = _shared_json("world_configuration", "hexagonal")
-    assert w.coords.tolist() == [[c["x"], c["y"]] for c in config["cell_coordinates"]]
-    assert [(c["x"], c["y"]) for c in config["connection_pattern"]] == list(CONNECTION_PATTERN)
-    size = _shared_json("world_implementation", "hexagonal.canonical")["cell_transformation"]["size"]
-    assert 2 * geo.CELL_RADIUS == pytest.approx(size, abs=1e-12)
-    assert _shared_json("cell_group", "hexagonal.21_05.occlusions") == OCCLUDED_21_05
-    assert w.spawn_ids.tolist() == _shared_json("cell_group", "hexagonal.21_05.spawn_locations")
+    assert w.coords.tolist() == LAB["cell_coordinates"]
+    assert [tuple(c) for c in LAB["connection_pattern"]] == list(CONNECTION_PATTERN)
+    assert 2 * geo.CELL_RADIUS == pytest.approx(LAB["cell_size"], abs=1e-12)
+    assert LAB["occlusions"]["21_05"] == OCCLUDED_21_05
+    assert torch.nonzero(w.occluded).flatten().tolist() == OCCLUDED_21_05
+    assert w.spawn_ids.tolist() == LAB["spawn_locations"]["21_05"]
 
 
-@needs_shared
 def test_21_05_tables_match_original_data():
     w = W21
-    vis = _shared_json("graph", "hexagonal.21_05.cell_visibility")
-    original = torch.zeros(331, 331, dtype=torch.bool)
-    for a, row in enumerate(vis):
-        original[a, row] = True
-    original &= ~w.occluded.unsqueeze(0) & ~w.occluded.unsqueeze(1)
-    assert torch.equal(w.visibility, original)
-    astar = _shared_json("paths", "hexagonal.21_05.astar")
-    index = {tuple(c): i for i, c in enumerate(w.coords.tolist())}
-    moves = torch.tensor([[m["x"], m["y"]] for m in astar["moves"]]).view(331, 331, 2)
-    target = w.coords.unsqueeze(1) + moves
-    hop = torch.tensor([[index[tuple(c)] for c in row] for row in target.tolist()])
+    with np.load(DATA / "lab_tables" / "21_05.npz") as f:
+        hop = torch.from_numpy(f["next_hop"].astype(np.int64))
+        vis = torch.from_numpy(np.unpackbits(f["visibility"], axis=1, count=331).astype(bool))
+        steps = torch.from_numpy(np.load(DATA / "lab_21_05_steps.npz")["steps"].astype(np.int64))
+    assert torch.equal(w.visibility, vis & ~w.occluded.unsqueeze(0) & ~w.occluded.unsqueeze(1))
     assert torch.equal(w.next_hop, hop)
-    steps = torch.tensor(astar["steps"]).view(331, 331)
     free = ~w.occluded
     pair = free.unsqueeze(0) & free.unsqueeze(1)
     assert torch.equal(steps[pair], bfs(w)[pair])
@@ -279,21 +269,17 @@ def test_waypoints_random_pairs_other_worlds(other):
 
 # ---------------------------------------------------------------- other worlds
 
-def test_other_worlds_computed(other):
-    assert other.tables_source == "computed"
+def test_other_worlds_tables_source(other):
+    assert other.tables_source == ("original" if other.name == "clump01_05" else "lab_rule")
     assert other.num_cells == 331
     assert not bool(other.occluded[other.spawn_ids].any())
     assert len(set(other.spawn_ids.tolist())) == len(other.spawn_ids) > 0
-    # computed visibility is the exact centre-to-centre line of sight against the occluders
-    c = other.centres
-    los = geo.line_of_sight(c.unsqueeze(1), c.unsqueeze(0), other.occluder_centres)
-    free = ~other.occluded
-    assert torch.equal(other.visibility, los & free.unsqueeze(0) & free.unsqueeze(1))
+    # visibility is the lab's rule (tests/test_lab_tables.py: equal to the lab's own graphs)
+    assert torch.equal(other.visibility, lab_tables.cell_visibility(lab_cell_locations(), other.occluded))
 
 
-@needs_shared
 def test_other_worlds_occlusions_match_original(other):
-    original = _shared_json("cell_group", f"hexagonal.{other.name}.occlusions")
+    original = LAB["occlusions"][other.name]
     assert torch.nonzero(other.occluded).flatten().tolist() == sorted(original)
 
 
@@ -327,8 +313,7 @@ def test_clump01_05_uses_shipped_spawn_locations():
     shipped = json.loads((pathlib.Path(__file__).resolve().parents[1] / "cellworld" / "data" / "worlds.json")
                          .read_text())["spawn_locations"]["clump01_05"]
     assert w.spawn_ids.tolist() == shipped
-    if SHARED.is_dir():
-        assert shipped == _shared_json("cell_group", "hexagonal.clump01_05.spawn_locations")
+    assert shipped == sorted(LAB["spawn_locations"]["clump01_05"])
     # the shipped list is not what the default rule would give (free cells with x ≥ 0.4 hidden from the start)
     start = int(w.snap_free[50, 500])
     rule = [int(c) for c in w.free_ids if w.centres[c, 0] >= 0.4 and not w.visibility[start, c]]
@@ -342,9 +327,7 @@ def test_list_worlds():
     assert len(names) == 790 == len(set(names))
     assert "21_05" in names and "00_00" in names and "clump01_05" in names
     assert names == sorted(names)
-    if SHARED.is_dir():
-        shipped = {p.name[len("hexagonal."):-len(".occlusions")] for p in (SHARED / "cell_group").glob("*.occlusions")}
-        assert set(names) == shipped
+    assert names == LAB["worlds"]
 
 
 @pytest.mark.parametrize("name", ["nope", "21_99", "", "hexagonal.21_05"])
@@ -387,3 +370,183 @@ def test_shipped_lookup_tables_equal_a_fresh_computation():
     w = World.load("21_05")
     assert torch.equal(w.snap_any, _lookup_table(w.centres, torch.arange(w.num_cells)))
     assert torch.equal(w.snap_free, _lookup_table(w.centres, w.free_ids))
+
+
+@pytest.mark.parametrize("name", ["10_05", "00_09"])
+def test_lookup_shortcut_equals_the_full_search(name):
+    """Computed snap_free (searching only where the nearest cell is occluded) equals the brute force."""
+    from cellworld.world import _lookup_table
+    w = World.load(name)
+    assert torch.equal(w.snap_free, _lookup_table(w.centres, w.free_ids))
+
+
+# ---------------------------------------------------------------- on-disk cache of computed tables
+
+def _fresh(name):
+    """World ``name`` built without the in-process cache (the on-disk cache is whatever MICEBENCH_CACHE_DIR says)."""
+    from cellworld.world import _load_world
+    return _load_world.__wrapped__(name)
+
+
+def _assert_same_world(a, b):
+    from dataclasses import fields
+    for f in fields(a):
+        x, y = getattr(a, f.name), getattr(b, f.name)
+        if isinstance(x, torch.Tensor):
+            assert x.dtype == y.dtype and torch.equal(x, y), f.name
+        else:
+            assert x == y, f.name
+
+
+def _no_computing(monkeypatch):
+    import cellworld.world as cw
+
+    def fail(*args, **kwargs):
+        raise AssertionError("computed although the cache holds the tables")
+    for mod, fn in ((lab_tables, "next_hop_table"), (lab_tables, "cell_visibility"), (cw, "_lookup_table"),
+                    (cw, "_los_candidates")):
+        monkeypatch.setattr(mod, fn, fail)
+
+
+@pytest.fixture
+def cache(monkeypatch, tmp_path):
+    from cellworld import table_cache
+    monkeypatch.setenv("MICEBENCH_CACHE_DIR", str(tmp_path / "micebench"))
+    monkeypatch.setattr(table_cache, "_warned", set())
+    return tmp_path / "micebench" / "world_tables"
+
+
+@pytest.mark.parametrize("name", ["10_05", "clump01_05"])
+def test_table_cache_hit_equals_a_fresh_computation(cache, monkeypatch, name):
+    from cellworld import table_cache
+    cold = _fresh(name)
+    entry = cache / table_cache.entry_name(name)
+    assert sorted(p.name for p in cache.iterdir()) == [entry.name]  # no temporary file left behind
+    assert stat_mode(cache) == 0o700
+    with np.load(entry) as f:  # compact: int16 ids, packed visibility; shipped originals are not copied
+        expected = ({"snap_free", "los_candidates"} if name == "clump01_05"
+                    else {"next_hop", "visibility", "snap_free", "los_candidates"})
+        assert set(f.files) == expected
+        assert all(f[k].dtype == (np.uint8 if k == "visibility" else np.int16) for k in f.files)
+    with monkeypatch.context() as m:
+        _no_computing(m)
+        cached = _fresh(name)
+    _assert_same_world(cached, cold)
+    _assert_same_world(cached, World.load(name))  # and equal to the session's world
+
+
+def stat_mode(path):
+    import stat
+    return stat.S_IMODE(path.stat().st_mode)
+
+
+def test_table_cache_name_follows_the_code(monkeypatch):
+    from cellworld import table_cache
+    name = table_cache.entry_name("10_05")
+    assert name.startswith("10_05-") and name.endswith(".npz") and name != table_cache.entry_name("10_06")
+    monkeypatch.setattr(table_cache, "FORMAT", table_cache.FORMAT + 1)
+    table_cache._code_digest.cache_clear()
+    try:
+        assert table_cache.entry_name("10_05") != name
+    finally:
+        monkeypatch.undo()
+        table_cache._code_digest.cache_clear()
+    assert table_cache.entry_name("10_05") == name
+
+
+def _corrupt_entries(path, name):
+    """Damaged versions of a valid entry: garbage, truncated, a missing key, a wrong dtype, invalid values."""
+    good = path.read_bytes()
+    with np.load(path) as f:
+        tables = {k: f[k] for k in f.files}
+    yield b"not an npz file"
+    yield good[: len(good) // 2]
+    yield b""
+    for change in ("drop", "dtype", "hop", "vis", "snap", "los"):
+        t = {k: v.copy() for k, v in tables.items()}
+        if change == "drop":
+            del t["los_candidates"]
+        elif change == "dtype":
+            t["next_hop"] = t["next_hop"].astype(np.int32)
+        elif change == "hop":
+            t["next_hop"][0, 330] = 330  # not a neighbour of cell 0
+        elif change == "vis":
+            t["visibility"][0, 0] ^= 0x40  # breaks the symmetry
+        elif change == "snap":
+            t["snap_free"][0, 0] = int(np.nonzero(World.load(name).occluded.numpy())[0][0])  # an occluded cell
+        else:
+            t["los_candidates"][5, 7, 0] = 331
+        buf = __import__("io").BytesIO()
+        np.savez_compressed(buf, **t)
+        yield buf.getvalue()
+
+
+def test_corrupted_table_cache_entry_is_recomputed(cache):
+    from cellworld import table_cache
+    name = "10_05"
+    reference = _fresh(name)
+    entry = cache / table_cache.entry_name(name)
+    good = entry.read_bytes()
+    for k, bad in enumerate(_corrupt_entries(entry, name)):
+        entry.write_bytes(bad)
+        _assert_same_world(_fresh(name), reference)
+        assert entry.read_bytes() != bad, k  # rewritten with a valid entry
+        with np.load(entry) as f, np.load(__import__("io").BytesIO(good)) as g:
+            assert all(np.array_equal(f[x], g[x]) for x in g.files)
+
+
+@pytest.mark.parametrize("problem", ["world_writable", "group_writable", "foreign_owner", "not_a_dir"])
+def test_unsafe_table_cache_dir_is_refused(cache, monkeypatch, problem):
+    from cellworld import table_cache
+    cache.parent.mkdir()
+    if problem == "not_a_dir":
+        cache.write_text("")
+    else:
+        cache.mkdir(mode=0o700)
+        if problem == "world_writable":
+            cache.chmod(0o777)
+        elif problem == "group_writable":
+            cache.chmod(0o770)
+        else:
+            uid = os.getuid()
+            monkeypatch.setattr(table_cache.os, "getuid", lambda: uid + 1)
+    with pytest.warns(RuntimeWarning, match="not using the world-table cache"):
+        w = _fresh("00_09")
+    _assert_same_world(w, World.load("00_09"))
+    if problem != "not_a_dir":
+        assert list(cache.iterdir()) == []  # nothing written there
+    import warnings
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        _fresh("00_00")  # one warning per directory and process
+
+
+def test_unwritable_table_cache_dir_just_computes(monkeypatch, tmp_path):
+    blocker = tmp_path / "a_file"
+    blocker.write_text("not a directory")
+    monkeypatch.setenv("MICEBENCH_CACHE_DIR", str(blocker / "micebench"))
+    import warnings
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        w = _fresh("10_05")
+    _assert_same_world(w, World.load("10_05"))
+    assert blocker.read_text() == "not a directory"
+
+
+def test_table_cache_dir_default(monkeypatch, tmp_path):
+    from cellworld import table_cache
+    monkeypatch.delenv("MICEBENCH_CACHE_DIR", raising=False)
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
+    assert table_cache.cache_dir() == tmp_path / "micebench" / "world_tables"
+    monkeypatch.setenv("MICEBENCH_CACHE_DIR", str(tmp_path / "elsewhere"))
+    assert table_cache.cache_dir() == tmp_path / "elsewhere" / "world_tables"
+
+
+def test_failed_table_cache_write_leaves_nothing(cache, monkeypatch):
+    from cellworld import table_cache
+
+    def full_disk(*args, **kwargs):
+        raise OSError(28, "No space left on device")
+    monkeypatch.setattr(table_cache.np, "savez_compressed", full_disk)
+    _assert_same_world(_fresh("00_00"), World.load("00_00"))
+    assert list(cache.iterdir()) == []  # the temporary file is removed, no entry appears
