@@ -58,6 +58,11 @@ METRICS = OrderedDict([
     ("retreat", ("P(retreat after detection)", "share")),
 ])
 
+#: the paper's reported values per condition (Han et al., ICML 2025; "RL" values are given for TD-MPC2)
+PAPER = {"goal_rate": {"tdmpc2": 0.80}, "space_explored": {"tdmpc2": 0.213},
+         "overlap_mice": {"tdmpc2": 0.209, "vp_tdmpc2": 0.861}, "wall_following": {"tdmpc2": 0.0},
+         "waiting": {"tdmpc2": 0.0, "vp_tdmpc2": 0.324}, "steps_to_goal": {"tdmpc2": 7.09, "vp_tdmpc2": (13.89, 14.25)}}
+
 #: the paper's claims about a contrast [a, b]: metric → expected sign of a − b, with the paper's values
 CLAIMS = {
     ("vp_tdmpc2", "tdmpc2"): {"overlap_mice": (+1, "20.9 % → 86.1 %"), "waiting": (+1, "0 % → 32.4 %"),
@@ -350,6 +355,38 @@ def _load_stats(load_log, t0: float, t1: float) -> str:
             f"max {np.max(vals):.2f} on {os.cpu_count()} cores ({len(vals)} samples)")
 
 
+def _paper_fmt(v, unit) -> str:
+    if v is None:
+        return "–"
+    if isinstance(v, tuple):
+        return "–".join(_paper_fmt(x, unit) for x in v)
+    return _fmt(v, unit)
+
+
+def headline_table(summary: dict, a: str = "vp_tdmpc2", b: str = "tdmpc2") -> list[str]:
+    """Markdown rows: the paper's value and ours (mean [95 % CI] over seeds) for ``b`` and ``a``, the difference
+    a − b with its CI, and whether the paper's direction is reproduced (for the metrics the paper contrasts)."""
+    conds = summary["conditions"]
+    if a not in conds or b not in conds:
+        return []
+    contrasts = {c["metric"]: c for c in summary["contrasts"] if c["a"] == a and c["b"] == b}
+    rows = [f"| metric | paper: {b} | ours: {b} | paper: {a} | ours: {a} | ours: {a} − {b} | paper's direction |",
+            "|---|---:|---:|---:|---:|---:|---|"]
+    for k in ("goal_rate", "success", "steps_to_goal", "overlap_mice", "waiting", "wall_following",
+              "space_explored", "puffs"):
+        label, unit = METRICS[k]
+
+        def ours(name, k=k, unit=unit):
+            m = conds[name]["metrics"][k]
+            return f"{_fmt(m['mean'], unit)} [{_fmt(m['ci'][0], unit)}, {_fmt(m['ci'][1], unit)}]"
+        c = contrasts.get(k)
+        diff = f"{_fmt(c['diff'], unit)} [{_fmt(c['ci'][0], unit)}, {_fmt(c['ci'][1], unit)}]" if c else "–"
+        rows.append(f"| {label} | {_paper_fmt(PAPER.get(k, {}).get(b), unit)} | {ours(b)} | "
+                    f"{_paper_fmt(PAPER.get(k, {}).get(a), unit)} | {ours(a)} | {diff} | "
+                    f"{(c or {}).get('verdict', '–')} |")
+    return rows
+
+
 def _write_readme(study, summary, out_dir, command, preset, wall_s, timing, load_log) -> None:
     root = pathlib.Path(__file__).resolve().parents[1]
     lines = [f"# {summary['title']}", "",
@@ -371,6 +408,11 @@ def _write_readme(study, summary, out_dir, command, preset, wall_s, timing, load
     lines.append(f"* CPU load: {_load_stats(load_log, *window)}")
     if summary["missing"]:
         lines.append(f"* **missing** (not finished yet; re-run the command to continue): {', '.join(summary['missing'])}")
+    head = headline_table(summary)
+    if head:
+        lines += ["", "## The paper's central claim: VP-TD-MPC2 against TD-MPC2", "",
+                  f"Seeds {summary['conditions']['tdmpc2']['seeds']} vs {summary['conditions']['vp_tdmpc2']['seeds']}; "
+                  "verdict from the 95 % CI of the difference (module docstring of `analysis.study`).", "", *head]
     lines += ["", "## Metrics (mean over seeds, 95 % bootstrap CI over seeds)", "",
               "| metric | " + " | ".join(summary["conditions"]) + " |",
               "|---|" + "---:|" * len(summary["conditions"])]
