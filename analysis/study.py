@@ -39,6 +39,7 @@ from cellworld.trajectory import Trajectories
 from cellworld.world import World
 
 from . import metrics as M
+from .jsonio import write_json
 from .mouse import load_mouse
 
 RUNTIME_KEYS = ("resume", "progress", "num_threads")
@@ -201,16 +202,6 @@ def _read_eval(run: pathlib.Path) -> list[dict]:
 
 
 # ---------------------------------------------------------------------------------------------- writing
-def _json_safe(obj):
-    if isinstance(obj, float):
-        return obj if math.isfinite(obj) else None
-    if isinstance(obj, dict):
-        return {str(k): _json_safe(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_json_safe(v) for v in obj]
-    return obj
-
-
 def _git_commit(root: pathlib.Path) -> str:
     try:
         return subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=root, capture_output=True, text=True,
@@ -333,7 +324,7 @@ def write_study(study: dict, conditions: dict[str, list[str]], sweep_dir, out_di
                      | {"mice": "the two shipped real mouse episodes"})
         learning_curves_figure(summary["curves"], out_dir / "figures" / "learning_curves.png")
     summary["timing"] = timing
-    (out_dir / "summary.json").write_text(json.dumps(_json_safe(summary), indent=2, allow_nan=False))
+    write_json(out_dir / "summary.json", summary)
     summary["runs_commit"] = runs_commit
     _write_readme(study, summary, out_dir, command, preset, wall_s, timing, load_log)
     expected = len(conditions) * len(seeds)

@@ -19,6 +19,8 @@ import torch
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig
 
+from analysis.jsonio import json_safe, write_json
+
 os.environ.setdefault("RL_WARNINGS", "0")
 
 
@@ -68,7 +70,7 @@ def run(cfg: DictConfig, out_dir) -> dict:
     traj.meta.update(seed=int(train_cfg["seed"]))
     traj.save(out / "rollouts.traj.pt")
     metrics = {**episode_stats(traj), "episodes": int(cfg.episodes), "policy": how}
-    (out / "metrics.json").write_text(json.dumps(metrics, indent=2))
+    write_json(out / "metrics.json", metrics)
     if cfg.gif:
         frames = _replay_frames(base_env(env).world, traj, 0)
         write_video(frames, out / "episode.gif", fps=8)
@@ -93,7 +95,7 @@ def _replay_frames(world, traj, index: int):
 @hydra.main(version_base="1.3", config_path="../conf", config_name="evaluate")
 def main(cfg: DictConfig) -> None:
     metrics = run(cfg, HydraConfig.get().runtime.output_dir)
-    print(json.dumps(metrics, indent=2))
+    print(json.dumps(json_safe(metrics), indent=2))
 
 
 if __name__ == "__main__":

@@ -24,7 +24,6 @@ end the run: the step falls back to staying in place, with the error in its row.
 from __future__ import annotations
 
 import csv
-import json
 import logging
 import math
 import os
@@ -36,6 +35,8 @@ import numpy as np
 import torch
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
+
+from analysis.jsonio import write_json
 
 os.environ.setdefault("RL_WARNINGS", "0")
 log = logging.getLogger(__name__)
@@ -246,7 +247,7 @@ def run(cfg: DictConfig, out_dir) -> dict:
                "model_load_s": load_s, "rollout_s": rollout_s, **policy.stats(),
                "recorded_steps": len(rows), "all_policy_steps": len(policy.records),
                "num_threads": torch.get_num_threads()}
-    (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    write_json(out / "summary.json", summary)
     if cfg.gif:
         write_video(_replay_frames(env.world, traj, 0), out / "episode.gif", fps=4)
         write_video(llm_view_frames(env.world, traj, rows, 0, puff_radius=env.config.capture_radius),

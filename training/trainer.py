@@ -36,6 +36,7 @@ from tensordict import TensorDict
 from tqdm import tqdm
 
 from analysis import metrics
+from analysis.jsonio import write_json
 from cellworld.trajectory import record_episodes
 
 from .checkpoint import load_checkpoint, save_checkpoint
@@ -55,21 +56,6 @@ class RunInterrupted(Exception):
         self.signum, self.step, self.run_dir = int(signum), int(step), run_dir
         super().__init__(f"stopped by {signal.Signals(signum).name} at step {step}: checkpoint saved in {run_dir}; "
                          "rerun the same command to resume")
-
-
-def json_safe(obj):
-    """NaN / inf → None, recursively (JSON has no NaN)."""
-    if isinstance(obj, float):
-        return obj if math.isfinite(obj) else None
-    if isinstance(obj, dict):
-        return {k: json_safe(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [json_safe(v) for v in obj]
-    return obj
-
-
-def write_json(path, obj) -> None:
-    pathlib.Path(path).write_text(json.dumps(json_safe(obj), indent=2, allow_nan=False))
 
 
 def planned_updates(cfg: dict, num_envs: int, seed_steps: int, pretrain_updates: int) -> int:

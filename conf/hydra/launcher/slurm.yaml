@@ -8,3 +8,7 @@ gpus_per_node: 0
 tasks_per_node: 1
 mem_gb: 16
 nodes: 1
+# A job that reaches its time limit or is preempted gets SIGUSR2 signal_delay_s before the end: it checkpoints,
+# submitit requeues it and it resumes in the same run directory (up to max_num_timeout time-outs).
+signal_delay_s: 120
+max_num_timeout: 3
