@@ -1,0 +1,2 @@
+- reference=/tmp/kl_iql
+- agents=['/work/sweep/outputs/reproduce/cpu/experiment=tdmpc2,preset=cpu,seed=0','/work/sweep/outputs/reproduce/cpu/experiment=tdmpc2,preset=cpu,seed=1']
