@@ -2,6 +2,8 @@ reference: /tmp/kl_iql
 agents:
 - /work/sweep/outputs/reproduce/cpu/experiment=tdmpc2,preset=cpu,seed=0
 - /work/sweep/outputs/reproduce/cpu/experiment=tdmpc2,preset=cpu,seed=1
+- /work/sweep/outputs/reproduce/cpu/experiment=tdmpc2,preset=cpu,seed=2
+- /work/sweep/outputs/reproduce/cpu/experiment=vp_tdmpc2,preset=cpu,seed=0,value.grid_size=4
 states: null
 samples: 64
 definition: heldout

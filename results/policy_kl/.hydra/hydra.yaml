@@ -114,11 +114,11 @@ hydra:
     - hydra.mode=RUN
     task:
     - reference=/tmp/kl_iql
-    - agents=['/work/sweep/outputs/reproduce/cpu/experiment=tdmpc2,preset=cpu,seed=0','/work/sweep/outputs/reproduce/cpu/experiment=tdmpc2,preset=cpu,seed=1']
+    - agents=['/work/sweep/outputs/reproduce/cpu/experiment=tdmpc2,preset=cpu,seed=0','/work/sweep/outputs/reproduce/cpu/experiment=tdmpc2,preset=cpu,seed=1','/work/sweep/outputs/reproduce/cpu/experiment=tdmpc2,preset=cpu,seed=2','/work/sweep/outputs/reproduce/cpu/experiment=vp_tdmpc2,preset=cpu,seed=0,value.grid_size=4']
   job:
     name: policy_kl
     chdir: false
-    override_dirname: agents=['/work/sweep/outputs/reproduce/cpu/experiment=tdmpc2,preset=cpu,seed=0','/work/sweep/outputs/reproduce/cpu/experiment=tdmpc2,preset=cpu,seed=1'],reference=/tmp/kl_iql
+    override_dirname: agents=['/work/sweep/outputs/reproduce/cpu/experiment=tdmpc2,preset=cpu,seed=0','/work/sweep/outputs/reproduce/cpu/experiment=tdmpc2,preset=cpu,seed=1','/work/sweep/outputs/reproduce/cpu/experiment=tdmpc2,preset=cpu,seed=2','/work/sweep/outputs/reproduce/cpu/experiment=vp_tdmpc2,preset=cpu,seed=0,value.grid_size=4'],reference=/tmp/kl_iql
     id: ???
     num: ???
     config_name: policy_kl
