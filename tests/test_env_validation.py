@@ -126,3 +126,18 @@ def test_fuzz_continuous_actions(values, backend):
     else:
         with pytest.raises(ValueError, match="NaN|must lie in"):
             env.step(TensorDict(action=action, batch_size=[2]))
+
+
+def test_a_foreign_cellworld_package_is_named_in_a_warning(monkeypatch):
+    """The lab's PyPI 'cellworld' shares our import name: importing ours in its presence warns with what to do."""
+    import importlib.metadata
+
+    from cellworld import _name_clash
+
+    monkeypatch.setattr(importlib.metadata, "packages_distributions",
+                        lambda: {"cellworld": ["micebench", "cellworld"]})
+    assert _name_clash.foreign_distributions() == ["cellworld"]
+    with pytest.warns(RuntimeWarning, match="pip uninstall cellworld"):
+        _name_clash.warn_if_shadowed()
+    monkeypatch.setattr(importlib.metadata, "packages_distributions", lambda: {"cellworld": ["micebench"]})
+    assert _name_clash.foreign_distributions() == []
