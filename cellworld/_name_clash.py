@@ -9,13 +9,22 @@ import warnings
 OURS = "micebench"
 
 
-def foreign_distributions() -> list[str]:
-    """Installed distributions other than micebench that provide a top-level ``cellworld`` package."""
-    try:
-        owners = importlib.metadata.packages_distributions().get("cellworld", [])
-    except Exception:  # broken metadata of some other package must not break the import
-        return []
-    return sorted({d for d in owners if d.lower() != OURS})
+def foreign_distributions(candidates=("cellworld",)) -> list[str]:
+    """Installed distributions among ``candidates`` (the lab's PyPI names) that provide a top-level ``cellworld``
+    package (a direct metadata look-up by name: cheap at import time)."""
+    found = []
+    for name in candidates:
+        try:
+            dist = importlib.metadata.distribution(name)
+        except importlib.metadata.PackageNotFoundError:
+            continue
+        if dist.metadata["Name"].lower() == OURS:
+            continue
+        top = (dist.read_text("top_level.txt") or "").split()
+        files = [str(f) for f in (dist.files or [])]
+        if "cellworld" in top or any(f.startswith("cellworld/") for f in files):
+            found.append(dist.metadata["Name"])
+    return sorted(set(found))
 
 
 def warn_if_shadowed() -> None:

@@ -134,10 +134,20 @@ def test_a_foreign_cellworld_package_is_named_in_a_warning(monkeypatch):
 
     from cellworld import _name_clash
 
-    monkeypatch.setattr(importlib.metadata, "packages_distributions",
-                        lambda: {"cellworld": ["micebench", "cellworld"]})
+    class LabDist:
+        metadata = {"Name": "cellworld"}
+        files = ["cellworld/__init__.py"]
+
+        def read_text(self, name):
+            return "cellworld\n" if name == "top_level.txt" else None
+
+    def fake(name):
+        if name == "cellworld":
+            return LabDist()
+        raise importlib.metadata.PackageNotFoundError(name)
+    monkeypatch.setattr(importlib.metadata, "distribution", fake)
     assert _name_clash.foreign_distributions() == ["cellworld"]
     with pytest.warns(RuntimeWarning, match="pip uninstall cellworld"):
         _name_clash.warn_if_shadowed()
-    monkeypatch.setattr(importlib.metadata, "packages_distributions", lambda: {"cellworld": ["micebench"]})
+    monkeypatch.undo()
     assert _name_clash.foreign_distributions() == []
