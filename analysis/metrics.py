@@ -1,7 +1,7 @@
 """The paper's behaviour metrics as pure functions over :class:`cellworld.trajectory.Trajectories`, with bootstrap
 confidence intervals.
 
-Common rules (PAPER_METHODS §12): positions are the prey centre ``prey_pose[..., :2]`` (arena units) of each
+Common rules (docs/ANALYSIS.md §3): positions are the prey centre ``prey_pose[..., :2]`` (arena units) of each
 valid state, from t = 0 up to and including the **first** state with ``goal_reached`` (a frozen tail after the
 goal, e.g. from ``episode_mode=fixed_length``, is dropped: :func:`analysed_mask`). A position's **cell** is the
 nearest free cell centre (index 0…F−1 into ``World.free_ids``, F = 295 for 21_05). Time is counted in env steps
@@ -128,7 +128,7 @@ def occupancy(counts: torch.Tensor) -> torch.Tensor:
 
 
 def histogram_intersection(p: torch.Tensor, q: torch.Tensor) -> torch.Tensor:
-    """**Visitation overlap** (the paper's coverage overlap, PAPER_METHODS §12.3) = Σ_c min(p_c, q_c) of two
+    """**Visitation overlap** (the paper's coverage overlap, docs/ANALYSIS.md §3) = Σ_c min(p_c, q_c) of two
     occupancy distributions over the free cells (each summing to 1); symmetric, in [0, 1] (× 100 for %).
     Broadcasts over leading dims."""
     return torch.minimum(p, q).sum(-1)

@@ -2,7 +2,7 @@
 offline-RL transitions.
 
 The conversion re-implements ``mouse_data_process/mice_replay_buffer_generation.py`` of the authors' release
-(``docs/ANALYSIS.md`` and PAPER_METHODS §7 give the recipe):
+(``docs/ANALYSIS.md`` §2 and ``docs/PAPER.md`` §Offline RL give the recipe):
 
 1. Optionally ``clean`` the episode as the lab's ``cellworld.Episode.clean()`` does: drop the robot's stale
    frame-0 samples except the earliest (the tracker repeats frame 0 with bogus time stamps before the run).
@@ -10,7 +10,7 @@ The conversion re-implements ``mouse_data_process/mice_replay_buffer_generation.
    frame with time stamp ≥ the tick; stop when no frame is left. The robot sample for tick k is, by default,
    the **last robot frame at or before the tick** — what the original's binary search
    ``Trajectories.get_step_by_time_stamp`` returns (``predator_match="before"``, the earliest frame if none);
-   ``predator_match="after"`` takes the first robot frame at or after the tick (PAPER_METHODS' wording).
+   ``predator_match="after"`` takes the first robot frame at or after the tick (the prey's rule).
    Sample 0 uses t0 itself.
 3. Visibility: exact line of sight from the prey point to the robot point against the occluded cell hexagons
    (:func:`cellworld.geometry.line_of_sight`; the original used shapely polygons).

@@ -26,7 +26,7 @@ from cellworld.world import World
 from . import figures as F
 from . import metrics as M
 
-#: the paper's reported values (PAPER_METHODS §9); columns: mice, RL / TD-MPC2, VP-TD-MPC2
+#: the paper's reported values (docs/PAPER.md §Reported numbers); columns: mice, RL / TD-MPC2, VP-TD-MPC2
 PAPER_VALUES = {
     "success_rate": {"mice": 0.86, "rl": 0.80},
     "space_explored": {"mice": 0.77, "rl": 0.213},
@@ -37,7 +37,8 @@ PAPER_VALUES = {
     "episode_length_s": {"mice": 14.04, "rl": 7.09, "vp": "13.89–14.25"},
 }
 PAPER_COLUMNS = {"mice": "mice", "rl": "TD-MPC2 / RL", "vp": "VP-TD-MPC2"}
-PAPER_NOTES = ("Paper values: Han et al., ICML 2025 (PAPER_METHODS §9). The RL success rate is given as ≈ 80 %. "
+PAPER_NOTES = ("Paper values: Han et al., “Of Mice and Machines”, ICML 2025 (see docs/PAPER.md §Reported numbers "
+               "in the micebench repository). The RL success rate is given as ≈ 80 %. "
                "The paper's episode length (mice 14.04) does not say whether it is in seconds or 0.25-s steps, so it "
                "is shown next to both of ours.")
 

@@ -11,7 +11,7 @@ Columns:
   * sample + update: the same, each with a fresh batch from its buffer — ours: :func:`replay.make_replay_buffer`
     (``uniform``, windows of 1 transition, seeded); minimal: torchrl's ``TensorDictReplayBuffer`` with its default
     ``RandomSampler``, both over the same 100k rows.
-The overhead is ours / minimal − 1 (the issue's target: under 10 %).
+The overhead is ours / minimal − 1 (the target: under 10 %).
 """
 from __future__ import annotations
 
@@ -22,7 +22,7 @@ import time
 import torch
 from tensordict import TensorDict
 
-# name: (agent class name, obs dim, discrete?, batch, kwargs) at the authors' sizes (PAPER_METHODS.md §6-7)
+# name: (agent class name, obs dim, discrete?, batch, kwargs) at the authors' sizes (docs/PAPER.md §Model-free baselines, §Offline RL)
 SIZES = {
     "sac": ("SACAgent", 10, False, 256, {"hidden": (256, 256)}),
     "dqn": ("DQNAgent", 11, True, 32, {"hidden": (64, 64)}),

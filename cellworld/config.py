@@ -1,5 +1,5 @@
 """Options of the BotEvade arena. Defaults reproduce the code the paper ran (cellworld_gym 0.0.139 /
-cellworld_game 0.0.187–0.0.193, see docs/ENVIRONMENT_FIDELITY.md); each alternative is marked as the paper's
+cellworld_game 0.0.187–0.0.193, see docs/ENVIRONMENT.md §Fidelity); each alternative is marked as the paper's
 text / the real rig or as a convenience."""
 from __future__ import annotations
 

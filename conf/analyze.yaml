@@ -14,7 +14,7 @@ mouse:
   condition: mice
   world: "21_05"
   clean: true           # cellworld.Episode.clean(): drop the robot's stale frame-0 samples
-  predator_match: before  # before (original code's binary search) | after (PAPER_METHODS wording)
+  predator_match: before  # before (original code's binary search) | after (the prey's rule; docs/PAPER.md §Offline RL)
   cooldown: env         # env (after the puff update) | original (before it)
   allow_missing_predator: false
 

@@ -4,7 +4,7 @@
     data = build_offline_dataset(["mice/", "run/rollouts.traj.pt"], observation="paper10")
     rb = make_replay_buffer("uniform", len(data), 256, slice_len=1, seed=0); rb.extend(data)
 
-Every source becomes the same discrete-cell view (PAPER_METHODS.md §7): the action of state t is the free cell
+Every source becomes the same discrete-cell view (docs/PAPER.md §Offline RL): the action of state t is the free cell
 (index 0…F−1, F = 295 in 21_05) of the prey's position at t+1, so mice, continuous agents and discrete agents
 share one action space; rewards are −1 per puff and +1 at the goal. Keys (batch [N], N = Σ episode lengths):
 ``observation`` [N, 10|11], ``action`` [N] int64, ``action_centre`` [N, 2] (the cell centre, for continuous
@@ -32,7 +32,7 @@ def cell_view(traj: Trajectories) -> Trajectories:
     """An agent rollout with the mouse data's discrete-cell view: ``action`` = free-cell index of the next prey
     position, ``observation`` in the 10-field and ``observation_full11`` in the 11-field layout.
 
-    Field 7 of the 11 (predator–prey distance) follows the mouse converter (PAPER_METHODS.md §7): the distance to
+    Field 7 of the 11 (predator–prey distance) follows the mouse converter (docs/PAPER.md §Offline RL): the distance to
     the shown predator while it is visible, 1 while it is hidden. (The env's own ``full11`` observation gives the
     privileged true distance even when the predator is hidden; a model fitted on mouse data never saw that.)
     """

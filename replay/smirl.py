@@ -1,4 +1,4 @@
-"""SMiRL (Berseth et al., ICLR 2021) as a stateful TorchRL env transform (PAPER_METHODS §4(a)).
+"""SMiRL (Berseth et al., ICLR 2021) as a stateful TorchRL env transform (docs/PAPER.md §SMiRL).
 
 Per env, a per-episode density over selected observation dims: an independent Gaussian per dim whose mean and
 std are those of the states seen so far in the current episode (std floored at ``std_floor``, arena units). It is

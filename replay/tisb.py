@@ -1,4 +1,4 @@
-"""TISB (Trauma-Inspired Safety Buffer, PAPER_METHODS §3) as two independent, composable pieces.
+"""TISB (Trauma-Inspired Safety Buffer, docs/PAPER.md §TISB) as two independent, composable pieces.
 
 * :class:`TISBSampler` rebalances each batch so that a set fraction of its windows contain a negative reward
   (a puff). A window is **negative** when any of its H rewards ``("next","reward")`` is < 0.

@@ -2,7 +2,7 @@
 
 Run once by maintainers (needs a copy of germanespinosa/cellworld_data laid out as a CELLWORLD_CACHE tree):
 
-    python scripts/pack_world_data.py ../shared/data/cellworld
+    python scripts/pack_world_data.py <path to the cellworld_data copy>
 
 Writes
 * ``worlds.json``: {world name: sorted occluded cell ids} for every hexagonal world, the shipped spawn lists and
@@ -19,7 +19,9 @@ import sys
 
 import numpy as np
 
-src = pathlib.Path(sys.argv[1] if len(sys.argv) > 1 else "../shared/data/cellworld")
+if len(sys.argv) != 2:
+    sys.exit("usage: python scripts/pack_world_data.py <path to a cellworld_data copy (a CELLWORLD_CACHE tree)>")
+src = pathlib.Path(sys.argv[1])
 out = pathlib.Path(__file__).resolve().parents[1] / "cellworld" / "data"
 out.mkdir(parents=True, exist_ok=True)
 

@@ -41,7 +41,7 @@ def test_prey_only_kinematics_bit_exact_with_drifting_clock():
 
 @pytest.mark.parametrize("substeps", [10, 11])
 def test_prey_only_kinematics_fixed_clock_close(substeps):
-    """With a fixed substep count the poses stay within the issue's 1e-3 tolerance only where the original ran
+    """With a fixed substep count the poses stay within a 1e-3 tolerance only where the original ran
     the same count; the first run's first step has 11 substeps in the trace (fresh process)."""
     trace = _load("botevade_21_05_prey_only_fixed_destinations.json")
     run = trace["runs"][0]

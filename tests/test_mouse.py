@@ -32,7 +32,7 @@ def _index(tr, subject):
 def test_fixture_mmm14(mice):
     assert {p.name for p in fixture_paths()} == {MMM14, MMM11}
     e = _index(mice, "MMM14")
-    assert int(mice.length[e]) == 58  # 14.7 s of ~90 Hz tracking → 58 steps of 0.25 s (PAPER_METHODS §7)
+    assert int(mice.length[e]) == 58  # 14.7 s of ~90 Hz tracking → 58 steps of 0.25 s (docs/PAPER.md §Offline RL)
     assert bool(M.success(mice)[e]) and int(M.goal_step(mice)[e]) == 58
     assert int(mice["puffed"][e].sum()) == 0
     assert mice.meta["episodes"][e]["captures"] == []

@@ -1,5 +1,5 @@
 # @package _global_
-# Behaviour cloning on the discrete cell actions of offline data (Cellworld_Offline, PAPER_METHODS.md §7).
+# Behaviour cloning on the discrete cell actions of offline data (Cellworld_Offline, docs/PAPER.md §Offline RL).
 # A "step" is one update; evaluated in the arena with discrete actions and the 11-field observation.
 agent:
   name: bc

@@ -1,6 +1,6 @@
 # @package _global_
 # Double DQN on the discrete free-cell action (295 cells): the authors' stable-baselines3 script and its library
-# defaults (PAPER_METHODS.md §6). The authors fed the raw 11-field observation: env.observation=full11.
+# defaults (docs/PAPER.md §Model-free baselines). The authors fed the raw 11-field observation: env.observation=full11.
 agent:
   name: dqn
   hidden: [64, 64]

@@ -1,6 +1,6 @@
 # @package _global_
 # Discrete IQL on offline data, the paper's "mouse policy": the authors' Cellworld_Offline settings
-# (PAPER_METHODS.md §7). A "step" is one update; evaluated in the arena with discrete actions, 11 fields.
+# (docs/PAPER.md §Offline RL). A "step" is one update; evaluated in the arena with discrete actions, 11 fields.
 agent:
   name: iql
   hidden: [256, 256]

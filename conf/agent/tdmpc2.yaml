@@ -1,4 +1,4 @@
-# TD-MPC2 (official defaults, TDMPC2.md §3; the authors' fork differs where noted).
+# TD-MPC2 (official defaults, docs/TDMPC2.md §Defaults; the authors' fork differs where noted, §Fork).
 name: tdmpc2
 horizon: 3
 lr: 3.0e-4

@@ -1,6 +1,6 @@
 """``BCAgent``: behaviour cloning (torchrl ``BCLoss``, negative log-likelihood of the data's cell actions).
 
-Defaults (``conf/agent/bc.yaml``) follow the authors' Cellworld_Offline script (PAPER_METHODS.md §7): an MLP
+Defaults (``conf/agent/bc.yaml``) follow the authors' Cellworld_Offline script (docs/PAPER.md §Offline RL): an MLP
 11 → 512 → 256 → 128 → 64 → 295 trained with cross-entropy on the discrete cell actions.
 
 torchrl 0.15's ``BCLoss`` takes integer expert actions as class targets against the actor's *sampled* action, so

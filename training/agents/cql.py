@@ -1,6 +1,6 @@
 """``CQLAgent``: discrete conservative Q-learning (torchrl ``DiscreteCQLLoss``) on the cell actions.
 
-PAPER_METHODS.md §7: the authors' discrete CQL settings are not documented, so the defaults
+docs/PAPER.md §Offline RL: the authors' discrete CQL settings are not documented, so the defaults
 (``conf/agent/cql.yaml``) are TorchRL's discrete-CQL example: MLP [256, 256], Adam 1e-3, batch 256, γ 0.99,
 Polyak target (τ = 0.005), CQL weight 1 (the loss's ``loss_cql`` term, log-sum-exp Q minus data Q).
 ``value=variance_penalized`` works as for DQN.

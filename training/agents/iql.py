@@ -1,6 +1,6 @@
 """``IQLAgent``: discrete implicit Q-learning (torchrl ``DiscreteIQLLoss``) — the paper's "mouse policy".
 
-Defaults (``conf/agent/iql.yaml``) are the authors' Cellworld_Offline script (PAPER_METHODS.md §7): twin Q heads
+Defaults (``conf/agent/iql.yaml``) are the authors' Cellworld_Offline script (docs/PAPER.md §Offline RL): twin Q heads
 over the 295 cell actions, a V network and a categorical actor, MLPs [256, 256], γ 0.99, expectile 0.8,
 advantage temperature 100 with weights clipped at 100 (inside the torchrl loss), Adam 3e-4, batch 256, hard
 target copy every 10 updates, gradient norm 100.

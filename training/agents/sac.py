@@ -1,6 +1,6 @@
 """``SACAgent``: soft actor-critic (torchrl ``SACLoss``) on the continuous (x, y, wait) action.
 
-Defaults (``conf/agent/sac.yaml``) are the authors' stable-baselines3 script (PAPER_METHODS.md §6): MLPs
+Defaults (``conf/agent/sac.yaml``) are the authors' stable-baselines3 script (docs/PAPER.md §Model-free baselines): MLPs
 [256, 256], Adam 3e-4, batch 256, replay 1e5, 100 random steps, one update per env step, γ 0.99, τ 0.005,
 automatic entropy (target −dim A), episodes ending at the goal.
 """
@@ -17,7 +17,7 @@ from .base import TorchRLAgent
 
 class SACAgent(TorchRLAgent):
     action_space = "continuous"
-    values = ("td",)  # SACLoss reduces its Q ensemble with min before the estimator (STACK.md §3)
+    values = ("td",)  # SACLoss reduces its Q ensemble with min before the estimator (docs/STACK.md §torchrl)
 
     def __init__(self, obs_dim: int, low, high, hidden=(256, 256), num_qvalue_nets: int = 2, lr: float = 3e-4,
                  tau: float = 0.005, alpha_init: float = 1.0, target_entropy="auto", loss_function: str = "l2",
