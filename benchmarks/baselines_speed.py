@@ -22,7 +22,8 @@ import time
 import torch
 from tensordict import TensorDict
 
-# name: (agent class name, obs dim, discrete?, batch, kwargs) at the authors' sizes (docs/PAPER.md §Model-free baselines, §Offline RL)
+# name: (agent class name, obs dim, discrete?, batch, kwargs) at the authors' sizes
+# (docs/PAPER.md §Model-free baselines, §Offline RL)
 SIZES = {
     "sac": ("SACAgent", 10, False, 256, {"hidden": (256, 256)}),
     "dqn": ("DQNAgent", 11, True, 32, {"hidden": (64, 64)}),

@@ -32,8 +32,8 @@ def cell_view(traj: Trajectories) -> Trajectories:
     """An agent rollout with the mouse data's discrete-cell view: ``action`` = free-cell index of the next prey
     position, ``observation`` in the 10-field and ``observation_full11`` in the 11-field layout.
 
-    Field 7 of the 11 (predator–prey distance) follows the mouse converter (docs/PAPER.md §Offline RL): the distance to
-    the shown predator while it is visible, 1 while it is hidden. (The env's own ``full11`` observation gives the
+    Field 7 of the 11 (predator–prey distance) follows the mouse converter (docs/PAPER.md §Offline RL): the distance
+    to the shown predator while it is visible, 1 while it is hidden. (The env's own ``full11`` observation gives the
     privileged true distance even when the predator is hidden; a model fitted on mouse data never saw that.)
     """
     if "observation_full11" in traj.steps.keys():

@@ -16,7 +16,7 @@ TEXT_SUFFIXES = {".py", ".md", ".yaml", ".yml", ".toml", ".html", ".htm", ".j2",
 _SPEC = "PAPER" + "_METHODS"
 FORBIDDEN = [
     (re.compile(_SPEC), "the methods summary this project was built from (use docs/PAPER.md)"),
-    (re.compile("ENVIRONMENT" + "_FIDELITY"), "a fidelity document that does not exist (docs/ENVIRONMENT.md §Fidelity)"),
+    (re.compile("ENVIRONMENT" + "_FIDELITY"), "a document that does not exist (see docs/ENVIRONMENT.md §Fidelity)"),
     (re.compile(r"\.\./" + "shared"), "a folder outside the repository"),
     (re.compile("/work/" + "shared"), "a folder outside the repository"),
     (re.compile("shared/" + "(specs|data)/"), "a folder outside the repository"),
@@ -123,8 +123,8 @@ def test_section_citations_exist():
                 if ref[0].isdigit():
                     found = any(k and (ref == k.group(1) or ref.startswith(k.group(1) + ".")) for k in numbered)
                 else:
-                    found = any(re.match(re.escape(ref) + r"\b", t) or re.match(re.escape(t.split(" (")[0]) + r"\b", ref)
-                                for t in titles)
+                    found = any(re.match(re.escape(ref) + r"\b", t)
+                                or re.match(re.escape(t.split(" (")[0]) + r"\b", ref) for t in titles)
                 if not found:
                     bad.append(f"{rel}:{n}: {name} has no section {ref!r}")
     assert checked > 10

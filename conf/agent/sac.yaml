@@ -1,5 +1,6 @@
 # @package _global_
-# SAC on the continuous (x, y, wait) action: the authors' stable-baselines3 script (docs/PAPER.md §Model-free baselines).
+# SAC on the continuous (x, y, wait) action: the authors' stable-baselines3 script
+# (docs/PAPER.md §Model-free baselines).
 agent:
   name: sac
   hidden: [256, 256]

@@ -1,6 +1,7 @@
 # @package _global_
-# The authors' released VP run, setting for setting (docs/PAPER.md §Released settings): 5M model, batch 512, TISB at 35 %,
-# 5 MPPI iterations, min-of-two planning value, no exploration noise, the fork's [0,1] action box and policy loss.
+# The authors' released VP run, setting for setting (docs/PAPER.md §Released settings): 5M model, batch 512,
+# TISB at 35 %, 5 MPPI iterations, min-of-two planning value, no exploration noise, the fork's [0,1] action box
+# and policy loss.
 # About 1.2 s per env step on 2 CPU cores (~34 h for 100k steps): meant for a GPU or a cluster.
 defaults:
   - override /agent: tdmpc2

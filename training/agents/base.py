@@ -15,8 +15,8 @@ An agent is anything with
 
 ``TorchRLAgent`` implements it for one torchrl ``LossModule`` with one (fused) Adam optimiser over all of the loss's
 parameters (Adam is per-parameter, so this equals one optimiser per network at equal learning rates), optional
-gradient-norm clipping and a target-network updater: the thin wrapper whose overhead the speed benchmark measures against a
-minimal hand-written loop (``benchmarks/baselines_speed.py``).
+gradient-norm clipping and a target-network updater: the thin wrapper whose overhead the speed benchmark measures
+against a minimal hand-written loop (``benchmarks/baselines_speed.py``).
 """
 from __future__ import annotations
 

@@ -1,7 +1,7 @@
 """``DQNAgent``: (double) DQN (torchrl ``DQNLoss``) on the discrete free-cell action, with ε-greedy exploration.
 
-Defaults (``conf/agent/dqn.yaml``) are the authors' stable-baselines3 script plus its library defaults
-(docs/PAPER.md §Model-free baselines): MLP [64, 64], Adam 1e-4, batch 32, replay 1e6, 100 random steps, one update per env step,
+Defaults (``conf/agent/dqn.yaml``) are the authors' stable-baselines3 script plus its library defaults (docs/PAPER.md
+§Model-free baselines): MLP [64, 64], Adam 1e-4, batch 32, replay 1e6, 100 random steps, one update per env step,
 γ 0.99, Huber loss, gradient norm 10, target copy every 10 000 updates, ε 1 → 0.05 linearly over the first 10 % of
 ``total_steps`` env steps. Double DQN is on (this project's choice; SB3's DQN is plain: ``agent.double_dqn=false``).
 ``value=variance_penalized`` swaps in :class:`losses.VariancePenalizedTD0Estimator` (next value

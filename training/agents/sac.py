@@ -1,8 +1,8 @@
 """``SACAgent``: soft actor-critic (torchrl ``SACLoss``) on the continuous (x, y, wait) action.
 
 Defaults (``conf/agent/sac.yaml``) are the authors' stable-baselines3 script (docs/PAPER.md §Model-free baselines): MLPs
-[256, 256], Adam 3e-4, batch 256, replay 1e5, 100 random steps, one update per env step, γ 0.99, τ 0.005,
-automatic entropy (target −dim A), episodes ending at the goal.
+[256, 256], Adam 3e-4, batch 256, replay 1e5, 100 random steps, one update per env step, γ 0.99, τ 0.005, automatic
+entropy (target −dim A), episodes ending at the goal.
 """
 from __future__ import annotations
 
