@@ -1,5 +1,5 @@
 """The documentation stands alone: no tracked file points at documents a user of the repository does not have,
-every relative link of README.md and docs/*.md resolves, and every ``docs/X.md §Section`` citation names a
+every relative link of README.md and docs/*.md resolves, and every ``docs/<name>.md §Section`` citation names a
 section that exists."""
 from __future__ import annotations
 
