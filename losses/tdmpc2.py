@@ -9,20 +9,25 @@ coefficients (20, 0.1, 0.1) — and ``loss_pi``, plus detached diagnostics. Grad
 the policy prior (latents and Q heads are detached there) and the other losses never reach it (the TD target is
 computed without gradients), so **one backward of the sum** gives both optimisers their gradients. Unlike the
 original, the policy step therefore sees the Q heads of before this update's model step (as torchrl's
-TdMpc2Loss does). The per-window TD error |mean_k Q_k(z_0, a_0) − y_0| of the last call is ``loss.td_error``
-[B], the priority for PER over windows.
+TdMpc2Loss does). The per-window TD error |mean_k Q_k(z_0, a_0) − y_0| is written into the batch under
+``td_error`` ([B, H, 1], constant over a window: the priority for PER over windows), as torchrl's losses do.
+
+Keys: every key the loss reads or writes is a field of :class:`TDMPC2Loss._AcceptedKeys`, renamed with
+``loss.set_keys(reward=("next", "reward_amplified"), ...)`` like any torchrl loss.
 
 The TD target comes from the value estimator (:mod:`losses.value_estimators`), swapped with
 ``make_value_estimator("td" | "variance_penalized", **options)`` or any :class:`LatentTDTarget` instance.
 
-Reward keys: the reward-model loss reads ``reward_key`` and the TD target ``target_reward_key`` (both
+Reward keys: the reward-model loss reads ``reward`` and the TD target ``target_reward`` (both
 ``("next", "reward")`` by default), so TISB's amplification can feed one or both. ``surprise_coef`` β > 0 adds the
 paper's latent-surprise intrinsic reward −β·MSE(d(z_t, a_t), sg(z')) to the TD-target reward only (``smirl_latent``).
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import torch
-from tensordict import TensorDict, TensorDictBase
+from tensordict import NestedKey, TensorDict, TensorDictBase
 from torchrl.objectives import LossModule
 
 from .value_estimators import LatentTDTarget, VariancePenalizedTarget
@@ -59,10 +64,26 @@ class TDMPC2Loss(LossModule):
         policy_q: ``avg`` (official) or ``min`` of two random detached Q heads in the policy loss.
         policy_loss: ``official`` −(β·scaled entropy + Q/S) or ``fork`` β·log π − Q/S (the authors').
         scale_tau: rate of the running Q scale.
-        reward_key, target_reward_key: see the module docstring.
+        reward_key, target_reward_key: shortcuts for ``set_keys(reward=..., target_reward=...)``.
         surprise_coef, surprise_target: latent-surprise intrinsic reward (β, ``next`` or ``current`` latent).
         seed: seed of the loss's generator (random heads, policy samples, sampled VP actions).
     """
+
+    @dataclass
+    class _AcceptedKeys:
+        """The batch keys the loss reads (and ``priority``, which it writes); rename them with ``set_keys``."""
+
+        observation: NestedKey = "observation"
+        action: NestedKey = "action"                          # in the env's action box
+        next_observation: NestedKey = ("next", "observation")
+        reward: NestedKey = ("next", "reward")                # reward-model target
+        target_reward: NestedKey = ("next", "reward")         # reward of the TD target
+        terminated: NestedKey = ("next", "terminated")
+        priority_weight: NestedKey = "priority_weight"        # PER importance weights (optional)
+        priority: NestedKey = "td_error"                      # written: |TD error| per window
+
+    default_keys = _AcceptedKeys
+    tensor_keys: _AcceptedKeys
 
     def __init__(self, world_model, discount: float = 0.9833, rho: float = 0.5, consistency_coef: float = 20.0,
                  reward_coef: float = 0.1, value_coef: float = 0.1, entropy_coef: float = 1e-4,
@@ -80,11 +101,14 @@ class TDMPC2Loss(LossModule):
         self.discount, self.rho = float(discount), float(rho)
         self.consistency_coef, self.reward_coef, self.value_coef = consistency_coef, reward_coef, value_coef
         self.entropy_coef, self.policy_q, self.policy_loss = float(entropy_coef), policy_q, policy_loss
-        self.reward_key, self.target_reward_key = reward_key, target_reward_key
+        self.set_keys(reward=reward_key, target_reward=target_reward_key)
         self.surprise_coef, self.surprise_target = float(surprise_coef), surprise_target
         self.scale = RunningScale(scale_tau)
         self.generator = torch.Generator(device=world_model.action_low.device).manual_seed(int(seed))
         self._value_estimator = None
+
+    def _forward_value_estimator_keys(self, **kwargs) -> None:
+        pass  # the TD target reads its inputs from the loss, not from the batch
 
     # ------------------------------------------------------------------ value estimator
     def make_value_estimator(self, value_type="td", **hyperparams):
@@ -119,16 +143,17 @@ class TDMPC2Loss(LossModule):
         if batch.batch_dims != 2:
             raise ValueError(f"TDMPC2Loss expects a [B, H] batch of windows, got batch_size {tuple(batch.shape)}")
         b, h = batch.shape
-        obs = batch.get("observation")
-        action = wm.to_agent(batch.get("action"))
-        reward = batch.get(self.reward_key)
-        terminated = batch.get(("next", "terminated"))
-        weight = batch.get("priority_weight", None)
+        keys = self.tensor_keys
+        obs = batch.get(keys.observation)
+        action = wm.to_agent(batch.get(keys.action))
+        reward = batch.get(keys.reward)
+        terminated = batch.get(keys.terminated)
+        weight = batch.get(keys.priority_weight, None)
         weight = weight[:, 0].reshape(b) if weight is not None else None
         rho = self._weights(h, obs.device)
 
         with torch.no_grad():
-            next_z = wm.encode(batch.get(("next", "observation")))                   # [B, H, Z]
+            next_z = wm.encode(batch.get(keys.next_observation))                   # [B, H, Z]
 
         # latent rollout from the first observation, consistency with the encoded next observations
         z = wm.encode(obs[:, 0])
@@ -140,7 +165,7 @@ class TDMPC2Loss(LossModule):
         zs = torch.stack(zs, 1)                                                      # [B, H+1, Z]
         _zs = zs[:, :-1]
 
-        target_reward = batch.get(self.target_reward_key)
+        target_reward = batch.get(keys.target_reward)
         surprise = None
         if self.surprise_coef > 0:
             with torch.no_grad():
@@ -178,7 +203,7 @@ class TDMPC2Loss(LossModule):
         with torch.no_grad():
             q0 = wm.twohot.decode(q_logits[:, :, 0])                                # [K, B, 1]
             td_error = (q0.mean(0) - y[:, 0]).abs().squeeze(-1)                     # [B]
-        self._last_td_error = td_error
+        batch.set(keys.priority, td_error.reshape(b, 1, 1).expand(b, h, 1).clone())
         out = TensorDict({
             "loss_consistency": self.consistency_coef * per_sample["consistency"].mean(),
             "loss_reward": self.reward_coef * per_sample["reward"].mean(),
@@ -192,8 +217,3 @@ class TDMPC2Loss(LossModule):
         if surprise is not None:
             out["surprise"] = surprise.mean()
         return out
-
-    @property
-    def td_error(self) -> torch.Tensor:
-        """|mean_k Q_k(z_0, a_0) − y_0| [B] of the last forward (priorities for PER over windows)."""
-        return self._last_td_error

@@ -32,7 +32,8 @@ def _batch(b=8, h=3, obs=10):
 def test_one_backward_feeds_each_optimiser_its_own_loss():
     wm = _randomise(WorldModel(ModelConfig(**TINY)))
     loss = TDMPC2Loss(wm)
-    out = loss(_batch())
+    batch = _batch()
+    out = loss(batch)
     assert set(out.keys()) >= {"loss_consistency", "loss_reward", "loss_value", "loss_pi"}
     out["loss_pi"].backward(retain_graph=True)
     groups = wm.model_parameters()
@@ -42,7 +43,25 @@ def test_one_backward_feeds_each_optimiser_its_own_loss():
     (out["loss_consistency"] + out["loss_reward"] + out["loss_value"]).backward()
     assert all(p.grad is None or p.grad.abs().sum() == 0 for p in groups["policy"])
     assert all(p.grad is not None for p in groups["encoder"])
-    assert loss.td_error.shape == (8,)
+    td_error = batch["td_error"]                          # written into the batch, like torchrl's losses
+    assert td_error.shape == (8, 3, 1) and (td_error == td_error[:, :1]).all() and (td_error >= 0).all()
+
+
+def test_loss_keys_are_renamed_with_set_keys():
+    wm = _randomise(WorldModel(ModelConfig(**TINY)))
+    batch = _batch()
+    base = TDMPC2Loss(wm, seed=0)(batch.clone())
+    renamed = batch.clone()
+    renamed.rename_key_(("next", "reward"), ("next", "r"))
+    renamed.rename_key_("observation", "obs")
+    loss = TDMPC2Loss(wm, seed=0)
+    loss.set_keys(reward=("next", "r"), target_reward=("next", "r"), observation="obs", priority="prio")
+    out = loss(renamed)
+    for k in ("loss_consistency", "loss_reward", "loss_value"):
+        torch.testing.assert_close(out[k], base[k])
+    assert "prio" in renamed.keys()
+    with pytest.raises(ValueError, match="not an accepted"):
+        loss.set_keys(not_a_key="x")
 
 
 def test_td_target_is_min_of_two_target_heads_and_masks_termination():

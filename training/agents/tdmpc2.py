@@ -145,7 +145,7 @@ class TDMPC2Agent:
         metrics = {k: float(v.detach()) for k, v in out.items()}
         metrics["loss_model"] = float(model_loss.detach())
         metrics["grad_norm"] = float(grad_norm)
-        return metrics, self.loss.td_error
+        return metrics, batch.get(self.loss.tensor_keys.priority)[:, 0, 0]
 
     def state_dict(self) -> dict:
         return {"world_model": self.world_model.state_dict(), "planner": self.planner.get_extra_state(),
