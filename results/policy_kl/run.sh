@@ -2,8 +2,8 @@
 # Regenerates kl.json / kl.md here: the IQL mouse policy (3000 updates on the shipped mouse episodes) against every
 # finished tdmpc2 and vp_tdmpc2 run of the CPU reproduction sweep. Run from the repository root.
 set -euo pipefail
-SWEEP=${SWEEP:-/work/sweep/outputs/reproduce/cpu}
-REF=${REF:-/tmp/kl_iql}
+SWEEP=${SWEEP:-outputs/reproduce/cpu}
+REF=${REF:-outputs/policy_kl/iql}
 [ -f "$REF/checkpoint.pt" ] || python -m training.train agent=iql total_steps=3000 hydra.run.dir="$REF"
 agents=()
 for d in "$SWEEP"/experiment=tdmpc2,* "$SWEEP"/experiment=vp_tdmpc2,*; do

@@ -1,0 +1,2 @@
+- reference=outputs/policy_kl/iql
+- agents=['/work/sweep/outputs/reproduce/cpu/experiment=tdmpc2,preset=cpu,seed=0','/work/sweep/outputs/reproduce/cpu/experiment=tdmpc2,preset=cpu,seed=1','/work/sweep/outputs/reproduce/cpu/experiment=tdmpc2,preset=cpu,seed=2','/work/sweep/outputs/reproduce/cpu/experiment=vp_tdmpc2,preset=cpu,seed=0,value.grid_size=4','/work/sweep/outputs/reproduce/cpu/experiment=vp_tdmpc2,preset=cpu,seed=1,value.grid_size=4','/work/sweep/outputs/reproduce/cpu/experiment=vp_tdmpc2,preset=cpu,seed=2,value.grid_size=4']
