@@ -21,6 +21,7 @@ the verdict on a paper contrast rests on the CI: **reproduced** (CI excludes 0 i
 """
 from __future__ import annotations
 
+import csv
 import itertools
 import json
 import math
@@ -195,8 +196,6 @@ def iqm_curve(per_seed: list[dict[int, float]], n_resamples: int = 2000, seed: i
 
 
 def _read_eval(run: pathlib.Path) -> list[dict]:
-    import csv
-
     with open(run / "eval.csv") as f:
         return [{k: float(v) for k, v in r.items() if v not in ("", None)} for r in csv.DictReader(f)]
 

@@ -125,7 +125,9 @@ def launch(cmds: list[list[str]], log_path: pathlib.Path, dry_run: bool = False)
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], formatter_class=argparse.RawTextHelpFormatter)
-    ap.add_argument("studies", nargs="+", help=f"study names ({', '.join(sorted(p.stem for p in STUDIES.glob('*.yaml')))})")
+    ap.add_argument("studies", nargs="+", metavar="study|key=value",
+                    help=f"study names ({', '.join(sorted(p.stem for p in STUDIES.glob('*.yaml')))}) and overrides "
+                         "passed to every run")
     ap.add_argument("--preset", default="cpu", choices=sorted(PRESETS))
     ap.add_argument("--launcher", default=None, help="hydra/launcher: local (joblib), slurm (submitit), basic "
                                                      "(one run at a time); default: the preset's")
@@ -138,14 +140,13 @@ def main(argv=None) -> int:
                                                         "default: this checkout's)")
     ap.add_argument("--load-log", default=None, help="a file of 'unix-time load1 load5 load15' lines sampled "
                                                      "while the runs trained (for the README's CPU load)")
-    ap.add_argument("overrides", nargs="*", default=[], help=argparse.SUPPRESS)
-    args, extra = ap.parse_known_args(argv)
-    extra = [*args.overrides, *extra]
-    bad = [e for e in extra if "=" not in e or e.startswith("-")]
-    if bad:
-        ap.error(f"unrecognised arguments {bad}: extra arguments must be key=value overrides")
-    names = [s for s in args.studies if "=" not in s]
-    extra = [s for s in args.studies if "=" in s] + extra
+    args, unknown = ap.parse_known_args(argv)
+    if unknown:
+        ap.error(f"unrecognised arguments {unknown}")
+    names = [s for s in args.studies if "=" not in s]       # study names; key=value arguments are overrides
+    extra = [s for s in args.studies if "=" in s]
+    if not names:
+        ap.error("name at least one study")
     preset = args.preset
     launcher = args.launcher or PRESETS[preset]["launcher"]
     sweep_dir = pathlib.Path(args.sweep_dir or ROOT / "outputs" / "reproduce" / preset).resolve()
