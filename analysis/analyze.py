@@ -18,7 +18,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from cellworld.trajectory import SUFFIX, Trajectories
 
-from .mouse import load_mouse
+from cellworld.mouse import load_mouse
 from .report import write_report
 
 _SEED_KEYS = ("seed", "env.seed", "eval.seed", "train.seed")
@@ -146,7 +146,7 @@ def run(cfg: DictConfig, out_dir) -> dict:
         conditions[str(m.condition)] = mice
         subjects = sorted({i["subject"] for i in mice.meta["episodes"]})
         described[str(m.condition)] = (f"{len(mice)} real mouse episode(s) of {', '.join(subjects)} "
-                                       f"({'shipped fixture analysis/data/mice' if paths is None else ', '.join(paths)})"
+                                       f"({'shipped fixture cellworld/data/mice' if paths is None else ', '.join(paths)})"
                                        ", resampled to 0.25 s")
     if not conditions:
         raise ValueError("nothing to analyse: no inputs and mouse.enabled=false")

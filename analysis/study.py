@@ -41,7 +41,7 @@ from cellworld.world import World
 
 from . import metrics as M
 from .jsonio import write_json
-from .mouse import load_mouse
+from cellworld.mouse import load_mouse
 
 RUNTIME_KEYS = ("resume", "progress", "num_threads")
 

@@ -1,4 +1,4 @@
-# Policy KL table: python -m analysis.policy_kl reference=<iql run dir> agents=[<run dir>,...]
+# Policy KL table: python -m training.policy_kl reference=<iql run dir> agents=[<run dir>,...]
 reference: ???            # training run of the reference policy (e.g. agent=iql on the mouse data)
 agents: []                # training runs to compare with it (any agent)
 states: null              # data paths (mouse JSON / *.traj.pt) giving the states; null: the reference's training data

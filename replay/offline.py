@@ -61,7 +61,7 @@ def cell_view(traj: Trajectories) -> Trajectories:
 def _load(path: pathlib.Path, world: str) -> Trajectories:
     if path.name.endswith(".traj.pt"):
         return cell_view(Trajectories.load(path))
-    from analysis.mouse import load_mouse  # mouse Episode / Experiment JSON files or folders of them
+    from cellworld.mouse import load_mouse  # mouse Episode / Experiment JSON files or folders of them
 
     return load_mouse([path], world=world)
 
@@ -71,7 +71,7 @@ def build_offline_dataset(paths: Iterable | None = None, observation: str = "ful
     """Transitions of the mouse JSON files / folders and ``*.traj.pt`` rollouts in ``paths`` (``None``: the shipped
     mouse episodes), with ``observation`` in the given layout. Raises ``FileNotFoundError`` for a missing path
     and ``ValueError`` for an empty result."""
-    from analysis.mouse import load_mouse, transitions
+    from cellworld.mouse import load_mouse, transitions
 
     if observation not in LAYOUTS:
         raise ValueError(f"observation must be one of {LAYOUTS}, got {observation!r}")

@@ -51,7 +51,7 @@ def test_crafted_checkpoint_is_refused_and_runs_nothing(tmp_path):
     _crafted(tmp_path / "checkpoint.pt", marker)
     with pytest.raises(CheckpointError, match="checkpoint.pt: refused"):
         load_checkpoint(tmp_path / "checkpoint.pt")
-    from analysis.policy_kl import kl_table
+    from training.policy_kl import kl_table
     from training.evaluate import load_agent
 
     with pytest.raises(CheckpointError, match="refused"):

@@ -8,7 +8,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from analysis import metrics as M
-from analysis.mouse import MouseDataError, fixture_paths, load_mouse, parse_name, read_json, transitions
+from cellworld.mouse import MouseDataError, fixture_paths, load_mouse, parse_name, read_json, transitions
 from cellworld.world import World
 
 WORLD = World.load("21_05")

@@ -4,7 +4,7 @@ from __future__ import annotations
 import pytest
 import torch
 
-from analysis.mouse import load_mouse
+from cellworld.mouse import load_mouse
 from cellworld import BotEvadeEnv
 from cellworld.trajectory import record_episodes
 from cellworld.world import World

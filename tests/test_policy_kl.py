@@ -1,4 +1,4 @@
-"""analysis.policy_kl: the KL between cell-action policies, and its CLI."""
+"""analysis.policy_kl: the KL between cell-action policies; training.policy_kl: its table over training runs."""
 from __future__ import annotations
 
 import math
@@ -175,7 +175,7 @@ def test_cli_prints_the_table(tmp_path):
         runs[name] = tmp_path / name
         subprocess.run([sys.executable, "-m", "training.train", f"agent={name}", "debug=tiny", "total_steps=60",
                         f"hydra.run.dir={runs[name]}"], cwd=root, check=True, capture_output=True)
-    out = subprocess.run([sys.executable, "-m", "analysis.policy_kl", f"reference={runs['iql']}",
+    out = subprocess.run([sys.executable, "-m", "training.policy_kl", f"reference={runs['iql']}",
                           f"agents=[{runs['dqn']},{runs['iql']}]", f"hydra.run.dir={tmp_path / 'kl'}"],
                          cwd=root, check=True, capture_output=True, text=True).stdout
     assert "| agent |" in out and "dqn" in out and "Sensitivity" in out
@@ -193,7 +193,7 @@ def test_cli_prints_the_table(tmp_path):
     if ref["w"] < 1:
         assert ref["kl_heldout"] <= -math.log(1 - ref["w"]) + 1e-9
     # the old definition as the primary one
-    subprocess.run([sys.executable, "-m", "analysis.policy_kl", f"reference={runs['iql']}", f"agents=[{runs['dqn']}]",
+    subprocess.run([sys.executable, "-m", "training.policy_kl", f"reference={runs['iql']}", f"agents=[{runs['dqn']}]",
                     "definition=fixed", "smoothing=1e-4", "sensitivity=[1e-4]", f"hydra.run.dir={tmp_path / 'kl2'}"],
                    cwd=root, check=True, capture_output=True)
     fixed = __import__("json").loads((tmp_path / "kl2" / "kl.json").read_text())["rows"][1]

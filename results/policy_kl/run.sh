@@ -11,5 +11,5 @@ for d in "$SWEEP"/experiment=tdmpc2,* "$SWEEP"/experiment=vp_tdmpc2,*; do
     && agents+=("'$d'")
 done
 list=$(IFS=,; echo "${agents[*]}")
-python -m analysis.policy_kl reference="$REF" "agents=[$list]" hydra.run.dir=results/policy_kl
+python -m training.policy_kl reference="$REF" "agents=[$list]" hydra.run.dir=results/policy_kl
 rm -f results/policy_kl/policy_kl.log

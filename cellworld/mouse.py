@@ -119,8 +119,8 @@ def parse_name(name: str) -> dict | None:
 
 
 def fixture_paths() -> list[pathlib.Path]:
-    """The real mouse episodes shipped with the package (``analysis/data/mice/*.json.gz``)."""
-    root = resources.files("analysis") / "data" / "mice"
+    """The real mouse episodes shipped with the package (``cellworld/data/mice/*.json.gz``)."""
+    root = resources.files("cellworld") / "data" / "mice"
     return sorted(pathlib.Path(str(p)) for p in root.iterdir() if str(p).endswith((".json", ".json.gz")))
 
 
@@ -412,7 +412,7 @@ def load_mouse(paths=None, world: str = "21_05", condition: str = "mice", skip_e
         raise MouseDataError(f"no usable episode in {list(map(str, files))}")
     meta = {"world": world, "source": "mouse", "condition": condition, "seed": None, "dt_s": opts.dt,
             "observation_layout": "paper10", "action_space": "discrete", "max_steps": None,
-            "notes": "real mouse episodes resampled to 0.25 s (analysis.mouse)", "config": vars(opts).copy(),
+            "notes": "real mouse episodes resampled to 0.25 s (cellworld.mouse)", "config": vars(opts).copy(),
             "files": [str(p.name) for p in files], "skipped": skipped, "episodes": infos}
     return from_episodes(episodes, meta)
 
