@@ -32,6 +32,14 @@ _CELL_VERTEX_DIRS = [(math.cos(math.radians(a)), math.sin(math.radians(a))) for 
 _TOUCH = 1e-12
 
 
+def grid_coordinates() -> torch.Tensor:
+    """The 331 doubled hex coordinates (cx, cy) in cell-id order (sorted by cx, then cy): cx + cy even,
+    |cy| ≤ 10, |cx| + |cy| ≤ 20."""
+    cells = [(cx, cy) for cx in range(-20, 21) for cy in range(-10, 11)
+             if (cx + cy) % 2 == 0 and abs(cx) + abs(cy) <= 20]
+    return torch.tensor(cells, dtype=torch.long)
+
+
 def arena_vertices(dtype=torch.float64, device=None) -> torch.Tensor:
     """The 6 arena corners, shape [6, 2], counter-clockwise from the goal-side vertex (1, 0.5)."""
     angles = torch.arange(6, dtype=dtype, device=device) * (math.pi / 3)

@@ -31,6 +31,8 @@ import warnings
 import numpy as np
 import torch
 
+from .geometry import grid_coordinates
+
 #: bump when the layout of an entry changes
 FORMAT = 1
 _SOURCES = ("lab_tables.py", "world.py", "geometry.py", "data/worlds.json", "data/lookup.npz")
@@ -154,7 +156,6 @@ def _validate(raw: dict[str, np.ndarray], occluded: torch.Tensor) -> dict[str, t
             stay = occluded.unsqueeze(1) | occluded.unsqueeze(0)
             if not torch.equal(t[stay], src[stay]):  # occluded src or dst: the hop stays on src
                 return None
-            from .world import grid_coordinates
             coords = grid_coordinates()
             d = (coords[t] - coords[src]).abs()
             step = torch.maximum(d[..., 1], (d[..., 0] + d[..., 1]) // 2)  # hex distance of the hop

@@ -37,6 +37,7 @@ import numpy as np
 import torch
 
 from . import geometry as geo
+from .geometry import grid_coordinates  # noqa: F401 (part of this module's interface)
 from . import lab_tables, table_cache
 
 #: robot body polygon vertices reach at most this far from its centre (arena units)
@@ -56,14 +57,6 @@ def _world_index() -> dict:
 def list_worlds() -> list[str]:
     """Names of all shipped hexagonal worlds (790), e.g. ``"21_05"``."""
     return sorted(_world_index()["occlusions"])
-
-
-def grid_coordinates() -> torch.Tensor:
-    """The 331 doubled hex coordinates (cx, cy) in cell-id order (sorted by cx, then cy): cx + cy even,
-    |cy| ≤ 10, |cx| + |cy| ≤ 20."""
-    cells = [(cx, cy) for cx in range(-20, 21) for cy in range(-10, 11)
-             if (cx + cy) % 2 == 0 and abs(cx) + abs(cy) <= 20]
-    return torch.tensor(cells, dtype=torch.long)
 
 
 #: neighbour offsets in doubled coordinates (the original connection pattern)

@@ -1,6 +1,7 @@
 """The paper's LLM agent: prompt and reply rules, the arena picture, chat backends (OpenAI-compatible HTTP, a
 local SmolLM2 model, a deterministic fake) and :class:`LLMPolicy` for :func:`cellworld.trajectory.record_episodes`."""
-from .backends import ChatBackend, Completion, FakeBackend, make_backend
+from .backends import ChatBackend, Completion, FakeBackend
+from .factory import make_backend
 from .policy import LLMPolicy
 from .prompt import MAX_STEP, PAPER_PROMPT, TEXT_PROMPT, Move, ReplyError, apply_step_limit, parse_reply
 

@@ -21,7 +21,8 @@ import time
 import uuid
 from http.server import BaseHTTPRequestHandler, HTTPServer
 
-from .backends import ChatBackend, make_backend
+from .backends import ChatBackend
+from .factory import make_backend
 
 
 def _is_loopback(host: str) -> bool:
