@@ -7,7 +7,7 @@ import pathlib
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 #: a package may import only packages of a lower layer (and itself)
-LAYERS = {"cellworld": 0, "modules": 1, "losses": 1, "replay": 1, "analysis": 2, "training": 3}
+LAYERS = {"cellworld": 0, "modules": 1, "losses": 1, "replay": 1, "analysis": 2, "training": 3, "llm_agent": 4}
 
 
 def _modules() -> dict[str, pathlib.Path]:

@@ -18,9 +18,9 @@ from hypothesis import strategies as st
 
 from cellworld import BotEvadeEnv
 from cellworld.trajectory import Trajectories, record_episodes
-from modules.llm import LLMPolicy
-from modules.llm.backends import FakeBackend
-from modules.llm.openai_client import OpenAIBackend, OpenAIError
+from llm_agent import LLMPolicy
+from llm_agent.backends import FakeBackend
+from llm_agent.openai_client import OpenAIBackend, OpenAIError
 
 torch.set_num_threads(1)
 ROOT = pathlib.Path(__file__).resolve().parents[1]
@@ -197,13 +197,13 @@ class _Crash(FakeBackend):
 def test_a_crash_keeps_the_finished_steps_and_episodes(tmp_path, monkeypatch):
     from hydra import compose, initialize_config_dir
 
-    import modules.llm
-    from training.llm_agent import run
+    import llm_agent
+    from llm_agent.run import run
 
     with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
         cfg = compose(config_name="llm_agent", overrides=["backend=fake", "episodes=3", "env.max_steps=3",
                                                           "gif=false", "progress=false"])
-    monkeypatch.setattr(modules.llm, "make_backend", lambda cfg, device="cpu": _Crash())
+    monkeypatch.setattr(llm_agent, "make_backend", lambda cfg, device="cpu": _Crash())
     with pytest.raises(KeyboardInterrupt):
         run(cfg, tmp_path)
     rows = list(csv.DictReader((tmp_path / "steps.csv").open()))
@@ -216,7 +216,7 @@ def test_a_crash_keeps_the_finished_steps_and_episodes(tmp_path, monkeypatch):
 def test_key_given_on_the_command_line_is_written_nowhere(servers, tmp_path):
     _, url = servers(_json())
     secret = "sk-cmdline-SECRET-42"
-    cmd = [sys.executable, "-m", "training.llm_agent", "backend=openai", f"backend.api_key={secret}",
+    cmd = [sys.executable, "-m", "llm_agent", "backend=openai", f"backend.api_key={secret}",
            f"backend.base_url={url}", "backend.vision=false", "episodes=1", "env.max_steps=2", "gif=false",
            "progress=false", f"hydra.run.dir={tmp_path / 'run'}"]
     res = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=300)

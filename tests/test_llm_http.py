@@ -1,4 +1,4 @@
-"""The OpenAI-compatible client over real HTTP: against ``python -m modules.llm.server`` (fake backend) started
+"""The OpenAI-compatible client over real HTTP: against ``python -m llm_agent.server`` (fake backend) started
 as a separate process, and against in-test stub servers for retries and errors. Loopback only."""
 import json
 import os
@@ -14,9 +14,9 @@ import torch
 
 from cellworld import BotEvadeEnv
 from cellworld.trajectory import record_episodes
-from modules.llm import LLMPolicy
-from modules.llm.openai_client import OpenAIBackend, OpenAIError
-from modules.llm.server import serve
+from llm_agent import LLMPolicy
+from llm_agent.openai_client import OpenAIBackend, OpenAIError
+from llm_agent.server import serve
 
 torch.set_num_threads(1)
 ROOT = Path(__file__).resolve().parents[1]
@@ -24,9 +24,9 @@ ROOT = Path(__file__).resolve().parents[1]
 
 @pytest.fixture(scope="module")
 def server_url():
-    """``python -m modules.llm.server --backend fake --port 0`` in a subprocess; yields its base URL."""
+    """``python -m llm_agent.server --backend fake --port 0`` in a subprocess; yields its base URL."""
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    proc = subprocess.Popen([sys.executable, "-m", "modules.llm.server", "--backend", "fake", "--port", "0"],
+    proc = subprocess.Popen([sys.executable, "-m", "llm_agent.server", "--backend", "fake", "--port", "0"],
                             cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
     try:
         line = proc.stdout.readline()  # "listening on http://127.0.0.1:PORT/v1 (model fake)"
@@ -159,7 +159,7 @@ def test_missing_key_or_bad_url_is_a_clear_error(monkeypatch):
 
 
 def test_server_refuses_non_loopback_hosts():
-    from modules.llm.backends import FakeBackend
+    from llm_agent.backends import FakeBackend
 
     with pytest.raises(ValueError, match="loopback"):
         serve(FakeBackend(), host="0.0.0.0", port=0)

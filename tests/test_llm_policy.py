@@ -6,8 +6,8 @@ import torch
 
 from cellworld import BotEvadeEnv
 from cellworld.trajectory import record_episodes
-from modules.llm import FakeBackend, LLMPolicy, make_backend
-from modules.llm.prompt import PAPER_PROMPT, TEXT_PROMPT
+from llm_agent import FakeBackend, LLMPolicy, make_backend
+from llm_agent.prompt import PAPER_PROMPT, TEXT_PROMPT
 
 torch.set_num_threads(1)
 GOOD = json.dumps({"move": [{"x": 0.15, "y": 0.5}], "thoughts": "towards the goal"})

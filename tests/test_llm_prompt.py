@@ -7,7 +7,7 @@ import pytest
 import torch
 
 from cellworld.world import World
-from modules.llm.prompt import (
+from llm_agent.prompt import (
     MAX_STEP,
     PAPER_PROMPT,
     TEXT_PROMPT,
@@ -18,7 +18,7 @@ from modules.llm.prompt import (
     parse_reply,
     scene_text,
 )
-from modules.llm.scene import png_data_url, render_scene
+from llm_agent.scene import png_data_url, render_scene
 
 torch.set_num_threads(1)
 

@@ -1,8 +1,8 @@
 """Run the paper's LLM agent for K episodes (Hydra app).
 
-    python -m training.llm_agent                                  # SmolLM2-135M-Instruct, offline (backend=local)
-    python -m training.llm_agent backend=openai backend.model=gpt-4o   # needs OPENAI_API_KEY
-    python -m training.llm_agent backend=fake episodes=4          # deterministic stand-in, seconds
+    python -m llm_agent                                  # SmolLM2-135M-Instruct, offline (backend=local)
+    python -m llm_agent backend=openai backend.model=gpt-4o   # needs OPENAI_API_KEY
+    python -m llm_agent backend=fake episodes=4          # deterministic stand-in, seconds
 
 Writes to the run directory (``outputs/llm_agent/<backend>/<time>/``):
 
@@ -159,7 +159,7 @@ def llm_view_frames(world, traj, rows: list[dict], episode: int, size: int = 512
     the step number and the model's thoughts (or the fallback) written underneath."""
     from PIL import Image, ImageDraw
 
-    from modules.llm.scene import _font, render_scene
+    from .scene import _font, render_scene
 
     steps = [r for r in rows if r["episode"] == episode]
     prey, pred = traj["prey_pose"][episode], traj["predator_pose"][episode]
@@ -194,9 +194,9 @@ def run(cfg: DictConfig, out_dir) -> dict:
     from cellworld import BotEvadeEnv
     from cellworld.render import write_video
     from cellworld.trajectory import Trajectories, record_episodes
-    from modules.llm import LLMPolicy, make_backend
+    from . import LLMPolicy, make_backend
 
-    from .evaluate import _replay_frames
+    from training.evaluate import _replay_frames
 
     torch.set_num_threads(int(cfg.num_threads))
     out = pathlib.Path(out_dir)

@@ -4,7 +4,7 @@ The authors drew the arena with ``cellworld.Display`` plus matplotlib (axes with
 grid), the prey as a red dot labelled "you", the goal as a green disc of radius 0.05 labelled "goal", and — only
 while the prey sees it — the predator as a blue dot labelled "predator" inside its translucent blue puff circle
 (radius 0.1), under a title saying whether the predator is visible. The colours are the ones the prompt names
-(:data:`modules.llm.prompt.PAPER_PROMPT`): red you, green goal, blue predator, black obstacles.
+(:data:`llm_agent.prompt.PAPER_PROMPT`): red you, green goal, blue predator, black obstacles.
 
 Here the image is square (``size`` pixels, 512 by default: what OpenAI's ``detail: low`` resizes to), the plot
 area spans x, y in [0, 1] (arena units, y up) with a dashed grid every 0.05 and tick labels every 0.1.

@@ -1,9 +1,9 @@
 """A tiny OpenAI-compatible chat-completions server on the loopback interface (stdlib ``http.server``).
 
-    python -m modules.llm.server                          # SmolLM2-135M-Instruct on http://127.0.0.1:8000/v1
-    python -m modules.llm.server --backend fake --port 0  # the deterministic fake; port 0 picks a free port
+    python -m llm_agent.server                          # SmolLM2-135M-Instruct on http://127.0.0.1:8000/v1
+    python -m llm_agent.server --backend fake --port 0  # the deterministic fake; port 0 picks a free port
 
-then point the agent at it: ``OPENAI_BASE_URL=http://127.0.0.1:8000/v1 python -m training.llm_agent
+then point the agent at it: ``OPENAI_BASE_URL=http://127.0.0.1:8000/v1 python -m llm_agent
 backend=openai backend.model=smollm2 backend.vision=false`` (no key needed on loopback).
 
 Endpoints: ``POST /v1/chat/completions`` (``model``, ``messages``; ``response_format``/``seed`` honoured as the

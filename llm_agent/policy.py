@@ -2,16 +2,16 @@
 
 Each call (one batched env step) loops over the N envs in Python (the model calls dominate). For env i it
 
-1. builds the paper's messages (:mod:`modules.llm.prompt`): the system prompt, ``"Your last action was: ..."`` from
+1. builds the paper's messages (:mod:`llm_agent.prompt`): the system prompt, ``"Your last action was: ..."`` from
    the second step of an episode on (the move actually executed, after the step rule), and the scene — the
-   picture (:func:`modules.llm.scene.render_scene`, as a PNG data URL) for vision backends, else
-   :func:`modules.llm.prompt.scene_text` (text mode: the obstacle map is appended to the system prompt);
+   picture (:func:`llm_agent.scene.render_scene`, as a PNG data URL) for vision backends, else
+   :func:`llm_agent.prompt.scene_text` (text mode: the obstacle map is appended to the system prompt);
 2. asks the backend, parses the reply and applies the 0.2 step rule;
 3. on a reply that cannot be used (not JSON, no x/y, or a too-long move under ``step_rule="reject"``) appends the
    reply and a correction request to the conversation and asks again, at most ``max_retries`` times;
 4. if no attempt succeeds, takes the **fallback action: stay in place** (the env's wait flag: action
    ``(x, y, 1)`` at the prey's position, i.e. the env's stay-with-jitter move), and reports ``none`` as the last
-   action next step. A backend failure (:class:`~modules.llm.backends.BackendError`: the endpoint down, a 401,
+   action next step. A backend failure (:class:`~llm_agent.backends.BackendError`: the endpoint down, a 401,
    a garbage answer, its own retries exhausted) counts as an unusable attempt, is logged, and is recorded in the
    step's ``errors``: the run goes on.
 
@@ -52,7 +52,7 @@ class LLMPolicy:
     """A TensorDict policy for :func:`cellworld.trajectory.record_episodes` (writes ``"action"`` [N, 3]).
 
     Args:
-        backend: a :class:`modules.llm.backends.ChatBackend`.
+        backend: a :class:`llm_agent.backends.ChatBackend`.
         world: the :class:`cellworld.world.World` (obstacles for the picture / text scene).
         vision: send the picture (True) or the text scene (False); None → ``backend.vision``.
         max_step: the L2 step limit (arena units; paper 0.2).
@@ -186,7 +186,7 @@ class LLMPolicy:
     def stats(self) -> dict:
         """Per-step and per-call averages over :attr:`records`: parse-failure rate (unusable replies / model
         calls), fallback rate (steps with no usable reply), paper-format share (usable replies in exactly the
-        paper's format, no :class:`~modules.llm.prompt.Move` flags), clipped share, latency (s), tokens."""
+        paper's format, no :class:`~llm_agent.prompt.Move` flags), clipped share, latency (s), tokens."""
         recs = self.records
         if not recs:
             return {"steps": 0, "model_calls": 0}

@@ -4,7 +4,7 @@ The paper's agent (Han et al., ICML 2025; the authors' ``LLM/llm_cellworld.py``)
 
 1. a system message with :data:`PAPER_PROMPT` (verbatim, typos included),
 2. from the second step on, a system message ``"Your last action was: [{"x": ..., "y": ...}]"``,
-3. a user message holding only the picture of the arena (:mod:`modules.llm.scene`, ``detail: low``),
+3. a user message holding only the picture of the arena (:mod:`llm_agent.scene`, ``detail: low``),
 
 with ``response_format={"type": "json_object"}``, and reads ``reply["move"][0]`` as the prey's destination
 (arena units in [0, 1]², x right, y up). Text-only models get :data:`TEXT_PROMPT` (the same rules, without the

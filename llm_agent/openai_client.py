@@ -4,11 +4,11 @@ It POSTs ``{"model", "messages", "response_format": {"type": "json_object"}, "te
 to ``<base_url>/chat/completions`` with ``Authorization: Bearer <api_key>`` and reads ``choices[0].message.content``
 and ``usage``. Configuration: arguments first, else the environment variables ``OPENAI_BASE_URL``,
 ``OPENAI_API_KEY`` (and ``OPENAI_MODEL``); the base URL defaults to ``https://api.openai.com/v1``. A key is
-required except for loopback endpoints (127.0.0.1 / localhost / ::1, e.g. ``python -m modules.llm.server``).
+required except for loopback endpoints (127.0.0.1 / localhost / ::1, e.g. ``python -m llm_agent.server``).
 Transient failures (connection errors, timeouts, HTTP 408/409/429/5xx, a body that is not a chat completion) are
 retried ``max_retries`` times with exponential back-off; other HTTP errors (401, 404, ...) raise
 :class:`OpenAIError` at once, and so does every failure after the last retry (callers such as
-:class:`modules.llm.policy.LLMPolicy` then fall back).
+:class:`llm_agent.policy.LLMPolicy` then fall back).
 
 The key goes to the configured endpoint only: redirects are never followed (a 3xx is an error), environment
 proxies are not used, and the key is scrubbed from every error message. ``timeout_s`` is a deadline for the
@@ -69,7 +69,7 @@ class OpenAIBackend(ChatBackend):
         self.api_key = api_key or os.environ.get("OPENAI_API_KEY") or None
         if self.api_key is None and parsed.hostname not in _LOOPBACK:
             raise ValueError(f"no API key for {self.base_url}: set OPENAI_API_KEY (or backend.api_key), or point "
-                             "OPENAI_BASE_URL at a local server such as `python -m modules.llm.server`")
+                             "OPENAI_BASE_URL at a local server such as `python -m llm_agent.server`")
         if int(max_retries) < 0 or not float(timeout_s) > 0:
             raise ValueError(f"need max_retries >= 0 and timeout_s > 0, got {max_retries}, {timeout_s}")
         if image_detail not in ("low", "high", "auto"):

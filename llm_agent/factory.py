@@ -1,6 +1,6 @@
 """``make_backend``: an LLM chat backend from a config dict (``conf/backend/*.yaml``).
 
-Kept apart from :mod:`modules.llm.backends` (the interface the concrete backends import), so no import runs in a
+Kept apart from :mod:`llm_agent.backends` (the interface the concrete backends import), so no import runs in a
 circle; the HTTP and local backends are imported only when chosen.
 """
 from __future__ import annotations

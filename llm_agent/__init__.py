@@ -1,5 +1,7 @@
-"""The paper's LLM agent: prompt and reply rules, the arena picture, chat backends (OpenAI-compatible HTTP, a
-local SmolLM2 model, a deterministic fake) and :class:`LLMPolicy` for :func:`cellworld.trajectory.record_episodes`."""
+"""The paper's LLM agent, its own top-level package: prompt and reply rules, the arena picture, chat backends
+(OpenAI-compatible HTTP, a local SmolLM2 model, a deterministic fake), :class:`LLMPolicy` for
+:func:`cellworld.trajectory.record_episodes`, and the entry point ``python -m llm_agent`` (:mod:`llm_agent.run`;
+configs ``conf/llm_agent.yaml`` and ``conf/backend/``)."""
 from .backends import ChatBackend, Completion, FakeBackend
 from .factory import make_backend
 from .policy import LLMPolicy
