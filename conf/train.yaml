@@ -20,7 +20,7 @@ experiment_name: tdmpc2
 seed: 0
 resume: true              # an existing run directory resumes with its stored config; false: refuse to reuse one
 device: cpu               # cpu | cuda | cuda:1 | auto
-num_threads: 1            # torch threads; keep 1 under multirun (docs/STACK.md §Threads), 2 for a lone run on 2 cores
+num_threads: 1            # torch threads; keep 1 under multirun (docs/DEPENDENCIES.md §Threads), 2 for a lone run on 2 cores
 num_envs: 8               # arenas stepped together
 total_steps: 100000       # env steps (transitions summed over the envs), the paper's 100k
 seed_steps: null          # random-action steps; null = max(1000, 5 * env.max_steps)

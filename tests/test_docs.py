@@ -22,9 +22,11 @@ FORBIDDEN = [
     (re.compile("shared/" + "(specs|data)/"), "a folder outside the repository"),
     (re.compile(r"\bthe " + r"issue\b", re.IGNORECASE), "a task description users do not have"),
     (re.compile(r"\bissue" + r"'s\b", re.IGNORECASE), "a task description users do not have"),
+    (re.compile(r"\b" + "STACK" + r"\.md\b"), "an outside note (the project's is docs/DEPENDENCIES.md)"),
+    (re.compile(r"\b" + "TDMPC2" + r"\.md\b"), "an outside note (the project's is docs/TD_MPC2.md)"),
 ]
 # Names of outside notes; a mention is fine only where it resolves to the project's own file under docs/.
-SPEC_NAMES = re.compile(r"[\w./-]*?\b(STACK|TDMPC2|ENVIRONMENT|ANCHORS|STYLE)\.md\b")
+SPEC_NAMES = re.compile(r"[\w./-]*?\b(ENVIRONMENT|ANCHORS|STYLE)\.md\b")
 DOCS_PATH = re.compile(r"(?<![\w/.-])docs/[\w./-]+\.md\b")
 
 # Lines in files that another branch is editing right now; each entry is (path, exact text). Remove an entry once
@@ -59,7 +61,7 @@ def test_no_reference_to_outside_documents():
             for m in SPEC_NAMES.finditer(line):
                 target = m.group(0)
                 candidates = [path.parent / target, ROOT / target]
-                if "docs/" in line[:m.start()]:  # a listing such as "docs/   STACK.md (…), TDMPC2.md (…)"
+                if "docs/" in line[:m.start()]:  # a listing such as "docs/   ENVIRONMENT.md (…)"
                     candidates.append(ROOT / "docs" / target)
                 ok = [p for p in candidates if p.is_file() and p.resolve().parent == ROOT / "docs"]
                 if not ok:
@@ -100,7 +102,7 @@ _CITE = re.compile(r"\b((?:docs/)?[A-Z][A-Z0-9_]*\.md)`*\)?\s*§\s*([^\s,;:)]+(?
 
 
 def test_section_citations_exist():
-    """``docs/PAPER.md §TISB``, ``[STACK.md](STACK.md) §torchrl``, ``docs/ANALYSIS.md §3``: the section exists."""
+    """``docs/PAPER.md §TISB``, ``[DEPENDENCIES.md](DEPENDENCIES.md) §torchrl``, ``docs/ANALYSIS.md §3``: the section exists."""
     bad, checked = [], 0
     for path in _tracked():
         for rel, n, line in _lines(path):

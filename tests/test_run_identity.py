@@ -12,9 +12,9 @@ import sys
 import time
 
 import pytest
-import torch
 import yaml
 
+from training.checkpoint import load_checkpoint
 from training.run_dir import RunDirError, RunLock, config_diff, open_run
 from training.train import run_id
 
@@ -62,7 +62,7 @@ def test_signal_checkpoints_and_resume_joins_the_curves(tmp_path, sig):
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == 128 + sig, err
     assert "Traceback" not in err and "checkpoint saved" in err
-    step = torch.load(cut / "checkpoint.pt", weights_only=False)["counters"]["step"]
+    step = load_checkpoint(cut / "checkpoint.pt")["counters"]["step"]
     assert 0 < step < 1200
     assert max(_steps(cut / "train.csv")) <= step
     out = _train(cut).stdout                                  # hydra.run.dir alone: the stored config

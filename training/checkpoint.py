@@ -1,6 +1,6 @@
 """Checkpoint files that never run code: tensors and plain containers only, loaded with ``weights_only=True``.
 
-A run directory may come from someone else; ``torch.load(weights_only=False)`` would unpickle (and run) whatever
+A run directory may come from someone else, and a full unpickling load would run whatever code
 its ``checkpoint.pt`` holds. So :func:`save_checkpoint` refuses a state with anything but tensors, ``None``,
 ``bool``/``int``/``float``/``str``, ``torch.dtype``/``torch.Size`` and ``dict``/``list``/``tuple`` of these
 (naming the first offending entry), writes atomically (a kill never leaves half a file), and

@@ -1,4 +1,4 @@
-# TD-MPC2 (official defaults, docs/TDMPC2.md §Defaults; the authors' fork differs where noted, §Fork).
+# TD-MPC2 (official defaults, docs/TD_MPC2.md §Defaults; the authors' fork differs where noted, §Fork).
 name: tdmpc2
 horizon: 3
 lr: 3.0e-4

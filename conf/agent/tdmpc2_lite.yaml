@@ -1,4 +1,4 @@
-# TD-MPC2 with a CPU planning budget (docs/TDMPC2.md §CPU cost, "lite planning"): 128 samples, 3 iterations, 16 elites,
+# TD-MPC2 with a CPU planning budget (docs/TD_MPC2.md §CPU cost, "lite planning"): 128 samples, 3 iterations, 16 elites,
 # 8 policy trajectories — about 8x cheaper per plan than the official 512 x 6. Everything else as tdmpc2.
 defaults:
   - tdmpc2

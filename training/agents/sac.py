@@ -17,7 +17,7 @@ from .base import TorchRLAgent
 
 class SACAgent(TorchRLAgent):
     action_space = "continuous"
-    values = ("td",)  # SACLoss reduces its Q ensemble with min before the estimator (docs/STACK.md §torchrl)
+    values = ("td",)  # SACLoss reduces its Q ensemble with min before the estimator (docs/DEPENDENCIES.md §torchrl)
 
     def __init__(self, obs_dim: int, low, high, hidden=(256, 256), num_qvalue_nets: int = 2, lr: float = 3e-4,
                  tau: float = 0.005, alpha_init: float = 1.0, target_entropy="auto", loss_function: str = "l2",
