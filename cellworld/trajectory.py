@@ -331,9 +331,10 @@ def record_episodes(env, policy: Callable[[TensorDictBase], TensorDictBase], num
         env: a :class:`cellworld.BotEvadeEnv` (N envs). It is reset here (after ``env.set_seed(seed)`` if
             ``seed`` is given); each env is reset on its own when its episode ends (``step_and_maybe_reset``).
         policy: ``policy(td) -> td`` writing ``"action"`` ([N, 3] float or [N] int) into the TensorDict it gets.
-            The td holds the env's state keys (``"observation"`` [N, D], ...) and ``"is_init"`` [N, 1] bool, True
-            on the first step of each env's episode (for stateful policies, e.g. to reset an MPC warm start).
-            It is called under ``torch.no_grad()``.
+            The td holds the env's state keys (``"observation"`` [N, D], ...), ``"is_init"`` [N, 1] bool, True
+            on the first step of each env's episode (for stateful policies, e.g. to reset an MPC warm start),
+            and ``"active"`` [N, 1] bool, False for envs whose current episode is not recorded (a policy may skip
+            computing their action: any valid action will do). It is called under ``torch.no_grad()``.
         num_episodes: episodes to return.
         seed: seed of the env (and the ``seed`` recorded with every episode; -1 if None).
         condition, source, notes: stored in ``meta``.
@@ -376,6 +377,7 @@ def record_episodes(env, policy: Callable[[TensorDictBase], TensorDictBase], num
         if max_env_steps is not None and k >= int(max_env_steps):
             raise RuntimeError(f"record_episodes: {len(finished)}/{num_episodes} episodes after {k} batched steps")
         td.set("is_init", is_init)
+        td.set("active", chosen.reshape(n, 1).to(env.device))
         td = policy(td)
         if "action" not in td:
             raise KeyError("the policy did not write 'action' into the TensorDict")

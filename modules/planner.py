@@ -1,7 +1,8 @@
 """``MPPIPlanner``: TD-MPC2's model-predictive path integral planner, batched over N environments.
 
 TensorDict interface (batch ``[N]``): reads ``observation`` [N, obs] and, if present, ``is_init`` [N, 1] bool
-(True on an episode's first step: no warm start there); writes ``action`` [N, A] in the **env's** action box.
+(True on an episode's first step: no warm start there) and ``active`` [N, 1] bool (plan only for these envs;
+evaluation marks envs whose episode has ended, with the same actions for the others); writes ``action`` [N, A] in the **env's** action box.
 The warm-start means of the N envs live in the planner (``prev_mean`` [N, H, A]), so one planner instance drives
 one batched env.
 
@@ -47,7 +48,7 @@ class MPPIPlanner(TensorDictModuleBase):
                  num_samples: int = 512, num_elites: int = 64, num_pi_trajs: int = 24, min_std: float = 0.05,
                  max_std: float = 2.0, temperature: float = 0.5, plan_value: str = "avg", train_noise: float = 1.0,
                  mpc: bool = True, seed: int = 0, observation_key="observation", action_key="action",
-                 is_init_key="is_init"):
+                 is_init_key="is_init", active_key="active"):
         super().__init__()
         if not 0 <= num_pi_trajs < num_samples:
             raise ValueError(f"need 0 <= num_pi_trajs < num_samples, got {num_pi_trajs} and {num_samples}")
@@ -64,6 +65,7 @@ class MPPIPlanner(TensorDictModuleBase):
         self.plan_value, self.train_noise, self.mpc = plan_value, float(train_noise), bool(mpc)
         self.exploration = True  # noise and stochastic policy-prior actions; switch off for evaluation
         self.observation_key, self.action_key, self.is_init_key = observation_key, action_key, is_init_key
+        self.active_key = active_key
         self.in_keys = [observation_key, is_init_key]
         self.out_keys = [action_key]
         self.generator = torch.Generator(device=world_model.action_low.device).manual_seed(int(seed))
@@ -74,31 +76,48 @@ class MPPIPlanner(TensorDictModuleBase):
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         obs = tensordict.get(self.observation_key)
         is_init = tensordict.get(self.is_init_key, None)
+        active = tensordict.get(self.active_key, None)
         n = obs.shape[0]
         is_init = (torch.ones(n, dtype=torch.bool, device=obs.device) if is_init is None
                    else is_init.reshape(n).to(torch.bool))
-        action = self.act(obs, is_init)
+        action = self.act(obs, is_init, None if active is None else active.reshape(n).to(torch.bool))
         tensordict.set(self.action_key, action)
         return tensordict
 
     @torch.no_grad()
-    def act(self, obs: torch.Tensor, is_init: torch.Tensor) -> torch.Tensor:
-        """Observations [N, obs] and episode-start flags [N] → env actions [N, A]."""
+    def act(self, obs: torch.Tensor, is_init: torch.Tensor, active: torch.Tensor | None = None) -> torch.Tensor:
+        """Observations [N, obs] and episode-start flags [N] → env actions [N, A].
+
+        ``active`` [N] bool (optional): plan only for these envs; the others get the action box's centre. Every
+        random draw is still made for all N envs, so the active envs' actions equal those of a plan over all N
+        (evaluation uses this to stop planning for envs whose episode has ended)."""
         wm, g = self.world_model, self.generator
+        rows = None if active is None or bool(active.all()) else torch.nonzero(active.to(obs.device)).squeeze(-1)
         was_training = wm.training
         wm.eval()  # no dropout while acting
         try:
-            z = wm.encode(obs)
+            z = wm.encode(obs if rows is None else obs[rows])
             if not self.mpc:
-                a, _ = wm.pi(z, generator=g, deterministic=not self.exploration)
+                eps = None if rows is None or not self.exploration else self._normal(obs.shape[0], z.shape[1:-1]
+                                                                                     + (wm.config.action_dim,), rows)
+                a, _ = wm.pi(z, generator=g, deterministic=not self.exploration, noise=eps)
             else:
-                a = self._plan(z, is_init)
+                a = self._plan(z, is_init if rows is None else is_init[rows], obs.shape[0], rows)
         finally:
             wm.train(was_training)
-        return wm.to_env(a)
+        if rows is None:
+            return wm.to_env(a)
+        out = a.new_full((obs.shape[0], a.shape[-1]), 0.5 * (wm.agent_low + 1.0))
+        out[rows] = a
+        return wm.to_env(out)
 
     # ------------------------------------------------------------------ MPPI
-    def _rollout_value(self, z: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
+    def _normal(self, n: int, shape: tuple, rows: torch.Tensor | None) -> torch.Tensor | None:
+        """N(0, 1) draws [n, *shape] from the planner's generator, restricted to ``rows`` (None: all)."""
+        x = torch.randn((n, *shape), generator=self.generator, device=self.generator.device)
+        return x if rows is None else x[rows]
+
+    def _rollout_value(self, z: torch.Tensor, actions: torch.Tensor, n: int, rows) -> torch.Tensor:
         """Return G of action sequences [N, S, H, A] from latents [N, S, Z] → [N, S]."""
         wm = self.world_model
         g_ret = torch.zeros(actions.shape[:2] + (1,), device=z.device, dtype=z.dtype)
@@ -108,13 +127,16 @@ class MPPIPlanner(TensorDictModuleBase):
             z = wm.next(z, actions[:, :, t])
             g_ret = g_ret + disc * r
             disc *= self.discount
-        a_h, _ = wm.pi(z, generator=self.generator)
+        a_h, _ = wm.pi(z, noise=self._normal(n, actions.shape[1:2] + actions.shape[-1:], rows))
         q = wm.q(z, a_h, reduce=self.plan_value, generator=self.generator)
         return torch.nan_to_num(g_ret + disc * q, nan=0.0).squeeze(-1)
 
-    def _plan(self, z: torch.Tensor, is_init: torch.Tensor) -> torch.Tensor:
+    def _plan(self, z: torch.Tensor, is_init: torch.Tensor, n_all: int | None = None,
+              rows: torch.Tensor | None = None) -> torch.Tensor:
+        """One MPPI plan for latents z [n, Z] (the ``rows`` of ``n_all`` envs; None: all) → agent-box actions."""
         wm, g, h = self.world_model, self.generator, self.horizon
         n, adim = z.shape[0], wm.config.action_dim
+        n_all = n if n_all is None else n_all
         lo, hi = wm.agent_low, 1.0
         s, p, e = self.num_samples, self.num_pi_trajs, self.num_elites
         # policy-prior proposals [N, P, H, A]
@@ -122,22 +144,23 @@ class MPPIPlanner(TensorDictModuleBase):
         if p:
             zp = z.unsqueeze(1).expand(n, p, -1)
             for t in range(h):
-                pi_actions[:, :, t], _ = wm.pi(zp, generator=g)
+                pi_actions[:, :, t], _ = wm.pi(zp, noise=self._normal(n_all, (p, adim), rows))
                 if t < h - 1:
                     zp = wm.next(zp, pi_actions[:, :, t])
         # Gaussian, warm-started from the previous plan except on an episode's first step
         mean = z.new_zeros(n, h, adim)
-        if self.prev_mean.shape[0] == n:
+        if self.prev_mean.shape[0] == n_all:
+            prev = self.prev_mean if rows is None else self.prev_mean[rows]
             warm = ~is_init.to(z.device)
-            mean[warm, :-1] = self.prev_mean[warm, 1:]
+            mean[warm, :-1] = prev[warm, 1:]
         std = z.new_full((n, h, adim), self.max_std)
         zs = z.unsqueeze(1).expand(n, s, -1)
         actions = z.new_empty(n, s, h, adim)
         actions[:, :p] = pi_actions
         for _ in range(self.iterations):
-            noise = torch.randn(n, s - p, h, adim, generator=g, device=z.device)
+            noise = self._normal(n_all, (s - p, h, adim), rows)
             actions[:, p:] = (mean.unsqueeze(1) + std.unsqueeze(1) * noise).clamp(lo, hi)
-            value = self._rollout_value(zs, actions)                                 # [N, S]
+            value = self._rollout_value(zs, actions, n_all, rows)                    # [N, S]
             elite_value, elite_idx = value.topk(e, dim=1)                            # [N, E]
             elite_actions = actions.gather(1, elite_idx[:, :, None, None].expand(n, e, h, adim))
             score = torch.exp(self.temperature * (elite_value - elite_value.max(1, keepdim=True).values))
@@ -146,12 +169,17 @@ class MPPIPlanner(TensorDictModuleBase):
             mean = (w * elite_actions).sum(1)
             std = ((w * (elite_actions - mean.unsqueeze(1)) ** 2).sum(1)).sqrt().clamp(self.min_std, self.max_std)
         # choose one elite sequence with probability = its weight (Gumbel-max), take its first action
-        gumbel = -torch.log(-torch.log(torch.rand(score.shape, generator=g, device=z.device).clamp_min(1e-20)))
+        u = torch.rand((n_all, e), generator=g, device=g.device)
+        u = u if rows is None else u[rows]
+        gumbel = -torch.log(-torch.log(u.clamp_min(1e-20)))
         choice = (score.log() + gumbel).argmax(1)
         a = elite_actions[torch.arange(n, device=z.device), choice, 0]
         if self.exploration and self.train_noise > 0:
-            a = a + self.train_noise * std[:, 0] * torch.randn(a.shape, generator=g, device=z.device)
-        self.prev_mean = mean
+            a = a + self.train_noise * std[:, 0] * self._normal(n_all, (adim,), rows)
+        if rows is None or self.prev_mean.shape[0] != n_all:
+            self.prev_mean = mean if rows is None else mean.new_zeros(n_all, h, adim).index_copy_(0, rows, mean)
+        else:
+            self.prev_mean[rows] = mean
         return a.clamp(lo, hi)
 
     def reset(self) -> None:

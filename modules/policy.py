@@ -25,11 +25,16 @@ class PolicyPrior(nn.Module):
         self.log_std_min, self.log_std_max = float(log_std_min), float(log_std_max)
 
     def forward(self, z: torch.Tensor, generator: torch.Generator | None = None,
-                deterministic: bool = False) -> tuple[torch.Tensor, dict]:
+                deterministic: bool = False, noise: torch.Tensor | None = None) -> tuple[torch.Tensor, dict]:
+        """``noise``: the standard-normal ε to use ([..., A], drawn by the caller) instead of drawing it here."""
         mu, raw = self.net(z).chunk(2, dim=-1)
         log_std = self.log_std_min + 0.5 * (self.log_std_max - self.log_std_min) * (torch.tanh(raw) + 1)
-        eps = torch.zeros_like(mu) if deterministic else torch.randn(mu.shape, generator=generator,
-                                                                       device=mu.device, dtype=mu.dtype)
+        if deterministic:
+            eps = torch.zeros_like(mu)
+        elif noise is not None:
+            eps = noise.to(mu.dtype)
+        else:
+            eps = torch.randn(mu.shape, generator=generator, device=mu.device, dtype=mu.dtype)
         pre = mu + eps * log_std.exp()
         gauss = (-0.5 * eps.pow(2) - log_std - 0.5 * math.log(2 * math.pi)).sum(-1, keepdim=True)
         action = torch.tanh(pre)

@@ -153,8 +153,9 @@ class WorldModel(nn.Module):
     def reward_logits(self, z: torch.Tensor, a: torch.Tensor) -> torch.Tensor:
         return self.reward.module(z, a)
 
-    def pi(self, z: torch.Tensor, generator: torch.Generator | None = None, deterministic: bool = False):
-        return self.policy.module(z, generator=generator, deterministic=deterministic)
+    def pi(self, z: torch.Tensor, generator: torch.Generator | None = None, deterministic: bool = False,
+           noise: torch.Tensor | None = None):
+        return self.policy.module(z, generator=generator, deterministic=deterministic, noise=noise)
 
     def q_logits(self, z: torch.Tensor, a: torch.Tensor, target: bool = False, detach: bool = False,
                  heads: torch.Tensor | None = None) -> torch.Tensor:

@@ -83,3 +83,30 @@ def test_bad_settings_fail_clearly():
         MPPIPlanner(wm, num_samples=8, num_pi_trajs=2, num_elites=9)
     with pytest.raises(ValueError, match="plan_value"):
         MPPIPlanner(wm, plan_value="max")
+
+
+@pytest.mark.parametrize("mpc", [True, False])
+def test_active_mask_gives_the_same_actions_to_the_active_envs(mpc):
+    """Planning only for ``active`` envs draws every random number for all N, so the active envs' actions (and
+    warm starts) equal those of a plan over all N; the inactive ones get a valid action."""
+    def planner():
+        torch.manual_seed(0)
+        wm = WorldModel(ModelConfig(obs_dim=10, **{**TINY, "num_bins": 101}))
+        return MPPIPlanner(wm, num_samples=64, num_elites=8, num_pi_trajs=4, iterations=3, mpc=mpc, seed=5)
+
+    full, masked = planner(), planner()
+    g = torch.Generator().manual_seed(1)
+    active = torch.tensor([True, False, True, True, False, True])
+    for t in range(5):
+        # at t = 4 all envs are active again (the fast path); the re-activated ones start an episode, as in
+        # evaluation, so their stale warm starts are not used
+        init = torch.full((6, 1), t == 0) | (t == 4) & ~active.reshape(6, 1)
+        td = TensorDict(observation=torch.randn(6, 10, generator=g), is_init=init, batch_size=[6])
+        a_full = full(td.clone())["action"]
+        mask = active if t < 4 else torch.ones(6, dtype=torch.bool)
+        a_masked = masked(td.clone().set("active", mask.reshape(6, 1)))["action"]
+        torch.testing.assert_close(a_masked[mask], a_full[mask], rtol=0, atol=1e-6)
+        assert bool(((a_masked >= 0) & (a_masked <= 1)).all())
+        if mpc:
+            torch.testing.assert_close(masked.prev_mean[mask], full.prev_mean[mask], rtol=0, atol=1e-6)
+    assert torch.equal(full.generator.get_state(), masked.generator.get_state())

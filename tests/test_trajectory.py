@@ -184,3 +184,29 @@ def test_fuzz_corrupted_trajectory_files(tmp_path, rollout, key, value, where):
         return
     m = back.mask
     assert bool(torch.isfinite(back["prey_pose"][m]).all()) and bool((back.length < back.horizon).all())
+
+
+def test_planner_skips_finished_envs_with_the_same_episodes():
+    """record_episodes marks envs whose episode is not recorded as inactive; the planner then skips them, and the
+    recorded episodes are exactly those of a planner that plans for every env."""
+    from modules import ModelConfig, MPPIPlanner, WorldModel
+
+    def run(use_mask: bool):
+        torch.manual_seed(0)
+        wm = WorldModel(ModelConfig(obs_dim=10, latent_dim=16, enc_dim=32, mlp_dim=32, num_q=2), 0.0, 1.0)
+        planner = MPPIPlanner(wm, num_samples=32, num_elites=4, num_pi_trajs=2, iterations=2, seed=1)
+        planner.exploration = False
+        seen = []
+
+        def policy(td):
+            seen.append(int(td["active"].sum()))
+            return planner(td if use_mask else td.exclude("active"))
+
+        env = BotEvadeEnv(num_envs=3, max_steps=12, episode_mode="terminate")
+        return record_episodes(env, policy, 5, seed=2), seen
+
+    (masked, seen), (full, _) = run(True), run(False)
+    assert min(seen) < 3  # some steps planned for fewer envs
+    assert torch.equal(masked.length, full.length)
+    for key in ("prey_pose", "action", "reward"):
+        torch.testing.assert_close(masked[key], full[key], rtol=0, atol=1e-6)
