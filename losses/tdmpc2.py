@@ -30,6 +30,9 @@ import torch
 from tensordict import NestedKey, TensorDict, TensorDictBase
 from torchrl.objectives import LossModule
 
+from modules.world_model import (ACTION, ENV_ACTION, LATENT, NEXT_LATENT, OBSERVATION, POLICY_KEYS, Q_LOGITS, Q_VALUE,
+                                 REWARD_LOGITS)
+
 from .value_estimators import LatentTDTarget, VariancePenalizedTarget
 
 ESTIMATORS = {"td": LatentTDTarget, "variance_penalized": VariancePenalizedTarget}
@@ -143,25 +146,30 @@ class TDMPC2Loss(LossModule):
         if batch.batch_dims != 2:
             raise ValueError(f"TDMPC2Loss expects a [B, H] batch of windows, got batch_size {tuple(batch.shape)}")
         b, h = batch.shape
-        keys = self.tensor_keys
+        keys, est = self.tensor_keys, self.value_estimator
         obs = batch.get(keys.observation)
-        action = wm.to_agent(batch.get(keys.action))
-        reward = batch.get(keys.reward)
         terminated = batch.get(keys.terminated)
         weight = batch.get(keys.priority_weight, None)
         weight = weight[:, 0].reshape(b) if weight is not None else None
         rho = self._weights(h, obs.device)
 
+        # the model's TensorDict modules, on TensorDicts of the loss's own under the model's keys
+        act = wm.action_to_agent(TensorDict({ENV_ACTION: batch.get(keys.action)}, [b, h]))
+        action = act.get(ACTION)                                                     # [B, H, A], agent box
         with torch.no_grad():
-            next_z = wm.encode(batch.get(keys.next_observation))                   # [B, H, Z]
+            nxt = wm.encoder(TensorDict({OBSERVATION: batch.get(keys.next_observation)}, [b, h]))
+        next_z = nxt.get(LATENT)                                                     # [B, H, Z]
 
         # latent rollout from the first observation, consistency with the encoded next observations
-        z = wm.encode(obs[:, 0])
+        step = wm.encoder(TensorDict({OBSERVATION: obs[:, 0]}, [b]))
+        z = step.get(LATENT)
         zs, consistency = [z], 0.0
         for t in range(h):
-            z = wm.next(z, action[:, t])
+            step.set(ACTION, action[:, t])
+            z = wm.dynamics(step).get(NEXT_LATENT)
             consistency = consistency + rho[t] * (z - next_z[:, t]).pow(2).mean(-1)  # [B]
             zs.append(z)
+            step.set(LATENT, z)
         zs = torch.stack(zs, 1)                                                      # [B, H+1, Z]
         _zs = zs[:, :-1]
 
@@ -172,12 +180,17 @@ class TDMPC2Loss(LossModule):
                 ref = next_z if self.surprise_target == "next" else _zs.detach()
                 surprise = (zs[:, 1:].detach() - ref).pow(2).mean(-1, keepdim=True)  # [B, H, 1]
             target_reward = target_reward - self.surprise_coef * surprise
+        target = TensorDict(batch_size=[b, h])
+        target.set(("next", est.tensor_keys.latent), next_z)
+        target.set(("next", est.tensor_keys.reward), target_reward)
+        target.set(("next", est.tensor_keys.terminated), terminated)
         with torch.no_grad():
-            y = self.value_estimator.target(next_z, target_reward, terminated)        # [B, H, 1]
+            y = est.value_estimate(target)                                           # [B, H, 1]
 
-        q_logits = wm.q_logits(_zs, action)                                          # [K, B, H, bins]
-        r_logits = wm.reward_logits(_zs, action)                                     # [B, H, bins]
-        reward_ce = wm.twohot.loss(r_logits, reward).squeeze(-1)                     # [B, H]
+        roll = TensorDict({LATENT: _zs, ACTION: action}, [b, h])
+        q_logits = wm.qs(roll).get(Q_LOGITS).movedim(-2, 0)                         # [K, B, H, bins]
+        r_logits = wm.reward(roll).get(REWARD_LOGITS)                                # [B, H, bins]
+        reward_ce = wm.twohot.loss(r_logits, batch.get(keys.reward)).squeeze(-1)    # [B, H]
         value_ce = wm.twohot.loss(q_logits, y.unsqueeze(0).expand_as(q_logits[..., :1])).squeeze(-1)  # [K, B, H]
         per_sample = {
             "consistency": consistency / h,
@@ -188,15 +201,14 @@ class TDMPC2Loss(LossModule):
             per_sample = {k: v * weight for k, v in per_sample.items()}
 
         # policy prior on the detached latents of all H+1 steps
-        pz = zs.detach()
-        pi_action, info = wm.pi(pz, generator=self.generator)
-        q_pi = wm.q(pz, pi_action, reduce=self.policy_q, detach=True, generator=self.generator)  # [B, H+1, 1]
-        self.scale.update(q_pi[:, 0])
+        pol = wm.policy(TensorDict({LATENT: zs.detach()}, [b, h + 1]), generator=self.generator)
+        q_pi = wm.q_value(pol, reduce=self.policy_q, detach=True, generator=self.generator).get(Q_VALUE)
+        self.scale.update(q_pi[:, 0])                                                # [B, H+1, 1] above
         q_pi = self.scale(q_pi)
         if self.policy_loss == "official":
-            pi_obj = -(self.entropy_coef * info["scaled_entropy"] + q_pi)
+            pi_obj = -(self.entropy_coef * pol.get(POLICY_KEYS["scaled_entropy"]) + q_pi)
         else:
-            pi_obj = self.entropy_coef * info["log_prob"] - q_pi
+            pi_obj = self.entropy_coef * pol.get(POLICY_KEYS["log_prob"]) - q_pi
         rho_pi = self._weights(h + 1, obs.device)
         loss_pi = (pi_obj.squeeze(-1).mean(0) * rho_pi).mean()
 
@@ -211,8 +223,8 @@ class TDMPC2Loss(LossModule):
             "loss_pi": loss_pi,
             "td_target": y.mean().detach(),
             "q_scale": self.scale.value[0].detach(),
-            "pi_entropy": info["entropy"].mean().detach(),
-            "pi_log_std": info["log_std"].mean().detach(),
+            "pi_entropy": pol.get(POLICY_KEYS["entropy"]).mean().detach(),
+            "pi_log_std": pol.get(POLICY_KEYS["log_std"]).mean().detach(),
         }, batch_size=[])
         if surprise is not None:
             out["surprise"] = surprise.mean()

@@ -9,8 +9,12 @@ For the TD-MPC2 loss (set with ``TDMPC2Loss.make_value_estimator("td" | "varianc
   **online** Q heads (eval mode, no dropout) over an action set at z' — by default exactly the authors' code: a
   20 × 20 grid of (x, y) in the env's [0, 1]² with wait = 1, variance jointly over all K heads × 400 actions.
 
-Both read a TD-MPC2 batch [B, H] (``("next", "observation")`` or ``("next", "latent")``, ``("next", "reward")``,
-``("next", "terminated")``) and write ``value_target`` [B, H, 1].
+Both are reached through torchrl's ``ValueEstimatorBase`` interface: ``value_estimate(tensordict)`` returns y
+[*B, 1] and ``forward(tensordict)`` writes it under ``value_target``. They read ``("next", "tdmpc2", "latent")``
+(z', or ``("next", "observation")``, encoded when the latent is absent), ``("next", "reward")`` and
+``("next", "terminated")`` (renamable with ``set_keys(latent=..., observation=..., reward=..., terminated=...)``,
+each under ``"next"``), and run the world model's ``policy`` and ``q_value`` TensorDict modules at z' (keys:
+:mod:`modules.world_model`).
 
 For stock torchrl losses with a discrete Q network (DQN, double DQN):
 
@@ -21,11 +25,15 @@ For stock torchrl losses with a discrete Q network (DQN, double DQN):
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import torch
-from tensordict import TensorDictBase
+from tensordict import NestedKey, TensorDict, TensorDictBase, unravel_key_list
 from torchrl.envs.utils import step_mdp
 from torchrl.objectives.utils import hold_out_net
 from torchrl.objectives.value import TD0Estimator, ValueEstimatorBase
+
+from modules.world_model import LATENT, OBSERVATION, Q_VALUE
 
 VARIANCE_MODES = ("joint", "ensemble", "actions")
 
@@ -54,37 +62,66 @@ class LatentTDTarget(ValueEstimatorBase):
         generator: the loss's generator (random heads, policy samples).
     """
 
+    @dataclass
+    class _AcceptedKeys(ValueEstimatorBase._AcceptedKeys):
+        """torchrl's estimator keys (``reward``, ``terminated``, ``value_target``, ...), plus the next state's
+        ``latent`` and ``observation``; ``latent``, ``observation``, ``reward`` and ``terminated`` are read under
+        ``"next"``."""
+
+        latent: NestedKey = LATENT
+        observation: NestedKey = OBSERVATION
+
+    default_keys = _AcceptedKeys
+    tensor_keys: _AcceptedKeys
+
     def __init__(self, world_model, gamma: float = 0.9833, generator: torch.Generator | None = None):
         super().__init__(value_network=None)
         self.__dict__["world_model"] = world_model
         self.gamma = float(gamma)
         self.generator = generator
 
-    def next_value(self, next_z: torch.Tensor) -> torch.Tensor:
-        """Bootstrap value at latents [*B, Z] → [*B, 1]."""
-        wm = self.world_model
-        a, _ = wm.pi(next_z, generator=self.generator)
-        return wm.q(next_z, a, reduce="min", target=True, generator=self.generator)
+    @property
+    def in_keys(self):
+        keys = self.tensor_keys
+        return unravel_key_list([("next", keys.latent), ("next", keys.reward), ("next", keys.terminated)])
 
-    @torch.no_grad()
-    def target(self, next_z: torch.Tensor, reward: torch.Tensor, terminated: torch.Tensor) -> torch.Tensor:
-        """y = r + γ·(1 − terminated)·next_value(z')."""
-        return reward + self.gamma * (~terminated.bool()).to(reward.dtype) * self.next_value(next_z)
+    @property
+    def out_keys(self):
+        return [self.tensor_keys.value_target]
+
+    def next_value(self, next_z: torch.Tensor) -> torch.Tensor:
+        """Bootstrap value at latents [*B, Z] → [*B, 1]: min of two random target heads at (z', a' ~ π(z'))."""
+        wm = self.world_model
+        td = TensorDict({LATENT: next_z}, batch_size=next_z.shape[:-1])
+        wm.policy(td, generator=self.generator)
+        return wm.q_value(td, reduce="min", target=True, generator=self.generator).get(Q_VALUE)
 
     def value_estimate(self, tensordict: TensorDictBase, target_params=None, next_value=None, **kwargs):
+        """y = r + γ·(1 − terminated)·next_value(z') [*B, 1], from the keys of the module docstring.
+
+        ``next_value`` [*B, 1] replaces the bootstrap value; ``target_params`` is not taken (the target Q heads
+        are the world model's).
+        """
+        if target_params is not None:
+            raise TypeError(f"{type(self).__name__} takes no target_params: its target Q heads are the world model's")
+        if kwargs:
+            raise TypeError(f"{type(self).__name__}.value_estimate got unknown options {sorted(kwargs)}")
+        keys = self.tensor_keys
         nxt = tensordict.get("next")
-        reward, terminated = nxt.get("reward"), nxt.get("terminated")
+        reward, terminated = nxt.get(keys.reward), nxt.get(keys.terminated)
         if next_value is None:
-            z = nxt.get("latent", None)
-            if z is None:
-                z = self.world_model.encode(nxt.get("observation"))
             with torch.no_grad():
+                z = nxt.get(keys.latent, None)
+                if z is None:
+                    obs = TensorDict({OBSERVATION: nxt.get(keys.observation)}, batch_size=nxt.batch_size)
+                    z = self.world_model.encoder(obs).get(LATENT)
                 next_value = self.next_value(z)
         return reward + self.gamma * (~terminated.bool()).to(reward.dtype) * next_value
 
     def forward(self, tensordict: TensorDictBase, *, params=None, target_params=None) -> TensorDictBase:
+        """Write :meth:`value_estimate` under ``value_target`` (no gradients)."""
         with torch.no_grad():
-            tensordict.set("value_target", self.value_estimate(tensordict))
+            tensordict.set(self.tensor_keys.value_target, self.value_estimate(tensordict, target_params))
         return tensordict
 
 

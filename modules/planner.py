@@ -2,7 +2,10 @@
 
 TensorDict interface (batch ``[N]``): reads ``observation`` [N, obs] and, if present, ``is_init`` [N, 1] bool
 (True on an episode's first step: no warm start there); writes ``action`` [N, A] in the **env's** action box.
-The warm-start means of the N envs live in the planner (``prev_mean`` [N, H, A]), so one planner instance drives
+Inside, an act runs the model's TensorDict modules on a TensorDict of its own (keys: :mod:`modules.world_model`):
+``encoder`` (``observation`` → ``("tdmpc2", "latent")``), then the MPPI plan below or the ``policy`` prior (→
+``("tdmpc2", "action")``, agent box), then ``action_to_env`` (→ ``action``); only ``action`` reaches the caller's
+TensorDict. The warm-start means of the N envs live in the planner (``prev_mean`` [N, H, A]), so one planner instance drives
 one batched env.
 
 One plan (per env, all envs in one tensor program):
@@ -22,10 +25,10 @@ seeded generator, whose state is part of ``state_dict`` (``_extra_state``).
 from __future__ import annotations
 
 import torch
-from tensordict import TensorDictBase
+from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 
-from .world_model import WorldModel
+from .world_model import ACTION, ENV_ACTION, LATENT, OBSERVATION, WorldModel
 
 
 class MPPIPlanner(TensorDictModuleBase):
@@ -84,18 +87,20 @@ class MPPIPlanner(TensorDictModuleBase):
     @torch.no_grad()
     def act(self, obs: torch.Tensor, is_init: torch.Tensor) -> torch.Tensor:
         """Observations [N, obs] and episode-start flags [N] → env actions [N, A]."""
-        wm, g = self.world_model, self.generator
+        wm = self.world_model
+        td = TensorDict({OBSERVATION: obs}, batch_size=obs.shape[:1])
         was_training = wm.training
         wm.eval()  # no dropout while acting
         try:
-            z = wm.encode(obs)
+            wm.encoder(td)
             if not self.mpc:
-                a, _ = wm.pi(z, generator=g, deterministic=not self.exploration)
+                wm.policy(td, generator=self.generator, deterministic=not self.exploration)
             else:
-                a = self._plan(z, is_init)
+                td.set(ACTION, self._plan(td.get(LATENT), is_init))
+            wm.action_to_env(td)
         finally:
             wm.train(was_training)
-        return wm.to_env(a)
+        return td.get(ENV_ACTION)
 
     # ------------------------------------------------------------------ MPPI
     def _rollout_value(self, z: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:

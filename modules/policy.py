@@ -10,12 +10,15 @@ from .layers import mlp
 
 
 class PolicyPrior(nn.Module):
-    """z [..., Z] → (action, info) with action = tanh(μ + σ·ε) in [−1, 1]^A.
+    """z [..., Z] → the tuple :attr:`OUTPUTS`: action = tanh(μ + σ·ε) in [−1, 1]^A, then its statistics.
 
-    log σ is squashed into [log_std_min, log_std_max] by a tanh-affine map. ``info`` holds ``mean`` (tanh μ),
-    ``log_prob`` (with the tanh correction), ``entropy`` = −log_prob and ``scaled_entropy`` (the entropy scaled
-    by the action dimension, as in the original's policy loss).
+    log σ is squashed into [log_std_min, log_std_max] by a tanh-affine map. ``mean`` is tanh μ (the deterministic
+    action), ``log_prob`` includes the tanh correction, ``entropy`` = −log_prob and ``scaled_entropy`` is the
+    entropy scaled by the action dimension, as in the original's policy loss. All outputs but ``action`` are
+    [..., 1] except ``mean`` and ``log_std`` ([..., A]).
     """
+
+    OUTPUTS = ("action", "mean", "log_std", "log_prob", "entropy", "scaled_entropy")
 
     def __init__(self, latent_dim: int, hidden: list[int], action_dim: int, act: str = "mish",
                  log_std_min: float = -10.0, log_std_max: float = 2.0):
@@ -25,7 +28,7 @@ class PolicyPrior(nn.Module):
         self.log_std_min, self.log_std_max = float(log_std_min), float(log_std_max)
 
     def forward(self, z: torch.Tensor, generator: torch.Generator | None = None,
-                deterministic: bool = False) -> tuple[torch.Tensor, dict]:
+                deterministic: bool = False) -> tuple[torch.Tensor, ...]:
         mu, raw = self.net(z).chunk(2, dim=-1)
         log_std = self.log_std_min + 0.5 * (self.log_std_max - self.log_std_min) * (torch.tanh(raw) + 1)
         eps = torch.zeros_like(mu) if deterministic else torch.randn(mu.shape, generator=generator,
@@ -37,5 +40,4 @@ class PolicyPrior(nn.Module):
         entropy = -log_prob
         # the original's "scaled entropy": −log π · (A · log N(ε)) / (log π + 1e-8) ≈ −A · log N(ε)
         scaled_entropy = entropy * (gauss * self.action_dim) / (log_prob + 1e-8)
-        return action, {"mean": torch.tanh(mu), "log_std": log_std, "log_prob": log_prob, "entropy": entropy,
-                        "scaled_entropy": scaled_entropy}
+        return action, torch.tanh(mu), log_std, log_prob, entropy, scaled_entropy

@@ -1,19 +1,27 @@
 """``WorldModel``: TD-MPC2's implicit world model (encoder, latent dynamics, reward, policy prior, Q ensemble).
 
-Every component is a ``TensorDictModule`` with these keys (batch dims ``*B``; agent-space actions, see below):
+**TensorDict keys.** Every component is a ``TensorDictModule``; the agent acts and learns through them. The
+model's own keys live under ``"tdmpc2"``; ``observation`` and ``action`` are the env's (batch dims ``*B``):
 
-===============  ==============================  ==============================  ==================================
-component        in_keys                         out_keys                        network
-===============  ==============================  ==============================  ==================================
-``encoder``      ``observation`` [*B, obs]       ``latent`` [*B, Z]              MLP → SimNorm
-``dynamics``     ``latent``, ``action`` [*B, A]  ``next_latent`` [*B, Z]         MLP on concat(z, a) → SimNorm
-``reward``       ``latent``, ``action``          ``reward_logits`` [*B, bins]    MLP on concat(z, a)
-``policy``       ``latent``                      ``action``, ``policy_info``     squashed Gaussian (PolicyPrior)
-``qs``           ``latent``, ``action``          ``q_logits`` [*B, K, bins]      K heads, one batched call
-===============  ==============================  ==============================  ==================================
+* ``encoder``: ``observation`` [*B, obs] → ``("tdmpc2", "latent")`` z [*B, Z] (MLP → SimNorm);
+* ``dynamics``: ``("tdmpc2", "latent")``, ``("tdmpc2", "action")`` [*B, A] → ``("tdmpc2", "next_latent")``
+  [*B, Z] (MLP on concat(z, a) → SimNorm);
+* ``reward``: latent, ``("tdmpc2", "action")`` → ``("tdmpc2", "reward_logits")`` [*B, bins];
+* ``policy`` (:class:`PolicyPrior`): latent → ``("tdmpc2", "action")``, ``("tdmpc2", "action_mean")`` [*B, A],
+  ``("tdmpc2", "log_std")`` [*B, A], ``("tdmpc2", "log_prob")``, ``("tdmpc2", "entropy")``,
+  ``("tdmpc2", "scaled_entropy")`` [*B, 1]; call options ``generator``, ``deterministic``;
+* ``qs``: latent, ``("tdmpc2", "action")`` → ``("tdmpc2", "q_logits")`` [*B, K, bins] (all K online heads);
+* ``q_value``: latent, ``("tdmpc2", "action")`` → ``("tdmpc2", "q_value")`` [*B, 1] (:meth:`q`: decoded, two
+  random heads reduced; call options ``reduce``, ``target``, ``detach``, ``generator``);
+* ``action_to_env``: ``("tdmpc2", "action")`` → ``action`` (:meth:`to_env`); ``action_to_agent``: the inverse
+  (:meth:`to_agent`).
 
-Hot loops (planner, loss) call the wrapped networks directly through the methods below, which skip the
-TensorDict bookkeeping; the TensorDictModules are the interface for users composing their own agents.
+``("tdmpc2", "action")`` is always in the **agent's** action box and ``action`` always in the **env's**. The key
+names are this module's constants (``LATENT``, ``ACTION``, ...); ``docs/TD_MPC2.md`` §TensorDict keys has them as
+a table, which ``tests/test_tdmpc2_agent.py`` checks against the modules.
+
+The planner's candidate rollouts (samples × horizon × iterations network calls per plan) call the same networks
+through the tensor methods below, which skip the TensorDict bookkeeping (tens of µs per call).
 
 **Action space.** The networks work in the agent's action box; :meth:`to_env` / :meth:`to_agent` convert to and
 from the env's box [low, high] (BotEvade: [0, 1]³). ``action_space="symmetric"`` (default) maps the env box
@@ -32,6 +40,18 @@ from .ensemble import QEnsemble
 from .layers import SimNorm, init_weights, mlp, zero_last_layer
 from .policy import PolicyPrior
 from .twohot import TwoHot
+
+OBSERVATION = "observation"              # env observation [*B, obs]
+ENV_ACTION = "action"                    # action in the env's box [*B, A]
+LATENT = ("tdmpc2", "latent")            # z [*B, Z]
+ACTION = ("tdmpc2", "action")            # action in the agent's box [*B, A]
+NEXT_LATENT = ("tdmpc2", "next_latent")  # d(z, a) [*B, Z]
+REWARD_LOGITS = ("tdmpc2", "reward_logits")
+Q_LOGITS = ("tdmpc2", "q_logits")        # [*B, K, bins]
+Q_VALUE = ("tdmpc2", "q_value")          # decoded, reduced over heads [*B, 1]
+POLICY_KEYS = {"action": ACTION, "mean": ("tdmpc2", "action_mean"), "log_std": ("tdmpc2", "log_std"),
+               "log_prob": ("tdmpc2", "log_prob"), "entropy": ("tdmpc2", "entropy"),
+               "scaled_entropy": ("tdmpc2", "scaled_entropy")}  # PolicyPrior.OUTPUTS -> keys
 
 
 @dataclass
@@ -92,6 +112,21 @@ class _HeadsLast(_Cat):
         return super().forward(z, a).movedim(0, -2)
 
 
+class _Method(nn.Module):
+    """``model.<name>(*tensors, **options)`` as a module, for a TensorDictModule (the model is not a submodule)."""
+
+    def __init__(self, model: nn.Module, name: str):
+        super().__init__()
+        self.__dict__["model"] = model  # a plain reference: no parameter or state_dict entry twice, no cycle
+        self.name = name
+
+    def forward(self, *tensors, **options):
+        return getattr(self.model, self.name)(*tensors, **options)
+
+    def extra_repr(self) -> str:
+        return f"WorldModel.{self.name}"
+
+
 class WorldModel(nn.Module):
     """TD-MPC2's model. ``WorldModel(ModelConfig(...), action_low, action_high, device)``."""
 
@@ -109,13 +144,16 @@ class WorldModel(nn.Module):
         for net in (enc, dyn, rew, pi):
             init_weights(net)
         zero_last_layer(rew.net)
-        self.encoder = TensorDictModule(enc, in_keys=["observation"], out_keys=["latent"])
-        self.dynamics = TensorDictModule(dyn, in_keys=["latent", "action"], out_keys=["next_latent"])
-        self.reward = TensorDictModule(rew, in_keys=["latent", "action"], out_keys=["reward_logits"])
-        self.policy = TensorDictModule(pi, in_keys=["latent"], out_keys=["action", "policy_info"])
+        self.encoder = TensorDictModule(enc, in_keys=[OBSERVATION], out_keys=[LATENT])
+        self.dynamics = TensorDictModule(dyn, in_keys=[LATENT, ACTION], out_keys=[NEXT_LATENT])
+        self.reward = TensorDictModule(rew, in_keys=[LATENT, ACTION], out_keys=[REWARD_LOGITS])
+        self.policy = TensorDictModule(pi, in_keys=[LATENT], out_keys=[POLICY_KEYS[k] for k in PolicyPrior.OUTPUTS])
         qs = QEnsemble(z + a, [m, m], bins, cfg.num_q, act, cfg.dropout)
-        self.qs = TensorDictModule(_HeadsLast(qs), in_keys=["latent", "action"], out_keys=["q_logits"])
+        self.qs = TensorDictModule(_HeadsLast(qs), in_keys=[LATENT, ACTION], out_keys=[Q_LOGITS])
         self.target_qs = qs.make_target()
+        self.q_value = TensorDictModule(_Method(self, "q"), in_keys=[LATENT, ACTION], out_keys=[Q_VALUE])
+        self.action_to_env = TensorDictModule(_Method(self, "to_env"), in_keys=[ACTION], out_keys=[ENV_ACTION])
+        self.action_to_agent = TensorDictModule(_Method(self, "to_agent"), in_keys=[ENV_ACTION], out_keys=[ACTION])
         low = torch.as_tensor(action_low, dtype=torch.float32).expand(a).clone()
         high = torch.as_tensor(action_high, dtype=torch.float32).expand(a).clone()
         if bool((high <= low).any()):
@@ -125,7 +163,7 @@ class WorldModel(nn.Module):
         if device is not None:
             self.to(device)
 
-    # ------------------------------------------------------------------ fast paths over raw tensors
+    # ------------------------------------------------------------------ tensor methods (the planner's inner loop)
     @property
     def q_ensemble(self) -> QEnsemble:
         return self.qs.module.net
@@ -154,7 +192,9 @@ class WorldModel(nn.Module):
         return self.reward.module(z, a)
 
     def pi(self, z: torch.Tensor, generator: torch.Generator | None = None, deterministic: bool = False):
-        return self.policy.module(z, generator=generator, deterministic=deterministic)
+        """(action [*B, A], {mean, log_std, log_prob, entropy, scaled_entropy}) of the policy prior."""
+        action, *stats = self.policy.module(z, generator=generator, deterministic=deterministic)
+        return action, dict(zip(PolicyPrior.OUTPUTS[1:], stats))
 
     def q_logits(self, z: torch.Tensor, a: torch.Tensor, target: bool = False, detach: bool = False,
                  heads: torch.Tensor | None = None) -> torch.Tensor:

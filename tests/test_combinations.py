@@ -11,6 +11,7 @@ import pytest
 import torch
 from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
+from tensordict import TensorDict
 
 from training.agents import AGENTS
 from training.trainer import Trainer
@@ -180,10 +181,12 @@ def test_variance_penalty_changes_the_target(agent):
     if agent == "tdmpc2":
         z = plain.agent.world_model.encode(batch["next", "observation"][:, 0])
         r, term = batch["next", "reward"][:, 0], batch["next", "terminated"][:, 0]
+        nxt = TensorDict({("next", "tdmpc2", "latent"): z, ("next", "reward"): r, ("next", "terminated"): term},
+                         z.shape[:-1])
         torch.manual_seed(0)
-        y_td = plain.agent.loss.value_estimator.target(z, r, term)
+        y_td = plain.agent.loss.value_estimator.value_estimate(nxt)
         torch.manual_seed(0)
-        y_vp = vp.agent.loss.value_estimator.target(z, r, term)
+        y_vp = vp.agent.loss.value_estimator.value_estimate(nxt)
         penalty = vp.agent.loss.value_estimator.penalty(z)
     else:
         y_td = plain.agent.loss.value_estimator.value_estimate(batch.clone())

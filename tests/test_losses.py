@@ -20,6 +20,12 @@ def _randomise(wm):
     return wm
 
 
+def _next(z, reward, terminated) -> TensorDict:
+    """What a TD target reads: next latents, rewards and termination flags under ``"next"``."""
+    return TensorDict({("next", "tdmpc2", "latent"): z, ("next", "reward"): reward,
+                       ("next", "terminated"): terminated}, z.shape[:-1])
+
+
 def _batch(b=8, h=3, obs=10):
     g = torch.Generator().manual_seed(1)
     return TensorDict({
@@ -69,12 +75,25 @@ def test_td_target_is_min_of_two_target_heads_and_masks_termination():
     est = LatentTDTarget(wm, gamma=0.9, generator=torch.Generator().manual_seed(5))
     z = wm.encode(torch.randn(6, 10))
     r, term = torch.randn(6, 1), torch.tensor([[True], [False]] * 3)
-    y = est.target(z, r, term)
+    td = _next(z, r, term)
+    y = est.value_estimate(td)
+    assert "value_target" not in td.keys() and y.shape == (6, 1)
     g = torch.Generator().manual_seed(5)
     a, _ = wm.pi(z, generator=g)
     heads = torch.randperm(3, generator=g)[:2]
     q = wm.twohot.decode(wm.target_qs(torch.cat([z, a], -1)))[heads].min(0).values
     torch.testing.assert_close(y, r + 0.9 * (~term).float() * q)
+    # forward writes the target under value_target; without latents it encodes the next observations
+    obs_td = TensorDict({("next", "observation"): torch.randn(6, 10), ("next", "reward"): r,
+                         ("next", "terminated"): term}, [6])
+    est.generator.manual_seed(5)
+    written = est(obs_td)["value_target"]
+    est.generator.manual_seed(5)
+    torch.testing.assert_close(written, est.value_estimate(_next(wm.encode(obs_td["next", "observation"]), r, term)))
+    assert est.in_keys == [("next", "tdmpc2", "latent"), ("next", "reward"), ("next", "terminated")]
+    assert est.out_keys == ["value_target"]
+    with pytest.raises(TypeError, match="target_params"):
+        est.value_estimate(td, target_params=td)
 
 
 def test_variance_penalized_target_equals_brute_force_loop():
@@ -98,8 +117,8 @@ def test_variance_penalized_target_equals_brute_force_loop():
     torch.testing.assert_close(chunked.penalty(z), penalty)
     # the target subtracts the penalty inside the discount
     r, term = torch.zeros(5, 1), torch.zeros(5, 1, dtype=torch.bool)
-    plain = LatentTDTarget(wm, 0.9, torch.Generator().manual_seed(5)).target(z, r, term)
-    torch.testing.assert_close(est.target(z, r, term), plain - 0.9 * penalty)
+    plain = LatentTDTarget(wm, 0.9, torch.Generator().manual_seed(5)).value_estimate(_next(z, r, term))
+    torch.testing.assert_close(est.value_estimate(_next(z, r, term)), plain - 0.9 * penalty)
 
 
 def test_variance_modes():

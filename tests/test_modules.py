@@ -89,19 +89,28 @@ def test_world_model_keys_shapes_and_zero_init():
     wm = WorldModel(ModelConfig(**TINY))
     td = TensorDict(observation=torch.randn(5, 10), batch_size=[5])
     wm.encoder(td)
-    td["action"] = torch.rand(5, 3) * 2 - 1
+    td["tdmpc2", "action"] = torch.rand(5, 3) * 2 - 1
     wm.dynamics(td)
     wm.reward(td)
     wm.qs(td)
-    assert td["latent"].shape == (5, 16) and td["next_latent"].shape == (5, 16)
-    assert td["reward_logits"].shape == (5, 21) and td["q_logits"].shape == (5, 3, 21)
-    z = td["latent"]
-    assert torch.allclose(wm.twohot.decode(td["reward_logits"]), torch.zeros(5, 1), atol=1e-6)
-    assert torch.allclose(wm.q(z, td["action"], reduce="all"), torch.zeros(3, 5, 1), atol=1e-6)
-    a, info = wm.pi(z)
-    assert a.shape == (5, 3) and (a.abs() <= 1).all() and info["log_prob"].shape == (5, 1)
+    z, a = td["tdmpc2", "latent"], td["tdmpc2", "action"]
+    assert z.shape == (5, 16) and td["tdmpc2", "next_latent"].shape == (5, 16)
+    assert td["tdmpc2", "reward_logits"].shape == (5, 21) and td["tdmpc2", "q_logits"].shape == (5, 3, 21)
+    assert torch.allclose(wm.twohot.decode(td["tdmpc2", "reward_logits"]), torch.zeros(5, 1), atol=1e-6)
+    assert torch.allclose(wm.q(z, a, reduce="all"), torch.zeros(3, 5, 1), atol=1e-6)
+    # the modules compute what the tensor methods do
+    torch.testing.assert_close(td["tdmpc2", "next_latent"], wm.next(z, a))
+    torch.testing.assert_close(td["tdmpc2", "q_logits"], wm.q_logits(z, a).movedim(0, -2))
+    pi, info = wm.pi(z)
+    assert pi.shape == (5, 3) and (pi.abs() <= 1).all() and info["log_prob"].shape == (5, 1)
     a_det, _ = wm.pi(z, deterministic=True)
     torch.testing.assert_close(a_det, info["mean"])
+    wm.policy(td, deterministic=True)
+    torch.testing.assert_close(td["tdmpc2", "action"], a_det)
+    torch.testing.assert_close(td["tdmpc2", "action_mean"], a_det)
+    g1, g2 = torch.Generator().manual_seed(4), torch.Generator().manual_seed(4)
+    wm.q_value(td, reduce="min", target=True, generator=g1)
+    torch.testing.assert_close(td["tdmpc2", "q_value"], wm.q(z, a_det, reduce="min", target=True, generator=g2))
 
 
 def test_action_maps_round_trip():

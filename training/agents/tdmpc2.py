@@ -1,16 +1,19 @@
 """``TDMPC2Agent``: the world model, planner, loss and optimisers of TD-MPC2 behind one small interface.
 
-Implements the agent contract of :mod:`training.agents.base`; the MPPI planner is the acting policy.
+Implements the agent contract of :mod:`training.agents.base`; the MPPI planner is the acting policy. Acting and
+the loss run the world model's TensorDict modules (keys: :mod:`modules.world_model`); the env-facing ``action`` is
+in the env's box, the model's ``("tdmpc2", "action")`` in the agent's.
 """
 from __future__ import annotations
 
 import contextlib
 
 import torch
-from tensordict import TensorDictBase
+from tensordict import TensorDict, TensorDictBase
 
 from losses import TDMPC2Loss
 from modules import ModelConfig, MPPIPlanner, WorldModel
+from modules.world_model import ENV_ACTION, LATENT, OBSERVATION
 
 
 class TDMPC2Agent:
@@ -103,15 +106,17 @@ class TDMPC2Agent:
     @torch.no_grad()
     def policy_actions(self, td: TensorDictBase, samples: int) -> torch.Tensor:
         """``samples`` draws of the policy prior per state, [S, samples, 3] (no planning, no noise)."""
-        obs = td.get("observation")
-        z = self.world_model.encode(obs).unsqueeze(1).expand(-1, int(samples), -1)
-        was_training = self.world_model.training
-        self.world_model.eval()
+        wm = self.world_model
+        obs = td.get("observation")                                                 # [S, obs]
+        z = wm.encoder(TensorDict({OBSERVATION: obs}, obs.shape[:1])).get(LATENT)
+        prior = TensorDict({LATENT: z.unsqueeze(1).expand(-1, int(samples), -1)}, [obs.shape[0], int(samples)])
+        was_training = wm.training
+        wm.eval()
         try:
-            a, _ = self.world_model.pi(z, generator=self.planner.generator)
+            wm.policy(prior, generator=self.planner.generator)
         finally:
-            self.world_model.train(was_training)
-        return self.world_model.to_env(a)
+            wm.train(was_training)
+        return wm.action_to_env(prior).get(ENV_ACTION)
 
     def policy_probs(self, td: TensorDictBase):
         return None
