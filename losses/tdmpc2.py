@@ -12,11 +12,15 @@ original, the policy step therefore sees the Q heads of before this update's mod
 TdMpc2Loss does). The per-window TD error |mean_k Q_k(z_0, a_0) − y_0| is written into the batch under
 ``td_error`` ([B, H, 1], constant over a window: the priority for PER over windows), as torchrl's losses do.
 
-Keys: every key the loss reads or writes is a field of :class:`TDMPC2Loss._AcceptedKeys`, renamed with
-``loss.set_keys(reward=("next", "reward_amplified"), ...)`` like any torchrl loss.
+Keys: every key the loss reads or writes in the batch is a field of :class:`TDMPC2Loss._AcceptedKeys`, renamed
+with ``loss.set_keys(reward=("next", "reward_amplified"), ...)`` like any torchrl loss. Inside, the world model's
+TensorDict modules (``action_to_agent``, ``encoder``, ``dynamics``, ``qs``, ``reward``, ``policy``, ``q_value``;
+keys in :mod:`modules.world_model`) run on TensorDicts of the loss's own, so no model key reaches the batch.
 
-The TD target comes from the value estimator (:mod:`losses.value_estimators`), swapped with
-``make_value_estimator("td" | "variance_penalized", **options)`` or any :class:`LatentTDTarget` instance.
+The TD target y comes from the value estimator's ``value_estimate`` (:mod:`losses.value_estimators`) on a
+TensorDict holding the encoded next observations, the TD-target reward and the termination flags under the
+estimator's keys; the estimator is swapped with ``make_value_estimator("td" | "variance_penalized", **options)``
+or any :class:`LatentTDTarget` instance.
 
 Reward keys: the reward-model loss reads ``reward`` and the TD target ``target_reward`` (both
 ``("next", "reward")`` by default), so TISB's amplification can feed one or both. ``surprise_coef`` β > 0 adds the

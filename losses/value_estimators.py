@@ -16,12 +16,14 @@ Both are reached through torchrl's ``ValueEstimatorBase`` interface: ``value_est
 each under ``"next"``), and run the world model's ``policy`` and ``q_value`` TensorDict modules at z' (keys:
 :mod:`modules.world_model`).
 
-For stock torchrl losses with a discrete Q network (DQN, double DQN):
+For stock torchrl losses with a discrete Q network (DQN, double DQN, discrete CQL), which call the estimator's
+``value_estimate``:
 
 * :class:`VariancePenalizedTD0Estimator`: TD(0) with the next state's value reduced by α·clamp(Var_a Q(s', a));
   use it with ``DQNLoss(...).make_value_estimator(VariancePenalizedTD0Estimator, gamma=0.99,
-  value_network=qnet, alpha=0.2)``. (SAC and CQL reduce their Q ensemble with ``min`` *inside* the loss before
-  calling the estimator, so a variance over heads cannot be added by swapping the estimator there.)
+  value_network=qnet, alpha=0.2)`` (``DiscreteCQLLoss`` alike). (SAC and continuous CQL reduce their Q ensemble
+  with ``min`` *inside* the loss before calling the estimator, so a variance over heads cannot be added by
+  swapping the estimator there.)
 """
 from __future__ import annotations
 
@@ -196,7 +198,9 @@ class VariancePenalizedTD0Estimator(TD0Estimator):
 
     The variance is the unbiased variance of the value network's ``action_value`` vector at the next state (over
     actions, and over heads too if the network outputs [..., K, n_actions]), computed with the target parameters
-    the loss passes in. Works with ``DQNLoss`` (plain and double DQN).
+    the loss passes in as ``target_params``. Works with ``DQNLoss`` (plain and double DQN) and ``DiscreteCQLLoss``;
+    torchrl 0.15's ``DiscreteCQLLoss`` passes its target parameters as ``params``, which torchrl's own TD(0)
+    ignores too, so there the target (stock or penalised) is computed with the online network.
     """
 
     def __init__(self, *, gamma: float, value_network, alpha: float = 0.2, max_variance: float = 1000.0,

@@ -198,3 +198,28 @@ def test_zero_penalty_equals_stock_td0_in_dqn(double):
     penalised = DQNLoss(actor, action_space="one-hot", delay_value=True, double_dqn=double)
     penalised.make_value_estimator(VariancePenalizedTD0Estimator, gamma=0.9, value_network=actor, alpha=1.0)
     assert not torch.allclose(penalised(td.clone())["loss"], stock(td.clone())["loss"])
+
+
+def test_variance_penalized_estimator_in_a_stock_discrete_cql_loss():
+    """Through ``make_value_estimator``: α = 0 gives the stock TD(0) target of DiscreteCQLLoss, α > 0 lowers it."""
+    from torchrl.objectives import DiscreteCQLLoss
+
+    torch.manual_seed(0)
+    actor = QValueActor(torch.nn.Linear(4, 5), in_keys=["observation"], action_space="one-hot")
+    b = 6
+    td = TensorDict({"observation": torch.randn(b, 4),
+                     "action": torch.nn.functional.one_hot(torch.randint(5, (b,)), 5),
+                     ("next", "observation"): torch.randn(b, 4), ("next", "reward"): torch.randn(b, 1),
+                     ("next", "done"): torch.zeros(b, 1, dtype=torch.bool),
+                     ("next", "terminated"): torch.zeros(b, 1, dtype=torch.bool)}, [b])
+    out = {}
+    for name, alpha in (("stock", None), ("zero", 0.0), ("penalised", 1.0)):
+        loss = DiscreteCQLLoss(actor, action_space="one-hot", delay_value=True)
+        if alpha is None:
+            loss.make_value_estimator(gamma=0.9)
+        else:
+            loss.make_value_estimator(VariancePenalizedTD0Estimator, gamma=0.9, value_network=loss.value_network,
+                                      alpha=alpha)
+        out[name] = loss(td.clone())
+    torch.testing.assert_close(out["zero"]["target_value"], out["stock"]["target_value"])
+    assert out["penalised"]["target_value"] < out["stock"]["target_value"]
