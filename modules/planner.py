@@ -1,9 +1,13 @@
 """``MPPIPlanner``: TD-MPC2's model-predictive path integral planner, batched over N environments.
 
 TensorDict interface (batch ``[N]``): reads ``observation`` [N, obs] and, if present, ``is_init`` [N, 1] bool
-(True on an episode's first step: no warm start there) and ``active`` [N, 1] bool (plan only for these envs;
-evaluation marks envs whose episode has ended, with the same actions for the others); writes ``action`` [N, A] in the **env's** action box.
-The warm-start means of the N envs live in the planner (``prev_mean`` [N, H, A]), so one planner instance drives
+(True on an episode's first step: no warm start there) and, if present, ``active`` [N, 1] bool (plan only for
+these envs: evaluation marks the envs whose episode is not recorded; the others' actions are unchanged); writes
+``action`` [N, A] in the **env's** action box.
+Inside, an act runs the model's TensorDict modules on a TensorDict of its own (keys: :mod:`modules.world_model`):
+``encoder`` (``observation`` → ``("tdmpc2", "latent")``), then the MPPI plan below or the ``policy`` prior (→
+``("tdmpc2", "action")``, agent box), then ``action_to_env`` (→ ``action``); only ``action`` reaches the caller's
+TensorDict. The warm-start means of the N envs live in the planner (``prev_mean`` [N, H, A]), so one planner instance drives
 one batched env.
 
 One plan (per env, all envs in one tensor program):
@@ -23,10 +27,10 @@ seeded generator, whose state is part of ``state_dict`` (``_extra_state``).
 from __future__ import annotations
 
 import torch
-from tensordict import TensorDictBase
+from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 
-from .world_model import WorldModel
+from .world_model import ACTION, ENV_ACTION, LATENT, OBSERVATION, WorldModel
 
 
 class MPPIPlanner(TensorDictModuleBase):
@@ -91,25 +95,28 @@ class MPPIPlanner(TensorDictModuleBase):
         ``active`` [N] bool (optional): plan only for these envs; the others get the action box's centre. Every
         random draw is still made for all N envs, so the active envs' actions equal those of a plan over all N
         (evaluation uses this to stop planning for envs whose episode has ended)."""
-        wm, g = self.world_model, self.generator
+        wm, n = self.world_model, obs.shape[0]
         rows = None if active is None or bool(active.all()) else torch.nonzero(active.to(obs.device)).squeeze(-1)
+        td = TensorDict({OBSERVATION: obs if rows is None else obs[rows]},
+                        batch_size=[n if rows is None else rows.numel()])
         was_training = wm.training
         wm.eval()  # no dropout while acting
         try:
-            z = wm.encode(obs if rows is None else obs[rows])
+            wm.encoder(td)
             if not self.mpc:
-                eps = None if rows is None or not self.exploration else self._normal(obs.shape[0], z.shape[1:-1]
-                                                                                     + (wm.config.action_dim,), rows)
-                a, _ = wm.pi(z, generator=g, deterministic=not self.exploration, noise=eps)
+                eps = (self._normal(n, (wm.config.action_dim,), rows)
+                       if rows is not None and self.exploration else None)
+                wm.policy(td, generator=self.generator, deterministic=not self.exploration, noise=eps)
             else:
-                a = self._plan(z, is_init if rows is None else is_init[rows], obs.shape[0], rows)
+                td.set(ACTION, self._plan(td.get(LATENT), is_init if rows is None else is_init[rows], n, rows))
+            wm.action_to_env(td)
         finally:
             wm.train(was_training)
         if rows is None:
-            return wm.to_env(a)
-        out = a.new_full((obs.shape[0], a.shape[-1]), 0.5 * (wm.agent_low + 1.0))
-        out[rows] = a
-        return wm.to_env(out)
+            return td.get(ENV_ACTION)
+        out = ((wm.action_low + wm.action_high) / 2).expand(n, -1).clone()
+        out[rows] = td.get(ENV_ACTION)
+        return out
 
     # ------------------------------------------------------------------ MPPI
     def _normal(self, n: int, shape: tuple, rows: torch.Tensor | None) -> torch.Tensor | None:
