@@ -4,8 +4,9 @@ from .ensemble import QEnsemble
 from .layers import MishComposed, NormedLinear, SimNorm, mlp
 from .planner import MPPIPlanner
 from .policy import PolicyPrior
+from .precision import PRECISIONS, autocast
 from .twohot import TwoHot, symexp, symlog
 from .world_model import ModelConfig, WorldModel
 
 __all__ = ["ModelConfig", "WorldModel", "MPPIPlanner", "QEnsemble", "PolicyPrior", "SimNorm", "NormedLinear",
-           "MishComposed", "mlp", "TwoHot", "symlog", "symexp"]
+           "MishComposed", "mlp", "TwoHot", "symlog", "symexp", "autocast", "PRECISIONS"]

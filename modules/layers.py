@@ -32,8 +32,9 @@ class SimNorm(nn.Module):
         self.dim = int(dim)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        # exp / sum written out: torch's softmax kernel is ~4x slower on CPU for rows of only 8 elements
-        g = x.view(*x.shape[:-1], -1, self.dim)
+        # exp / sum written out: torch's softmax kernel is ~4x slower on CPU for rows of only 8 elements;
+        # in fp32 under bf16 autocast (modules.precision)
+        g = x.float().view(*x.shape[:-1], -1, self.dim)
         e = (g - g.amax(-1, keepdim=True).detach()).exp()
         return (e / e.sum(-1, keepdim=True)).view(x.shape)
 

@@ -30,6 +30,7 @@ import torch
 from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 
+from .precision import autocast, check_precision
 from .world_model import ACTION, ENV_ACTION, LATENT, OBSERVATION, WorldModel
 
 
@@ -52,7 +53,7 @@ class MPPIPlanner(TensorDictModuleBase):
                  num_samples: int = 512, num_elites: int = 64, num_pi_trajs: int = 24, min_std: float = 0.05,
                  max_std: float = 2.0, temperature: float = 0.5, plan_value: str = "avg", train_noise: float = 1.0,
                  mpc: bool = True, seed: int = 0, observation_key="observation", action_key="action",
-                 is_init_key="is_init", active_key="active"):
+                 is_init_key="is_init", active_key="active", precision: str = "fp32"):
         super().__init__()
         if not 0 <= num_pi_trajs < num_samples:
             raise ValueError(f"need 0 <= num_pi_trajs < num_samples, got {num_pi_trajs} and {num_samples}")
@@ -70,6 +71,7 @@ class MPPIPlanner(TensorDictModuleBase):
         self.exploration = True  # noise and stochastic policy-prior actions; switch off for evaluation
         self.observation_key, self.action_key, self.is_init_key = observation_key, action_key, is_init_key
         self.active_key = active_key
+        self.precision = check_precision(precision)
         self.in_keys = [observation_key, is_init_key]
         self.out_keys = [action_key]
         self.generator = torch.Generator(device=world_model.action_low.device).manual_seed(int(seed))
@@ -102,14 +104,15 @@ class MPPIPlanner(TensorDictModuleBase):
         was_training = wm.training
         wm.eval()  # no dropout while acting
         try:
-            wm.encoder(td)
-            if not self.mpc:
-                eps = (self._normal(n, (wm.config.action_dim,), rows)
-                       if rows is not None and self.exploration else None)
-                wm.policy(td, generator=self.generator, deterministic=not self.exploration, noise=eps)
-            else:
-                td.set(ACTION, self._plan(td.get(LATENT), is_init if rows is None else is_init[rows], n, rows))
-            wm.action_to_env(td)
+            with autocast(obs.device, self.precision):
+                wm.encoder(td)
+                if not self.mpc:
+                    eps = (self._normal(n, (wm.config.action_dim,), rows)
+                           if rows is not None and self.exploration else None)
+                    wm.policy(td, generator=self.generator, deterministic=not self.exploration, noise=eps)
+                else:
+                    td.set(ACTION, self._plan(td.get(LATENT), is_init if rows is None else is_init[rows], n, rows))
+                wm.action_to_env(td)
         finally:
             wm.train(was_training)
         if rows is None:

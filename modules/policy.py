@@ -30,7 +30,7 @@ class PolicyPrior(nn.Module):
     def forward(self, z: torch.Tensor, generator: torch.Generator | None = None,
                 deterministic: bool = False, noise: torch.Tensor | None = None) -> tuple[torch.Tensor, ...]:
         """``noise``: the standard-normal ε to use ([..., A], drawn by the caller) instead of drawing it here."""
-        mu, raw = self.net(z).chunk(2, dim=-1)
+        mu, raw = self.net(z).float().chunk(2, dim=-1)  # fp32 head maths, also under bf16 autocast
         log_std = self.log_std_min + 0.5 * (self.log_std_max - self.log_std_min) * (torch.tanh(raw) + 1)
         if deterministic:
             eps = torch.zeros_like(mu)

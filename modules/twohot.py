@@ -51,7 +51,8 @@ class TwoHot(nn.Module):
         return out
 
     def decode(self, logits: torch.Tensor) -> torch.Tensor:
-        """Logits [..., num_bins] → scalars [..., 1]."""
+        """Logits [..., num_bins] → scalars [..., 1] (fp32 whatever the logits' dtype)."""
+        logits = logits.float()
         if self.num_bins == 0:
             return logits
         if self.num_bins == 1:
@@ -59,7 +60,8 @@ class TwoHot(nn.Module):
         return symexp((F.softmax(logits, dim=-1) * self.bins).sum(-1, keepdim=True))
 
     def loss(self, logits: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
-        """Soft cross-entropy between logits [..., num_bins] and scalar targets [..., 1] → [..., 1]."""
+        """Soft cross-entropy between logits [..., num_bins] and scalar targets [..., 1] → [..., 1] (fp32)."""
+        logits, target = logits.float(), target.float()
         if self.num_bins == 0:
             return F.mse_loss(logits, target, reduction="none")
         if self.num_bins == 1:

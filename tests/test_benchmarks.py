@@ -9,6 +9,8 @@ import pathlib
 import subprocess
 import sys
 
+import pytest
+
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 
 
@@ -50,3 +52,17 @@ def test_world_tables_smoke():
                           env=env, check=True, capture_output=True, text=True)
     assert "| 00_00 | lab_rule | 0 |" in proc.stdout and "| oasis_14_02 | approximated |" in proc.stdout
     assert "cold [s] | cached [s] | second [s]" in proc.stdout and "slowest cached load" in proc.stdout
+
+
+def test_precision_speed_smoke():
+    proc = subprocess.run([sys.executable, "benchmarks/precision_speed.py", "--repeats", "1", "--model", "tiny"],
+                          cwd=ROOT, check=True, capture_output=True, text=True, timeout=600)
+    assert "| update (tiny model" in proc.stdout and "bf16 speed-up" in proc.stdout
+
+
+@pytest.mark.slow
+def test_main_job_speed_smoke():
+    proc = subprocess.run([sys.executable, "benchmarks/main_job_speed.py", "--base", "HEAD", "--rounds", "1",
+                           "--steps", "240", "--skip", "0", "--", "debug=tiny", "seed_steps=40", "pretrain_updates=5",
+                           "log_every=40"], cwd=ROOT, check=True, capture_output=True, text=True, timeout=900)
+    assert "ratio this / base" in proc.stdout

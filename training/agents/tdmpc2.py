@@ -12,7 +12,8 @@ import torch
 from tensordict import TensorDict, TensorDictBase
 
 from losses import TDMPC2Loss
-from modules import ModelConfig, MPPIPlanner, WorldModel
+from modules import ModelConfig, MPPIPlanner, WorldModel, autocast
+from modules.precision import check_precision
 from modules.world_model import ENV_ACTION, LATENT, OBSERVATION
 
 
@@ -49,8 +50,9 @@ class TDMPC2Agent:
             torch.manual_seed(seed)
             self.world_model = WorldModel(ModelConfig.from_kwargs(obs_dim=obs_dim, **model), action_low,
                                           action_high, device=self.device)
+        self.precision = check_precision(agent.get("precision", "fp32"))
         self.planner = MPPIPlanner(self.world_model, discount=discount, horizon=self.horizon, seed=seed + 1,
-                                   **agent["planner"])
+                                   precision=self.precision, **agent["planner"])
         value = dict(value)
         self.loss = TDMPC2Loss(self.world_model, discount=discount, surprise_coef=surprise_coef,
                                surprise_target=surprise_target, reward_key=reward_key,
@@ -137,7 +139,8 @@ class TDMPC2Agent:
     def update(self, batch: TensorDictBase) -> tuple[dict[str, float], torch.Tensor]:
         """One gradient step on a [B, H] window batch → (scalar metrics, per-window |TD error| [B])."""
         self.world_model.train()
-        out = self.loss(batch)
+        with autocast(self.device, self.precision):  # bf16 matmuls when precision=bf16; backward outside
+            out = self.loss(batch)
         model_loss = out["loss_consistency"] + out["loss_reward"] + out["loss_value"]
         self.optim.zero_grad(set_to_none=True)
         self.pi_optim.zero_grad(set_to_none=True)
