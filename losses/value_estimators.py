@@ -99,12 +99,13 @@ class VariancePenalizedTarget(LatentTDTarget):
         actions: ``grid`` (deterministic, the authors') or ``sample`` (G² actions drawn uniformly in the env box
             each update, wait as configured).
         variance: ``joint`` (authors'), ``ensemble`` or ``actions`` (see :func:`variance_over`).
-        chunk_rows: state × action rows evaluated at once (memory cap; the result does not depend on it).
+        chunk_rows: (state, action) rows of one head evaluated at once (``None``: about 1 MB of activations, see
+            :meth:`modules.QEnsemble.forward_grid`; the result does not depend on it).
     """
 
     def __init__(self, world_model, gamma: float = 0.9833, generator: torch.Generator | None = None,
                  alpha: float = 0.2, max_variance: float = 1000.0, grid_size: int = 20, wait: float = 1.0,
-                 actions: str = "grid", variance: str = "joint", chunk_rows: int = 32768):
+                 actions: str = "grid", variance: str = "joint", chunk_rows: int | None = None):
         super().__init__(world_model, gamma, generator)
         if grid_size < 1 or (grid_size < 2 and variance != "ensemble"):
             raise ValueError(f"grid_size must be >= 2 (>= 1 for variance='ensemble'), got {grid_size}")
@@ -118,7 +119,9 @@ class VariancePenalizedTarget(LatentTDTarget):
             raise ValueError("the VP grid is defined over BotEvade's (x, y, wait) action; action_dim must be 3")
         self.alpha, self.max_variance, self.grid_size = float(alpha), float(max_variance), int(grid_size)
         self.wait, self.actions, self.variance = float(wait), actions, variance
-        self.chunk_rows = int(chunk_rows)
+        if chunk_rows is not None and int(chunk_rows) < 1:
+            raise ValueError(f"chunk_rows must be >= 1 or None, got {chunk_rows}")
+        self.chunk_rows = None if chunk_rows is None else int(chunk_rows)
 
     def action_set(self) -> torch.Tensor:
         """The G² env-space actions [G², 3] (x, y, wait), converted to the agent's action box."""
@@ -141,10 +144,8 @@ class VariancePenalizedTarget(LatentTDTarget):
         try:
             lead = next_z.shape[:-1]
             flat = next_z.reshape(-1, next_z.shape[-1])
-            actions = self.action_set()
-            step = max(1, self.chunk_rows // actions.shape[0])  # states per chunk: caps the activation memory
-            values = torch.cat([wm.twohot.decode(qe.forward_grid(flat[i:i + step], actions))   # [K, b, G, 1]
-                                for i in range(0, flat.shape[0], step)], 1)
+            values = qe.forward_grid(flat, self.action_set(), decode=wm.twohot.decode,
+                                     chunk_rows=self.chunk_rows)                  # [K, B, G, 1]
         finally:
             qe.train(was_training)
         var = variance_over(values, self.variance).clamp(0.0, self.max_variance)

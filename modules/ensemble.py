@@ -86,21 +86,56 @@ class QEnsemble(nn.Module):
         h = self._layers(torch.baddbmm(params[1][0], flat, params[0][0]), params)
         return h.reshape(k, *lead, h.shape[-1])
 
-    def forward_grid(self, z: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
+    @torch.no_grad()
+    def forward_grid(self, z: torch.Tensor, actions: torch.Tensor, decode=None,
+                     chunk_rows: int | None = None) -> torch.Tensor:
         """Q logits of every state z [B, Z] with every action of a shared set [G, A] → [K, B, G, out].
 
+        Equals ``forward(cat(z_b, a_g))`` for all pairs (up to float rounding), without gradients (a target-side
+        evaluation). ``decode`` (e.g. ``TwoHot.decode``: logits [M, out] → [M, d]) is applied chunk by chunk, so
+        only its output [K, B, G, d] is returned and the logits are never all held at once.
+
         The first layer is linear in [z; a], so its z-part is computed once per state and its a-part once per
-        action; the result equals ``forward(cat(z_b, a_g))`` for all pairs (up to float rounding).
+        action. The rest runs head by head (2-D matmuls, LayerNorm with its gain and bias in one kernel) over
+        chunks of whole states of about ``chunk_rows`` (state, action) rows each; the default, about 1 MB of
+        activations, stays in a CPU core's L2 cache. The result does not depend on the chunking.
         """
-        zdim = z.shape[-1]
-        params = self._params(None, False)
-        w = params[0][0]
-        hz = torch.matmul(z.unsqueeze(0), w[:, :zdim])                         # [K, B, h]
-        ha = torch.matmul(actions.unsqueeze(0), w[:, zdim:]) + params[1][0]    # [K, G, h]
-        h = (hz.unsqueeze(2) + ha.unsqueeze(1))                                # [K, B, G, h]
-        k, bsz, g, hid = h.shape
-        out = self._layers(h.reshape(k, bsz * g, hid), params)
-        return out.reshape(k, bsz, g, -1)
+        if z.dim() != 2 or actions.dim() != 2:
+            raise ValueError(f"forward_grid takes z [B, Z] and actions [G, A], got {tuple(z.shape)}, "
+                             f"{tuple(actions.shape)}")
+        zdim, (bsz, g) = z.shape[-1], (z.shape[0], actions.shape[0])
+        if bsz == 0 or g == 0:
+            raise ValueError("forward_grid needs at least one state and one action")
+        ws, bs, gs, betas = self._params(None, True)
+        k, hid = self.num_heads, ws[0].shape[-1]
+        if chunk_rows is None:
+            chunk_rows = (1 << 18) // max(w.shape[-1] for w in ws)          # 2**18 floats = 1 MB per activation
+        step = max(1, int(chunk_rows) // g)                                  # states per chunk
+        hz = torch.matmul(z.unsqueeze(0), ws[0][:, :zdim])                   # [K, B, h]
+        ha = torch.matmul(actions.unsqueeze(0), ws[0][:, zdim:]) + bs[0]     # [K, G, h]
+        drop = self.dropout > 0 and self.training and not self.is_target
+        n_lin = len(ws)
+        out = None
+        buf = z.new_empty(min(step, bsz), g, hid)
+        for head in range(k):
+            w, b = [x[head] for x in ws], [x[head, 0] for x in bs]                    # this head's layers
+            gain, shift = [x[head, 0] for x in gs], [x[head, 0] for x in betas]
+            hz_k, ha_k = hz[head].unsqueeze(1), ha[head].unsqueeze(0)
+            for i in range(0, bsz, step):
+                n = min(step, bsz - i)
+                h = torch.add(hz_k[i:i + n], ha_k, out=buf[:n]).view(n * g, hid)
+                for j in range(n_lin):
+                    if j > 0:
+                        h = torch.addmm(b[j], h, w[j])
+                    if j < n_lin - 1:
+                        if j == 0 and drop:
+                            h = F.dropout(h, self.dropout, training=True)
+                        h = self.act(F.layer_norm(h, h.shape[-1:], gain[j], shift[j]))
+                res = h if decode is None else decode(h)
+                if out is None:
+                    out = res.new_empty(k, bsz, g, res.shape[-1])
+                out[head, i:i + n] = res.view(n, g, -1)
+        return out
 
     @torch.no_grad()
     def soft_update_(self, source: "QEnsemble", tau: float) -> None:
