@@ -184,25 +184,28 @@ def build_torchrl(model: dict, agent: dict, seed: int = 0):
 
 
 # ---------------------------------------------------------------------------------------------- timing
-def _timed(fn, warmup: int, repeats: int, min_time: float) -> list:
+CLOCKS = {"wall": time.perf_counter, "process": time.process_time}  # process: this process's CPU seconds
+
+
+def _timed(fn, warmup: int, repeats: int, min_time: float, clock=time.perf_counter) -> list:
     """Warm up, calibrate ``inner``; return a generator-like list of callables timing one repeat each."""
-    t0 = time.perf_counter()
+    t0 = clock()
     for _ in range(max(1, warmup)):
         fn()
-    per = (time.perf_counter() - t0) / max(1, warmup)
+    per = (clock() - t0) / max(1, warmup)
     inner = max(1, math.ceil(min_time / max(per, 1e-9))) if min_time > 0 else 1
 
     def one():
-        t = time.perf_counter()
+        t = clock()
         for _ in range(inner):
             fn()
-        return (time.perf_counter() - t) / inner
+        return (clock() - t) / inner
     return [one] * repeats
 
 
-def best_of(fns: dict, warmup: int, repeats: int, min_time: float) -> dict:
+def best_of(fns: dict, warmup: int, repeats: int, min_time: float, clock=time.perf_counter) -> dict:
     """Interleaved best-of-k seconds per call for each named callable."""
-    runs = {k: _timed(f, warmup, repeats, min_time) for k, f in fns.items()}
+    runs = {k: _timed(f, warmup, repeats, min_time, clock) for k, f in fns.items()}
     best = {k: float("inf") for k in fns}
     for i in range(repeats):
         for k, r in runs.items():
@@ -226,6 +229,8 @@ def bench_preset(name: str, args, agent_cfg: dict) -> list:
     planner_opts = {"num_samples": args.samples, "iterations": args.iterations, "num_elites": args.elites,
                     "num_pi_trajs": args.pi_trajs}
     agent_cfg = {**agent_cfg, "planner": {**agent_cfg["planner"], **planner_opts}}
+    if args.vp_only:
+        return bench_vp(name, model, agent_cfg, args, batch, reps) if name in args.vp_presets else []
 
     ours = build_ours(model, agent_cfg, None)
     tr, tr_err = None, ""
@@ -241,12 +246,12 @@ def bench_preset(name: str, args, agent_cfg: dict) -> list:
         _, stepper, trainer, _ = tr
         fns["torchrl"] = lambda: stepper.step(trainer, tr_batch)
     try:
-        best = best_of(fns, args.warmup, reps, args.min_time)
+        best = best_of(fns, args.warmup, reps, args.min_time, CLOCKS[args.clock])
     except Exception as e:
         if "torchrl" not in fns:
             raise
         tr_err, tr = f"torchrl update failed: {type(e).__name__}: {e}"[:200], None
-        best = best_of({"ours": fns["ours"]}, args.warmup, reps, args.min_time)
+        best = best_of({"ours": fns["ours"]}, args.warmup, reps, args.min_time, CLOCKS[args.clock])
     setting = f"B={args.batch} H={HORIZON}"
     ref = 1 / best["torchrl"] if "torchrl" in best else None
     rows.append(_row("updates/s", name, setting, "ours", 1 / best["ours"], "updates/s", ref=ref))
@@ -289,7 +294,7 @@ def bench_preset(name: str, args, agent_cfg: dict) -> list:
                 out = tr_planner(td)
                 td.set("_tdmpc2_prev_mean", out.get(("next", "_tdmpc2_prev_mean")))
             fns["torchrl"] = tr_plan
-        best = best_of(fns, args.warmup, reps, args.min_time)
+        best = best_of(fns, args.warmup, reps, args.min_time, CLOCKS[args.clock])
         setting = (f"N={n} S={args.samples} it={args.iterations} E={args.elites} P={args.pi_trajs}")
         ref = n / best["torchrl"] if "torchrl" in best else None
         rows.append(_row("plans/s", name, setting, "ours", n / best["ours"], "env-steps/s", ref=ref))
@@ -298,17 +303,75 @@ def bench_preset(name: str, args, agent_cfg: dict) -> list:
         elif not args.skip_torchrl:
             rows.append(_row("plans/s", name, setting, "torchrl", None, "env-steps/s", tr_err))
 
-    # ---- VP cost (ours only)
     if name in args.vp_presets:
-        agents = {label: (ours if opts is None else build_ours(model, agent_cfg, opts))
-                  for label, opts in VP_VARIANTS.items()}
-        best = best_of({k: (lambda a=a: a.update(batch)) for k, a in agents.items()},
-                       args.warmup, reps, args.min_time)
-        base = best["td"]
-        for label in VP_VARIANTS:
-            r = _row("VP cost", name, f"B={args.batch} H={HORIZON}", f"ours {label}", 1 / best[label], "updates/s")
-            r["vs_td_time"] = best[label] / base
-            rows.append(r)
+        rows.extend(bench_vp(name, model, agent_cfg, args, batch, reps, ours))
+    return rows
+
+
+def before_vp_target(agent):
+    """The exact VP target as computed before the head-by-head ``forward_grid`` (timing reference only): all K
+    heads batched in one ``baddbmm`` per layer over chunks of 32768 (state, action) rows, logits of a whole chunk
+    materialised, then decoded. Same values: ``bench_vp`` reports the largest difference in its note."""
+    import torch
+
+    from losses import VariancePenalizedTarget
+    from losses.value_estimators import variance_over
+
+    class BeforeVP(VariancePenalizedTarget):
+        def penalty(self, next_z):
+            wm, qe = self.world_model, self.world_model.q_ensemble
+            was_training = qe.training
+            qe.eval()
+            try:
+                flat, actions = next_z.reshape(-1, next_z.shape[-1]), self.action_set()
+                params, zdim = qe._params(None, False), flat.shape[-1]
+                w, step, values = params[0][0], max(1, 32768 // actions.shape[0]), []
+                for i in range(0, flat.shape[0], step):
+                    hz = torch.matmul(flat[i:i + step].unsqueeze(0), w[:, :zdim])               # [K, b, h]
+                    ha = torch.matmul(actions.unsqueeze(0), w[:, zdim:]) + params[1][0]       # [K, G, h]
+                    h = hz.unsqueeze(2) + ha.unsqueeze(1)
+                    k, b, g, hid = h.shape
+                    logits = qe._layers(h.reshape(k, b * g, hid), params).reshape(k, b, g, -1)
+                    values.append(wm.twohot.decode(logits))
+            finally:
+                qe.train(was_training)
+            var = variance_over(torch.cat(values, 1), self.variance).clamp(0.0, self.max_variance)
+            return self.alpha * var.reshape(*next_z.shape[:-1], 1)
+
+    target = BeforeVP(agent.world_model, gamma=agent.loss.discount, generator=agent.loss.generator,
+                      **VP_BASE, **VP_VARIANTS["vp grid 20 (exact)"])
+    agent.loss.make_value_estimator(target)
+    return agent
+
+
+def bench_vp(name: str, model: dict, agent_cfg: dict, args, batch, reps: int, td_agent=None) -> list:
+    """VP-cost rows: update time of each VP variant relative to the plain td target (interleaved)."""
+    variants = dict(VP_VARIANTS)
+    agents = {label: ((td_agent or build_ours(model, agent_cfg, None)) if opts is None
+                      else build_ours(model, agent_cfg, opts)) for label, opts in variants.items()}
+    if args.vp_before:
+        label = "vp grid 20 (exact), before"
+        variants[label] = VP_VARIANTS["vp grid 20 (exact)"]
+        agents[label] = before_vp_target(build_ours(model, agent_cfg, variants[label]))
+    best = best_of({k: (lambda a=a: a.update(batch)) for k, a in agents.items()},
+                   args.warmup, reps, args.min_time, CLOCKS[args.clock])
+    note = ""
+    if args.vp_before:  # after the timed updates the Q heads are no longer zero: compare the two penalties
+        import torch
+
+        exact, before = agents["vp grid 20 (exact)"], agents["vp grid 20 (exact), before"]
+        with torch.no_grad():
+            z = exact.world_model.encode(batch["next", "observation"])
+            new = exact.loss.value_estimator.penalty(z)
+            old = before.loss.value_estimator.__class__.penalty(exact.loss.value_estimator, z)
+        note = (f"max abs diff new vs before {(new - old).abs().max().item():.1e} "
+                f"(penalty mean {old.mean().item():.2e})")
+    rows = []
+    for label in variants:
+        r = _row("VP cost", name, f"B={args.batch} H={HORIZON}", f"ours {label}", 1 / best[label], "updates/s",
+                 note if label.startswith("vp grid 20") else "")
+        r["vs_td_time"] = best[label] / best["td"]
+        rows.append(r)
     return rows
 
 
@@ -352,6 +415,12 @@ def parse_args(argv=None):
     ap.add_argument("--pi-trajs", type=int, default=24)
     ap.add_argument("--vp-presets", nargs="+", default=["tiny", "small"],
                     help="presets that get the VP-cost rows ('none' for none; paper at grid 20 needs ~10 GB)")
+    ap.add_argument("--vp-only", action="store_true", help="only the VP-cost rows (no updates/s, plans/s)")
+    ap.add_argument("--vp-before", action="store_true",
+                    help="also time the exact VP target as computed before the head-by-head forward_grid (slow)")
+    ap.add_argument("--clock", choices=sorted(CLOCKS), default="wall",
+                    help="wall: elapsed seconds; process: this process's CPU seconds (not inflated by other "
+                         "processes sharing the cores)")
     ap.add_argument("--override", nargs="+", default=[], metavar="KEY=VALUE",
                     help="model options applied to every preset (both sides), e.g. activation=mish dropout=0.01")
     ap.add_argument("--json", type=str, default=None)
