@@ -4,6 +4,8 @@
     python benchmarks/tdmpc2_speed.py --presets tiny small --repeats 5 --json out.json
     python benchmarks/tdmpc2_speed.py --presets paper --repeats 2 --vp-presets none
     python benchmarks/tdmpc2_speed.py --skip-torchrl                   # ours only
+    python benchmarks/tdmpc2_speed.py --presets tiny small --vp-only --vp-before --clock process \
+        --repeats 3 --warmup 1 --min-time 0 --skip-torchrl                # VP cost only, CPU seconds, with "before"
 
 Prints one markdown table (and ``--json PATH`` writes the rows plus the run's context):
 
@@ -22,13 +24,17 @@ Prints one markdown table (and ``--json PATH`` writes the rows plus the run's co
   (corners included), so it is a *different* (biased) estimate of the 400-point quantity; ``sample`` estimates the
   variance under a uniform (x, y) distribution with 25 fresh draws per update: unbiased for the continuous box,
   not equal to the 20 × 20 grid, and it adds Monte-Carlo noise to every TD target. Both keep wait = 1, joint
-  variance, α = 0.2 and the clamp at 1000. (The paper preset at grid 20 materialises K × B·H × 400 × 512 floats,
-  ≈ 3 GB per layer activation; it is opt-in with ``--vp-presets ... paper``.)
+  variance, α = 0.2 and the clamp at 1000. (The paper preset at grid 20 needs ≈ 4.8 × 10¹¹ multiply-adds per
+  update, about a minute on one CPU core; it is opt-in with ``--vp-presets ... paper``.)
+  ``--vp-before`` adds the exact target as computed before the head-by-head ``QEnsemble.forward_grid`` (all heads
+  batched over 32768-row chunks) for a before/after in one run, and notes the largest difference of the two
+  penalties.
 
 Timing: after ``--warmup`` calls, each repeat times ``inner`` back-to-back calls (``inner`` is calibrated so a repeat
 lasts about ``--min-time`` s); the table reports the best repeat (best-of-k). Ours and torchrl's repeats are
-interleaved (A B A B …) so background load hits both alike. The context line records threads, torch/torchrl
-versions and ``/proc/pressure/cpu`` (avg10) before and after.
+interleaved (A B A B …) so background load hits both alike. ``--clock process`` times this process's CPU seconds
+instead of elapsed time (on oversubscribed cores elapsed time mostly measures the scheduler). The context line
+records threads, torch/torchrl versions and ``/proc/pressure/cpu`` (avg10) before and after.
 
 **Equal settings and the differences that remain** (both sides use the preset's latent/encoder/MLP widths,
 ``num_q``, bins, vmin/vmax, SimNorm groups, dropout, horizon, batch, discount 0.9833, ρ 0.5, loss coefficients
@@ -414,7 +420,7 @@ def parse_args(argv=None):
     ap.add_argument("--elites", type=int, default=64)
     ap.add_argument("--pi-trajs", type=int, default=24)
     ap.add_argument("--vp-presets", nargs="+", default=["tiny", "small"],
-                    help="presets that get the VP-cost rows ('none' for none; paper at grid 20 needs ~10 GB)")
+                    help="presets that get the VP-cost rows ('none' for none; paper at grid 20 is slow)")
     ap.add_argument("--vp-only", action="store_true", help="only the VP-cost rows (no updates/s, plans/s)")
     ap.add_argument("--vp-before", action="store_true",
                     help="also time the exact VP target as computed before the head-by-head forward_grid (slow)")

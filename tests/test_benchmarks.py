@@ -29,6 +29,19 @@ def test_tdmpc2_speed_smoke(tmp_path):
     assert "| updates/s | tiny |" in proc.stdout and "| torchrl |" in proc.stdout and "threads=1" in proc.stdout
 
 
+def test_tdmpc2_speed_vp_only_with_before_smoke(tmp_path):
+    out = tmp_path / "vp.json"
+    args = ["--presets", "tiny", "--batch", "4", "--repeats", "1", "--warmup", "1", "--min-time", "0",
+            "--vp-presets", "tiny", "--vp-only", "--vp-before", "--clock", "process", "--skip-torchrl",
+            "--json", str(out)]
+    subprocess.run([sys.executable, "benchmarks/tdmpc2_speed.py", *args], cwd=ROOT, check=True,
+                   capture_output=True, text=True)
+    rows = json.loads(out.read_text())["rows"]
+    assert {r["section"] for r in rows} == {"VP cost"} and len(rows) == 5  # + the "before" implementation
+    before = next(r for r in rows if r["impl"].endswith("before"))
+    assert before["rate"] > 0 and before["note"].startswith("max abs diff new vs before")
+    assert float(before["note"].split()[6]) < 1e-5  # the two penalties agree
+
 def test_baselines_speed_smoke():
     proc = subprocess.run([sys.executable, "benchmarks/baselines_speed.py", "--agents", "dqn", "iql", "--rounds", "1",
                            "--seconds", "0.05"], cwd=ROOT, check=True, capture_output=True, text=True)
