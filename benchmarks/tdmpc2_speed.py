@@ -4,6 +4,8 @@
     python benchmarks/tdmpc2_speed.py --presets tiny small --repeats 5 --json out.json
     python benchmarks/tdmpc2_speed.py --presets paper --repeats 2 --vp-presets none
     python benchmarks/tdmpc2_speed.py --skip-torchrl                   # ours only
+    python benchmarks/tdmpc2_speed.py --presets tiny small --vp-only --vp-before --clock process \
+        --repeats 3 --warmup 1 --min-time 0 --skip-torchrl                # VP cost only, CPU seconds, with "before"
 
 Prints one markdown table (and ``--json PATH`` writes the rows plus the run's context):
 
@@ -22,13 +24,17 @@ Prints one markdown table (and ``--json PATH`` writes the rows plus the run's co
   (corners included), so it is a *different* (biased) estimate of the 400-point quantity; ``sample`` estimates the
   variance under a uniform (x, y) distribution with 25 fresh draws per update: unbiased for the continuous box,
   not equal to the 20 × 20 grid, and it adds Monte-Carlo noise to every TD target. Both keep wait = 1, joint
-  variance, α = 0.2 and the clamp at 1000. (The paper preset at grid 20 materialises K × B·H × 400 × 512 floats,
-  ≈ 3 GB per layer activation; it is opt-in with ``--vp-presets ... paper``.)
+  variance, α = 0.2 and the clamp at 1000. (The paper preset at grid 20 needs ≈ 4.8 × 10¹¹ multiply-adds per
+  update, about a minute on one CPU core; it is opt-in with ``--vp-presets ... paper``.)
+  ``--vp-before`` adds the exact target as computed before the head-by-head ``QEnsemble.forward_grid`` (all heads
+  batched over 32768-row chunks) for a before/after in one run, and notes the largest difference of the two
+  penalties.
 
 Timing: after ``--warmup`` calls, each repeat times ``inner`` back-to-back calls (``inner`` is calibrated so a repeat
 lasts about ``--min-time`` s); the table reports the best repeat (best-of-k). Ours and torchrl's repeats are
-interleaved (A B A B …) so background load hits both alike. The context line records threads, torch/torchrl
-versions and ``/proc/pressure/cpu`` (avg10) before and after.
+interleaved (A B A B …) so background load hits both alike. ``--clock process`` times this process's CPU seconds
+instead of elapsed time (on oversubscribed cores elapsed time mostly measures the scheduler). The context line
+records threads, torch/torchrl versions and ``/proc/pressure/cpu`` (avg10) before and after.
 
 **Equal settings and the differences that remain** (both sides use the preset's latent/encoder/MLP widths,
 ``num_q``, bins, vmin/vmax, SimNorm groups, dropout, horizon, batch, discount 0.9833, ρ 0.5, loss coefficients
@@ -184,25 +190,28 @@ def build_torchrl(model: dict, agent: dict, seed: int = 0):
 
 
 # ---------------------------------------------------------------------------------------------- timing
-def _timed(fn, warmup: int, repeats: int, min_time: float) -> list:
+CLOCKS = {"wall": time.perf_counter, "process": time.process_time}  # process: this process's CPU seconds
+
+
+def _timed(fn, warmup: int, repeats: int, min_time: float, clock=time.perf_counter) -> list:
     """Warm up, calibrate ``inner``; return a generator-like list of callables timing one repeat each."""
-    t0 = time.perf_counter()
+    t0 = clock()
     for _ in range(max(1, warmup)):
         fn()
-    per = (time.perf_counter() - t0) / max(1, warmup)
+    per = (clock() - t0) / max(1, warmup)
     inner = max(1, math.ceil(min_time / max(per, 1e-9))) if min_time > 0 else 1
 
     def one():
-        t = time.perf_counter()
+        t = clock()
         for _ in range(inner):
             fn()
-        return (time.perf_counter() - t) / inner
+        return (clock() - t) / inner
     return [one] * repeats
 
 
-def best_of(fns: dict, warmup: int, repeats: int, min_time: float) -> dict:
+def best_of(fns: dict, warmup: int, repeats: int, min_time: float, clock=time.perf_counter) -> dict:
     """Interleaved best-of-k seconds per call for each named callable."""
-    runs = {k: _timed(f, warmup, repeats, min_time) for k, f in fns.items()}
+    runs = {k: _timed(f, warmup, repeats, min_time, clock) for k, f in fns.items()}
     best = {k: float("inf") for k in fns}
     for i in range(repeats):
         for k, r in runs.items():
@@ -226,6 +235,8 @@ def bench_preset(name: str, args, agent_cfg: dict) -> list:
     planner_opts = {"num_samples": args.samples, "iterations": args.iterations, "num_elites": args.elites,
                     "num_pi_trajs": args.pi_trajs}
     agent_cfg = {**agent_cfg, "planner": {**agent_cfg["planner"], **planner_opts}}
+    if args.vp_only:
+        return bench_vp(name, model, agent_cfg, args, batch, reps) if name in args.vp_presets else []
 
     ours = build_ours(model, agent_cfg, None)
     tr, tr_err = None, ""
@@ -241,12 +252,12 @@ def bench_preset(name: str, args, agent_cfg: dict) -> list:
         _, stepper, trainer, _ = tr
         fns["torchrl"] = lambda: stepper.step(trainer, tr_batch)
     try:
-        best = best_of(fns, args.warmup, reps, args.min_time)
+        best = best_of(fns, args.warmup, reps, args.min_time, CLOCKS[args.clock])
     except Exception as e:
         if "torchrl" not in fns:
             raise
         tr_err, tr = f"torchrl update failed: {type(e).__name__}: {e}"[:200], None
-        best = best_of({"ours": fns["ours"]}, args.warmup, reps, args.min_time)
+        best = best_of({"ours": fns["ours"]}, args.warmup, reps, args.min_time, CLOCKS[args.clock])
     setting = f"B={args.batch} H={HORIZON}"
     ref = 1 / best["torchrl"] if "torchrl" in best else None
     rows.append(_row("updates/s", name, setting, "ours", 1 / best["ours"], "updates/s", ref=ref))
@@ -289,7 +300,7 @@ def bench_preset(name: str, args, agent_cfg: dict) -> list:
                 out = tr_planner(td)
                 td.set("_tdmpc2_prev_mean", out.get(("next", "_tdmpc2_prev_mean")))
             fns["torchrl"] = tr_plan
-        best = best_of(fns, args.warmup, reps, args.min_time)
+        best = best_of(fns, args.warmup, reps, args.min_time, CLOCKS[args.clock])
         setting = (f"N={n} S={args.samples} it={args.iterations} E={args.elites} P={args.pi_trajs}")
         ref = n / best["torchrl"] if "torchrl" in best else None
         rows.append(_row("plans/s", name, setting, "ours", n / best["ours"], "env-steps/s", ref=ref))
@@ -298,17 +309,75 @@ def bench_preset(name: str, args, agent_cfg: dict) -> list:
         elif not args.skip_torchrl:
             rows.append(_row("plans/s", name, setting, "torchrl", None, "env-steps/s", tr_err))
 
-    # ---- VP cost (ours only)
     if name in args.vp_presets:
-        agents = {label: (ours if opts is None else build_ours(model, agent_cfg, opts))
-                  for label, opts in VP_VARIANTS.items()}
-        best = best_of({k: (lambda a=a: a.update(batch)) for k, a in agents.items()},
-                       args.warmup, reps, args.min_time)
-        base = best["td"]
-        for label in VP_VARIANTS:
-            r = _row("VP cost", name, f"B={args.batch} H={HORIZON}", f"ours {label}", 1 / best[label], "updates/s")
-            r["vs_td_time"] = best[label] / base
-            rows.append(r)
+        rows.extend(bench_vp(name, model, agent_cfg, args, batch, reps, ours))
+    return rows
+
+
+def before_vp_target(agent):
+    """The exact VP target as computed before the head-by-head ``forward_grid`` (timing reference only): all K
+    heads batched in one ``baddbmm`` per layer over chunks of 32768 (state, action) rows, logits of a whole chunk
+    materialised, then decoded. Same values: ``bench_vp`` reports the largest difference in its note."""
+    import torch
+
+    from losses import VariancePenalizedTarget
+    from losses.value_estimators import variance_over
+
+    class BeforeVP(VariancePenalizedTarget):
+        def penalty(self, next_z):
+            wm, qe = self.world_model, self.world_model.q_ensemble
+            was_training = qe.training
+            qe.eval()
+            try:
+                flat, actions = next_z.reshape(-1, next_z.shape[-1]), self.action_set()
+                params, zdim = qe._params(None, False), flat.shape[-1]
+                w, step, values = params[0][0], max(1, 32768 // actions.shape[0]), []
+                for i in range(0, flat.shape[0], step):
+                    hz = torch.matmul(flat[i:i + step].unsqueeze(0), w[:, :zdim])               # [K, b, h]
+                    ha = torch.matmul(actions.unsqueeze(0), w[:, zdim:]) + params[1][0]       # [K, G, h]
+                    h = hz.unsqueeze(2) + ha.unsqueeze(1)
+                    k, b, g, hid = h.shape
+                    logits = qe._layers(h.reshape(k, b * g, hid), params).reshape(k, b, g, -1)
+                    values.append(wm.twohot.decode(logits))
+            finally:
+                qe.train(was_training)
+            var = variance_over(torch.cat(values, 1), self.variance).clamp(0.0, self.max_variance)
+            return self.alpha * var.reshape(*next_z.shape[:-1], 1)
+
+    target = BeforeVP(agent.world_model, gamma=agent.loss.discount, generator=agent.loss.generator,
+                      **VP_BASE, **VP_VARIANTS["vp grid 20 (exact)"])
+    agent.loss.make_value_estimator(target)
+    return agent
+
+
+def bench_vp(name: str, model: dict, agent_cfg: dict, args, batch, reps: int, td_agent=None) -> list:
+    """VP-cost rows: update time of each VP variant relative to the plain td target (interleaved)."""
+    variants = dict(VP_VARIANTS)
+    agents = {label: ((td_agent or build_ours(model, agent_cfg, None)) if opts is None
+                      else build_ours(model, agent_cfg, opts)) for label, opts in variants.items()}
+    if args.vp_before:
+        label = "vp grid 20 (exact), before"
+        variants[label] = VP_VARIANTS["vp grid 20 (exact)"]
+        agents[label] = before_vp_target(build_ours(model, agent_cfg, variants[label]))
+    best = best_of({k: (lambda a=a: a.update(batch)) for k, a in agents.items()},
+                   args.warmup, reps, args.min_time, CLOCKS[args.clock])
+    note = ""
+    if args.vp_before:  # after the timed updates the Q heads are no longer zero: compare the two penalties
+        import torch
+
+        exact, before = agents["vp grid 20 (exact)"], agents["vp grid 20 (exact), before"]
+        with torch.no_grad():
+            z = exact.world_model.encode(batch["next", "observation"])
+            new = exact.loss.value_estimator.penalty(z)
+            old = before.loss.value_estimator.__class__.penalty(exact.loss.value_estimator, z)
+        note = (f"max abs diff new vs before {(new - old).abs().max().item():.1e} "
+                f"(penalty mean {old.mean().item():.2e})")
+    rows = []
+    for label in variants:
+        r = _row("VP cost", name, f"B={args.batch} H={HORIZON}", f"ours {label}", 1 / best[label], "updates/s",
+                 note if label.startswith("vp grid 20") else "")
+        r["vs_td_time"] = best[label] / best["td"]
+        rows.append(r)
     return rows
 
 
@@ -351,7 +420,13 @@ def parse_args(argv=None):
     ap.add_argument("--elites", type=int, default=64)
     ap.add_argument("--pi-trajs", type=int, default=24)
     ap.add_argument("--vp-presets", nargs="+", default=["tiny", "small"],
-                    help="presets that get the VP-cost rows ('none' for none; paper at grid 20 needs ~10 GB)")
+                    help="presets that get the VP-cost rows ('none' for none; paper at grid 20 is slow)")
+    ap.add_argument("--vp-only", action="store_true", help="only the VP-cost rows (no updates/s, plans/s)")
+    ap.add_argument("--vp-before", action="store_true",
+                    help="also time the exact VP target as computed before the head-by-head forward_grid (slow)")
+    ap.add_argument("--clock", choices=sorted(CLOCKS), default="wall",
+                    help="wall: elapsed seconds; process: this process's CPU seconds (not inflated by other "
+                         "processes sharing the cores)")
     ap.add_argument("--override", nargs="+", default=[], metavar="KEY=VALUE",
                     help="model options applied to every preset (both sides), e.g. activation=mish dropout=0.01")
     ap.add_argument("--json", type=str, default=None)
