@@ -37,7 +37,7 @@ progress: true
 eval:
   every: 2000             # env steps (the authors' release: 4000)
   episodes: 20            # (the authors' release: 100; official TD-MPC2: 10)
-  num_envs: 10
+  num_envs: null          # null = eval.episodes: all episodes in one batch (planning stops for envs whose episode ended)
   mpc: true               # plan at evaluation (false: policy prior mean)
   seed: 12345             # the same eval episodes every time
 

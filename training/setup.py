@@ -66,7 +66,9 @@ def validate(cfg: dict) -> None:
          f"buffer_capacity ({cfg['buffer_capacity']}) must hold at least one segment ({cfg['segment_len']})")
     need(not agent.offline or cfg.get("data") is not None,
          f"agent {name} learns offline: choose a dataset, e.g. data=mice (data.paths=[<episode files or folders>])")
-    need(int(cfg["eval"]["episodes"]) >= 1 and int(cfg["eval"]["num_envs"]) >= 1, "eval.episodes/num_envs >= 1")
+    ev = cfg["eval"]
+    need(int(ev["episodes"]) >= 1 and (ev.get("num_envs") is None or int(ev["num_envs"]) >= 1),
+         "eval.episodes >= 1 and eval.num_envs >= 1 (or null: one env per episode)")
     if hasattr(agent, "validate"):
         agent.validate(cfg, need)
 

@@ -76,6 +76,11 @@ def planned_updates(cfg: dict, num_envs: int, seed_steps: int, pretrain_updates:
     return updates
 
 
+def eval_num_envs(ev: dict) -> int:
+    """Envs of the eval env: ``eval.num_envs``, or (null) one per evaluation episode."""
+    return int(ev["episodes"] if ev.get("num_envs") is None else ev["num_envs"])
+
+
 def episode_stats(traj) -> dict[str, float]:
     """Success (goal without a puff), goal rate, puffs and return per episode, steps to the goal (definitions:
     :mod:`analysis.metrics`)."""
@@ -98,7 +103,7 @@ class Trainer:
         self.device = default_device(cfg["device"])
         seed = int(cfg["seed"])
         torch.manual_seed(seed)
-        self.eval_env = make_env(cfg["env"], int(cfg["eval"]["num_envs"]), self.device, cfg["intrinsic"],
+        self.eval_env = make_env(cfg["env"], eval_num_envs(cfg["eval"]), self.device, cfg["intrinsic"],
                                  episode_mode="terminate")
         self.agent = make_agent(cfg, self.eval_env, self.device)
         self.offline = bool(self.agent.offline)
