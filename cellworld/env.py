@@ -134,8 +134,17 @@ class BotEvadeEnv(EnvBase):
         if ended is not None and bool(ended.any()):
             # an env stepped after its episode ended (without a reset) stays done and earns nothing more
             td.set("reward", td.get("reward").masked_fill(ended, 0.0))
-        self._ended = td.get("done")
+        # a plain attribute, not a buffer: set it without nn.Module.__setattr__'s look-ups (a per-step cost)
+        self.__dict__["_ended"] = td.get("done")
         return td
+
+    def _step_proc_data(self, next_tensordict_out: TensorDictBase) -> TensorDictBase:
+        # _step returns the reward and all three done flags in their spec shapes and dtypes, so TorchRL's reshaping
+        # of the reward and completion of missing done keys have nothing to do (about a quarter of its per-step
+        # cost for one env); its type checks still run when asked for (run_type_checks)
+        if self.run_type_checks:
+            return super()._step_proc_data(next_tensordict_out)
+        return next_tensordict_out
 
     # ------------------------------------------------------------------ actions and observations
     def _checked_action(self, action: torch.Tensor) -> torch.Tensor:
