@@ -50,3 +50,11 @@ def test_world_tables_smoke():
                           env=env, check=True, capture_output=True, text=True)
     assert "| 00_00 | lab_rule | 0 |" in proc.stdout and "| oasis_14_02 | approximated |" in proc.stdout
     assert "cold [s] | cached [s] | second [s]" in proc.stdout and "slowest cached load" in proc.stdout
+
+
+def test_gym_speed_smoke():
+    proc = subprocess.run([sys.executable, "benchmarks/gym_speed.py", "--rounds", "1", "--seconds", "0.1",
+                           "--baseline", str(ROOT)], cwd=ROOT, check=True, capture_output=True, text=True)
+    for side in ("| gym fast |", "| gym via TorchRL (fast=False) |", "| baseline: `gymnasium.make` default |"):
+        assert side in proc.stdout
+    assert "load before" in proc.stdout
