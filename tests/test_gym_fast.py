@@ -5,8 +5,10 @@ import gymnasium
 import numpy as np
 import pytest
 import torch
+from torchrl.envs.utils import check_env_specs
 
 from cellworld.engine import GOAL_XY
+from cellworld.env import BotEvadeEnv
 from cellworld.gym_env import BotEvadeGymEnv
 
 OPTIONS = [
@@ -166,3 +168,20 @@ def test_which_path_runs():
     assert not BotEvadeGymEnv(backend="torch").fast  # no C kernel: the TorchRL path
     with pytest.raises(TypeError, match="fast must be True or False"):
         BotEvadeGymEnv(fast="yes")
+
+
+def test_torchrl_single_env_keeps_specs_and_type_checks():
+    """BotEvadeEnv skips TorchRL's output post-processing (nothing to complete); check_env_specs still passes and
+    with run_type_checks the checked rollout is the same."""
+    check_env_specs(BotEvadeEnv(num_envs=1), seed=0)
+    rollouts = []
+    for checks in (False, True):
+        env = BotEvadeEnv(num_envs=1, max_steps=20)
+        env.run_type_checks = checks
+        env.set_seed(0)
+        g = torch.Generator().manual_seed(0)
+        rollouts.append(env.rollout(60, lambda td: td.set("action", torch.rand(1, 3, generator=g)),
+                                    break_when_any_done=False))
+    assert rollouts[0].keys(True, True) == rollouts[1].keys(True, True)
+    assert (rollouts[0] == rollouts[1]).all()
+    assert bool(rollouts[0]["next", "truncated"].any())
