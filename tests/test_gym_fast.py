@@ -182,6 +182,6 @@ def test_torchrl_single_env_keeps_specs_and_type_checks():
         g = torch.Generator().manual_seed(0)
         rollouts.append(env.rollout(60, lambda td: td.set("action", torch.rand(1, 3, generator=g)),
                                     break_when_any_done=False))
-    assert rollouts[0].keys(True, True) == rollouts[1].keys(True, True)
+    assert set(rollouts[0].keys(True, True)) == set(rollouts[1].keys(True, True))
     assert (rollouts[0] == rollouts[1]).all()
     assert bool(rollouts[0]["next", "truncated"].any())
