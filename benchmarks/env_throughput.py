@@ -7,8 +7,9 @@
 Prints a markdown table (env steps/s through TorchRL's ``step_and_maybe_reset``, the same without TorchRL's
 machinery — ``env._step`` alone, i.e. our action checks, simulator and output TensorDict —, ms per env step of
 the whole batch, state memory per env) plus the CPU pressure during the run; the original cellworld_gym
-BotEvadeEnv runs about 25 env steps/s on this machine kind (docs/BENCHMARKS.md §Arena speed). Each row runs in a fresh
-subprocess so the thread setting is clean. ``--backends``: ``c`` is the fused C kernel (the default on CPU),
+BotEvadeEnv runs about 25 env steps/s on this machine kind (docs/BENCHMARKS.md §Arena speed;
+benchmarks/gym_speed.py times it beside one env of ours). Each row runs in a fresh subprocess so the thread
+setting is clean. ``--backends``: ``c`` is the fused C kernel (the default on CPU),
 ``torch`` the torch engine (``BotEvadeEnv(backend=...)``).
 """
 from __future__ import annotations

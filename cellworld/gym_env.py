@@ -3,8 +3,9 @@ batched TorchRL environment (:class:`cellworld.env.BotEvadeEnv` with ``num_envs=
 
 On CPU with the C kernel (the default) ``step`` and ``reset`` call the kernel directly on preallocated output
 buffers instead of going through TorchRL's ``EnvBase.step``: the same simulator call and the same outputs
-(``tests/test_gym_fast.py`` checks bit-identical trajectories), without the TensorDict and spec machinery
-(about 60 µs per step for one env). ``fast=False`` or an engine without the kernel takes the TorchRL path.
+(``tests/test_gym_fast.py`` checks bit-identical trajectories), without the TensorDict and spec machinery: about
+11× the TorchRL path's env steps/s (docs/BENCHMARKS.md §Arena speed). ``fast=False`` or an engine without the
+kernel (another device, ``backend="torch"``, options only the torch engine has) takes the TorchRL path.
 """
 from __future__ import annotations
 
