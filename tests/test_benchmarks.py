@@ -79,3 +79,11 @@ def test_main_job_speed_smoke():
                            "--steps", "240", "--skip", "0", "--", "debug=tiny", "seed_steps=40", "pretrain_updates=5",
                            "log_every=40"], cwd=ROOT, check=True, capture_output=True, text=True, timeout=900)
     assert "ratio this / base" in proc.stdout
+
+
+def test_gym_speed_smoke():
+    proc = subprocess.run([sys.executable, "benchmarks/gym_speed.py", "--rounds", "1", "--seconds", "0.1",
+                           "--baseline", str(ROOT)], cwd=ROOT, check=True, capture_output=True, text=True)
+    for side in ("| gym fast |", "| gym via TorchRL (fast=False) |", "| baseline: `gymnasium.make` default |"):
+        assert side in proc.stdout
+    assert "load before" in proc.stdout
