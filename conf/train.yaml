@@ -15,6 +15,7 @@ defaults:
   - preset: null           # cpu | paper: the sizes of the paper's comparison (training.reproduce)
   - experiment: null
   - debug: null
+  - optional debug/planner@agent.planner: ${debug}_${agent}   # debug=tiny's toy TD-MPC2 planner (debug/planner/)
 
 experiment_name: tdmpc2
 seed: 0

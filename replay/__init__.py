@@ -20,7 +20,7 @@ A batch is B windows of H consecutive transitions (H+1 observations) of one epis
 window by window, with ``"index"`` (storage rows) and, for PER, ``"priority_weight"``
 (IS weight, constant per window: the key torchrl's losses read).
 """
-from .buffers import BUFFER_KINDS, make_replay_buffer
+from .buffers import WindowReplayBuffer, per_buffer, tisb_buffer, uniform_buffer, window_buffer
 from .per import PrioritizedWindowSampler
 from .slice_sampler import WindowIndex, WindowSampler
 from .smirl import AddIntrinsicReward, SMiRLTransform
@@ -28,12 +28,15 @@ from .tisb import NegativeRewardAmplifier, TISBSampler
 
 __all__ = [
     "AddIntrinsicReward",
-    "BUFFER_KINDS",
     "NegativeRewardAmplifier",
     "PrioritizedWindowSampler",
     "SMiRLTransform",
     "TISBSampler",
     "WindowIndex",
     "WindowSampler",
-    "make_replay_buffer",
+    "WindowReplayBuffer",
+    "per_buffer",
+    "tisb_buffer",
+    "uniform_buffer",
+    "window_buffer",
 ]

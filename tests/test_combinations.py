@@ -10,9 +10,9 @@ import pathlib
 import pytest
 import torch
 from hydra import compose, initialize_config_dir
+from hydra.utils import get_class
 from omegaconf import OmegaConf
 
-from training.agents import AGENTS
 from training.trainer import Trainer
 
 CONF = str(pathlib.Path(__file__).resolve().parents[1] / "conf")
@@ -26,10 +26,14 @@ def _cfg(*overrides) -> dict:
                                       resolve=True)
 
 
+AGENTS = {name: get_class(_cfg(f"agent={name}")["agent"]["_target_"])        # the classes conf/agent names
+          for name in ("tdmpc2", "sac", "dqn", "bc", "cql", "iql")}
+
+
 def _combo(agent, buffer, value, intrinsic):
     o = [f"agent={agent}", f"buffer={buffer}", f"value={value}", f"intrinsic={intrinsic}"]
-    if value == "variance_penalized":
-        o.append("value.grid_size=3")
+    if value == "variance_penalized" and AGENTS[agent].action_space == "continuous":
+        o.append("value.grid_size=3")   # the grid is TD-MPC2's (x, y, wait) action set; discrete agents refuse it
     return o
 
 
@@ -171,7 +175,8 @@ def test_tisb_share_for_model_free_is_per_transition():
 @pytest.mark.parametrize("agent", ["tdmpc2", "dqn", "cql"])
 def test_variance_penalty_changes_the_target(agent):
     plain = _filled([f"agent={agent}"], steps=200)
-    vp = _filled([f"agent={agent}", "value=variance_penalized", "value.grid_size=3", "value.alpha=1.0"], steps=200)
+    grid = ["value.grid_size=3"] if agent == "tdmpc2" else []    # the (x, y, wait) grid is TD-MPC2's action set
+    vp = _filled([f"agent={agent}", "value=variance_penalized", *grid, "value.alpha=1.0"], steps=200)
     h = plain.agent.slice_len
     batch = plain.rb.sample()
     batch = batch.reshape(-1, h) if h > 1 else batch

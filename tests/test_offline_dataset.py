@@ -8,7 +8,7 @@ from cellworld.mouse import load_mouse
 from cellworld import BotEvadeEnv
 from cellworld.trajectory import record_episodes
 from cellworld.world import World
-from replay import make_replay_buffer
+import replay
 from replay.offline import build_offline_dataset, cell_view
 
 
@@ -58,7 +58,7 @@ def test_rollouts_get_the_mouse_data_view(tmp_path):
 def test_dataset_feeds_the_replay_buffers():
     data = build_offline_dataset(None)
     for kind in ("uniform", "per", "tisb"):
-        rb = make_replay_buffer(kind, data.shape[0], 16, slice_len=1, seed=0)
+        rb = getattr(replay, f"{kind}_buffer")(data.shape[0], 16, slice_len=1, seed=0)
         rb.extend(data)
         assert rb.sample().shape[0] == 16
 

@@ -4,7 +4,7 @@ import pytest
 import torch
 from tensordict import TensorDict
 
-from replay import PrioritizedWindowSampler, make_replay_buffer
+from replay import PrioritizedWindowSampler, per_buffer
 
 
 def episode(eid: int, length: int) -> TensorDict:
@@ -18,7 +18,7 @@ def episode(eid: int, length: int) -> TensorDict:
 
 
 def test_new_rows_get_max_priority():
-    rb = make_replay_buffer("per", 100, 4, slice_len=1, seed=0)
+    rb = per_buffer(100, 4, slice_len=1, seed=0)
     rb.extend(episode(0, 10))
     assert torch.equal(rb.sampler.priorities[:10], torch.ones(10, dtype=torch.float64))
     rb.update_priority(torch.tensor([2, 3]), torch.tensor([5.0, -7.0]))     # |δ| taken
@@ -29,7 +29,7 @@ def test_new_rows_get_max_priority():
 
 def test_transition_frequencies_follow_priorities():
     n, draws = 8, 40_000
-    rb = make_replay_buffer("per", 100, draws, slice_len=1, seed=1, alpha=0.6)
+    rb = per_buffer(100, draws, slice_len=1, seed=1, alpha=0.6)
     rb.extend(episode(0, n))
     pr = torch.tensor([0.1, 1.0, 2.0, 4.0, 0.5, 3.0, 8.0, 0.0])
     rb.update_priority(torch.arange(n), pr)
@@ -44,7 +44,7 @@ def test_transition_frequencies_follow_priorities():
 
 def test_window_mode_draws_only_valid_starts_with_priority_frequencies():
     H, Bw = 3, 20_000
-    rb = make_replay_buffer("per", 100, Bw, slice_len=H, seed=2)
+    rb = per_buffer(100, Bw, slice_len=H, seed=2)
     rb.extend(episode(0, 5))      # starts 0, 1, 2
     rb.extend(episode(1, 2))      # too short
     rb.extend(episode(2, 4))      # starts 7, 8
@@ -64,7 +64,7 @@ def test_window_mode_draws_only_valid_starts_with_priority_frequencies():
 
 def test_importance_weights_formula_and_flat_index_update():
     H, Bw = 2, 64
-    rb = make_replay_buffer("per", 100, Bw, slice_len=H, seed=3, alpha=0.7, beta=0.5, beta_steps=1000)
+    rb = per_buffer(100, Bw, slice_len=H, seed=3, alpha=0.7, beta=0.5, beta_steps=1000)
     rb.extend(episode(0, 12))
     s = rb.sample()
     rb.update_priority(s["index"], torch.rand(Bw, generator=torch.Generator().manual_seed(0)) * 3)  # flat [B·H]
@@ -83,7 +83,7 @@ def test_importance_weights_formula_and_flat_index_update():
 
 
 def test_beta_annealing_per_sample_and_explicit():
-    rb = make_replay_buffer("per", 100, 4, slice_len=1, seed=4, beta=0.4, beta_steps=10)
+    rb = per_buffer(100, 4, slice_len=1, seed=4, beta=0.4, beta_steps=10)
     rb.extend(episode(0, 10))
     assert rb.sampler.beta == pytest.approx(0.4)
     for _ in range(5):
@@ -95,14 +95,14 @@ def test_beta_annealing_per_sample_and_explicit():
     s = PrioritizedWindowSampler(1, beta_steps=4, anneal_on_sample=False)
     s.step(2)
     assert s.beta == pytest.approx(0.7)
-    rb2 = make_replay_buffer("per", 100, 4, slice_len=1, seed=4, anneal_on_sample=False)
+    rb2 = per_buffer(100, 4, slice_len=1, seed=4, anneal_on_sample=False)
     rb2.extend(episode(0, 10))
     rb2.sample()
     assert rb2.sampler.beta == pytest.approx(0.4)
 
 
 def test_priorities_survive_wrap_and_state_dict():
-    rb = make_replay_buffer("per", 20, 4, slice_len=1, seed=5)
+    rb = per_buffer(20, 4, slice_len=1, seed=5)
     rb.extend(episode(0, 15))
     rb.update_priority(torch.arange(15), torch.linspace(0, 9, 15))
     rb.extend(episode(1, 10))               # overwrites rows 15..19, 0..4 with the max priority

@@ -6,7 +6,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from tensordict import TensorDict
 
-from replay import WindowSampler, make_replay_buffer
+import replay
+from replay import WindowSampler, per_buffer, tisb_buffer, uniform_buffer
 
 D, A = 3, 2
 
@@ -55,7 +56,7 @@ def check_windows(sample, B, H):
 @given(lengths=st.lists(st.integers(1, 12), min_size=1, max_size=12), capacity=st.integers(8, 50),
        H=st.integers(1, 4), weighting=st.sampled_from(["episode", "window"]), seed=st.integers(0, 10_000))
 def test_windows_never_cross_episodes_or_wrap(lengths, capacity, H, weighting, seed):
-    rb = make_replay_buffer("uniform", capacity, batch_size=16, slice_len=H, seed=seed, weighting=weighting)
+    rb = uniform_buffer(capacity, batch_size=16, slice_len=H, seed=seed, weighting=weighting)
     for eid, L in enumerate(lengths):
         rb.extend(episode(eid, min(L, capacity), terminated=bool(eid % 2)))
         brute = valid_starts_brute(rb, H)
@@ -70,7 +71,7 @@ def test_windows_never_cross_episodes_or_wrap(lengths, capacity, H, weighting, s
 
 
 def test_short_terminated_episodes_are_skipped():
-    rb = make_replay_buffer("uniform", 100, batch_size=256, slice_len=3, seed=0)
+    rb = uniform_buffer(100, batch_size=256, slice_len=3, seed=0)
     for eid, L in enumerate([2, 5, 1, 4, 3]):
         rb.extend(episode(eid, L))
     s = rb.sample().reshape(256, 3)
@@ -80,7 +81,7 @@ def test_short_terminated_episodes_are_skipped():
 
 
 def test_sampling_while_filling_and_empty_error():
-    rb = make_replay_buffer("uniform", 100, batch_size=4, slice_len=3, seed=0)
+    rb = uniform_buffer(100, batch_size=4, slice_len=3, seed=0)
     assert not rb.can_sample()
     rb.extend(episode(0, 2))
     assert not rb.can_sample()
@@ -93,7 +94,7 @@ def test_sampling_while_filling_and_empty_error():
 
 def test_wrapped_episode_and_cursor():
     """Capacity 10: episode 2 wraps around; windows stay linear and never straddle the write cursor."""
-    rb = make_replay_buffer("uniform", 10, batch_size=512, slice_len=3, seed=1, weighting="window")
+    rb = uniform_buffer(10, batch_size=512, slice_len=3, seed=1, weighting="window")
     rb.extend(episode(0, 3))      # rows 0..2
     rb.extend(episode(1, 3))      # rows 3..5
     rb.extend(episode(2, 8))      # rows 6..9 then 0..3 (wraps; ep1 keeps rows 4, 5 only)
@@ -108,7 +109,7 @@ def test_wrapped_episode_and_cursor():
 
 def test_episode_weighting_vs_window_weighting():
     for weighting, expect in [("episode", 0.5), ("window", 2 / 40)]:
-        rb = make_replay_buffer("uniform", 1000, batch_size=4000, slice_len=3, seed=0, weighting=weighting)
+        rb = uniform_buffer(1000, batch_size=4000, slice_len=3, seed=0, weighting=weighting)
         rb.extend(episode(0, 4))
         rb.extend(episode(1, 40))
         share0 = (rb.sample().reshape(4000, 3)["episode"][:, 0] == 0).float().mean().item()
@@ -117,7 +118,7 @@ def test_episode_weighting_vs_window_weighting():
 
 def test_reproducible_given_seed_and_standalone_sampler_seed():
     def draw(seed):
-        rb = make_replay_buffer("uniform", 200, batch_size=8, slice_len=3, seed=seed)
+        rb = uniform_buffer(200, batch_size=8, slice_len=3, seed=seed)
         for e in range(10):
             rb.extend(episode(e, 7))
         return torch.cat([rb.sample()["index"] for _ in range(3)])
@@ -125,7 +126,7 @@ def test_reproducible_given_seed_and_standalone_sampler_seed():
     assert torch.equal(draw(3), draw(3))
     assert not torch.equal(draw(3), draw(4))
     a, b = WindowSampler(3, seed=5), WindowSampler(3, seed=5)
-    rb_a = make_replay_buffer("uniform", 50, 4, 3)
+    rb_a = uniform_buffer(50, 4, 3)
     rb_a.extend(episode(0, 20))
     assert torch.equal(a.sample(rb_a.storage, 12)[0], b.sample(rb_a.storage, 12)[0])
     with pytest.raises(ValueError, match="multiple of slice_len"):
@@ -136,7 +137,7 @@ def test_reproducible_given_seed_and_standalone_sampler_seed():
                                        ("tisb", {"mode": "pool"}), ("tisb", {"mode": "anchored"})])
 def test_state_dict_round_trip(tmp_path, kind, opts):
     def make():
-        return make_replay_buffer(kind, 64, batch_size=8, slice_len=3, seed=11, **opts)
+        return getattr(replay, f"{kind}_buffer")(64, batch_size=8, slice_len=3, seed=11, **opts)
 
     rb = make()
     for e in range(12):                    # 12*7 = 84 rows > 64: the storage has wrapped
@@ -148,7 +149,7 @@ def test_state_dict_round_trip(tmp_path, kind, opts):
     torch.save(rb.state_dict(), tmp_path / "rb.pt")
     expected = [rb.sample() for _ in range(4)]
 
-    fresh = make_replay_buffer(kind, 64, batch_size=8, slice_len=3, seed=999, **opts)
+    fresh = getattr(replay, f"{kind}_buffer")(64, batch_size=8, slice_len=3, seed=999, **opts)
     fresh.load_state_dict(torch.load(tmp_path / "rb.pt", weights_only=True))
     assert len(fresh) == len(rb)
     got = [fresh.sample() for _ in range(4)]
@@ -163,42 +164,40 @@ def test_state_dict_round_trip(tmp_path, kind, opts):
 
 
 def test_dumps_loads(tmp_path):
-    rb = make_replay_buffer("per", 64, batch_size=4, slice_len=1, seed=0)
+    rb = per_buffer(64, batch_size=4, slice_len=1, seed=0)
     rb.extend(episode(0, 20))
     rb.update_priority(torch.arange(5), torch.arange(5.0))
     rb.dumps(tmp_path / "rb")
-    fresh = make_replay_buffer("per", 64, batch_size=4, slice_len=1, seed=0)
+    fresh = per_buffer(64, batch_size=4, slice_len=1, seed=0)
     fresh.loads(tmp_path / "rb")
     assert torch.equal(fresh.sampler.priorities, rb.sampler.priorities)
     assert len(fresh) == 20
 
 
 def test_factory_errors():
-    with pytest.raises(ValueError, match="unknown replay buffer kind"):
-        make_replay_buffer("prioritised", 10, 2)
-    with pytest.raises(TypeError, match="unknown option"):
-        make_replay_buffer("uniform", 10, 2, alpha=0.6)
+    with pytest.raises(TypeError, match="alpha"):
+        uniform_buffer(10, 2, alpha=0.6)
     with pytest.raises(ValueError, match=r"within \[0, 1\]"):
-        make_replay_buffer("tisb", 10, 2, fraction=1.5)
+        tisb_buffer(10, 2, fraction=1.5)
     with pytest.raises(ValueError, match="weighting"):
-        make_replay_buffer("uniform", 10, 2, weighting="tail")
+        uniform_buffer(10, 2, weighting="tail")
     with pytest.raises(ValueError, match=">= 1"):
-        make_replay_buffer("per", 10, 0)
+        per_buffer(10, 0)
     with pytest.raises(TypeError, match="rebalance=True"):
-        make_replay_buffer("tisb", 10, 2, rebalance=False, fraction=0.3)
+        tisb_buffer(10, 2, rebalance=False, fraction=0.3)
 
 
 def test_factory_tisb_toggles():
-    rb = make_replay_buffer("tisb", 10, 2, amplify=False)
+    rb = tisb_buffer(10, 2, amplify=False)
     assert len(rb._transform) == 0
-    rb = make_replay_buffer("tisb", 10, 2, rebalance=False)
+    rb = tisb_buffer(10, 2, rebalance=False)
     assert type(rb.sampler) is WindowSampler and len(rb._transform) == 1
 
 
 @pytest.mark.skipif(not torch.cuda.is_available(), reason="needs CUDA")
 @pytest.mark.parametrize("kind", ["uniform", "per", "tisb"])
 def test_cuda_storage(kind):
-    rb = make_replay_buffer(kind, 100, batch_size=8, slice_len=3, device="cuda", seed=0)
+    rb = getattr(replay, f"{kind}_buffer")(100, batch_size=8, slice_len=3, device="cuda", seed=0)
     for e in range(5):
         rb.extend(episode(e, 9, neg_at=(4,)).to("cuda"))
     s = rb.sample()

@@ -68,7 +68,7 @@ def test_every_experiment_trains_with_debug_tiny(name, tmp_path):
     ("model.latent_dim=30", "divisible"),
     ("agent.planner.num_pi_trajs=600", "num_pi_trajs"),
     ("env.action=discrete", "continuous"),
-    ("+env.not_an_option=1", "not_an_option"),
+    ("+env.not_an_option=1", "not_an_option"),     # "+" adds a key past the schema: the env refuses it
     ("buffer=tisb,buffer.amplify_targets=td_target", "amplified_key"),
 ])
 def test_bad_config_fails_at_start_up(override, message, tmp_path):
@@ -77,6 +77,32 @@ def test_bad_config_fails_at_start_up(override, message, tmp_path):
     with pytest.raises((ValueError, TypeError), match=message):
         run(_compose("debug=tiny", *override.split(",")), tmp_path)
     assert not (tmp_path / "checkpoint.pt").exists()
+
+
+@pytest.mark.parametrize("override, message", [
+    ("env.not_an_option=1", "not_an_option"),
+    ("buffer=tisb,buffer.options.fractoin=0.5", "fractoin"),
+    ("buffer=tisb,buffer.options.fraction=abc", "fraction"),
+    ("value=variance_penalized,value.alhpa=0.1", "alhpa"),
+    ("agent=dqn,agent.lr=fast", "lr"),
+    ("agent.planner.num_sample=8", "num_sample"),
+    ("model.latent_dim=1.5", "latent_dim"),
+    ("intrinsic=smirl,intrinsic.coef=abc", "coef"),
+    ("logger=wandb,logger.wandb.projct=x", "projct"),
+])
+def test_wrong_key_or_type_fails_at_compose_time(override, message):
+    """Every component's schema types its options: a misspelt key or a mistyped value is a Hydra error."""
+    from hydra.errors import ConfigCompositionException
+
+    with pytest.raises(ConfigCompositionException, match=message):
+        _compose("debug=tiny", *override.split(","))
+
+
+def test_discrete_agent_refuses_the_vp_grid_options(tmp_path):
+    from training.train import run
+
+    with pytest.raises(ValueError, match="grid_size"):
+        run(_compose("debug=tiny", "agent=dqn", "value=variance_penalized", "value.grid_size=3"), tmp_path)
 
 
 def test_tisb_amplification_for_the_td_target_only(tmp_path):

@@ -10,6 +10,8 @@ from __future__ import annotations
 import csv
 import os
 import pathlib
+from dataclasses import dataclass
+from typing import Optional
 
 
 class RunLogger:
@@ -71,3 +73,21 @@ class RunLogger:
         if self.wandb is not None:
             self.wandb.finish()
             self.wandb = None
+
+
+# ---------------------------------------------------------------------------------------------- config schemas
+@dataclass
+class WandbConfig:
+    mode: str = "offline"                     # offline | online | disabled (WANDB_MODE, if unset)
+    project: str = "micebench"
+    name: Optional[str] = None
+    group: Optional[str] = None
+    id: Optional[str] = None                  # resume this wandb run
+
+
+@dataclass
+class LoggerConfig:
+    """Schema of ``conf/logger/*.yaml``: CSV always, wandb when ``wandb`` is set."""
+
+    _target_: str = "training.logger.RunLogger"
+    wandb: Optional[WandbConfig] = None

@@ -1,16 +1,32 @@
-"""Start-up: validate the resolved config, and build the envs, the agent and the replay buffer from it."""
+"""Start-up: validate the resolved config, and build the envs, the agent and the replay buffer from it.
+
+Every component is built from its config node with ``hydra.utils.instantiate`` (its ``_target_``; the schemas in
+:mod:`training.configs` have typed its options when the config was composed). The discriminators ``agent.name``,
+``buffer.kind``, ``value.name`` and ``intrinsic.name`` are labels for the cross-component checks of
+:func:`validate` and are not passed to the components.
+"""
 from __future__ import annotations
 
 import torch
+from hydra.utils import get_class, instantiate
 from torchrl.envs import TransformedEnv
 
-from cellworld import BotEvadeConfig, BotEvadeEnv
-from replay import BUFFER_KINDS, AddIntrinsicReward, SMiRLTransform, make_replay_buffer
+from cellworld import BotEvadeConfig
 
-from .agents import AGENTS
+from .agents.base import RunContext
 
-INTRINSIC = ("none", "smirl", "smirl_latent")
-VALUES = ("td", "variance_penalized")
+LABELS = ("name", "kind", "amplify_targets")  # config keys that describe a component instead of configuring it
+
+
+def build(node: dict, **kwargs):
+    """``instantiate`` a component node (its :data:`LABELS` left out) with the run's ``kwargs``; nested nodes
+    arrive as plain containers."""
+    return instantiate({k: v for k, v in node.items() if k not in LABELS}, _convert_="all", **kwargs)
+
+
+def agent_class(cfg: dict) -> type:
+    """The class ``agent._target_`` names (its ``buffers``, ``values``, ... are checked before it is built)."""
+    return get_class(cfg["agent"]["_target_"])
 
 
 def discount_heuristic(episode_length: int, denom: float = 5, lo: float = 0.95, hi: float = 0.995) -> float:
@@ -30,23 +46,20 @@ def validate(cfg: dict) -> None:
         if not cond:
             raise ValueError(f"bad config: {msg}")
 
-    BotEvadeConfig.from_kwargs(**cfg["env"])  # unknown or invalid env options
-    name = cfg["agent"]["name"]
-    need(name in AGENTS, f"unknown agent {name!r} (available: {', '.join(AGENTS)})")
-    agent = AGENTS[name]
+    BotEvadeConfig.from_kwargs(**{k: v for k, v in cfg["env"].items() if k != "_target_"})  # invalid env values
+    name, agent = cfg["agent"]["name"], agent_class(cfg)
+    need(name == agent.name, f"unknown agent {name!r}: agent._target_ {cfg['agent']['_target_']} is agent "
+                             f"{agent.name!r} (choose an agent with agent=<name>)")
     action = cfg["env"].get("action", "continuous")
     need(action == agent.action_space,
          f"agent {name} acts in the {agent.action_space} action space; use env.action={agent.action_space}")
-    need(cfg["buffer"]["kind"] in BUFFER_KINDS, f"buffer.kind must be one of {BUFFER_KINDS}")
     need(cfg["buffer"]["kind"] in agent.buffers,
          f"agent {name} supports buffer={'|'.join(agent.buffers)}, not {cfg['buffer']['kind']!r}"
          + (" (behaviour cloning has no TD error for PER and no reward for TISB)" if name == "bc" else ""))
-    need(cfg["value"]["name"] in VALUES, f"value.name must be one of {VALUES}")
     need(cfg["value"]["name"] in agent.values,
          f"agent {name} supports value={'|'.join(agent.values)}, not {cfg['value']['name']!r}"
          + (" (torchrl's SACLoss takes the min over its Q ensemble before the value estimator, so the variance "
             "penalty cannot be swapped in; use agent=dqn or agent=tdmpc2)" if name == "sac" else ""))
-    need(cfg["intrinsic"]["name"] in INTRINSIC, f"intrinsic.name must be one of {INTRINSIC}")
     need(cfg["intrinsic"]["name"] in agent.intrinsics,
          f"agent {name} supports intrinsic={'|'.join(agent.intrinsics)}, not {cfg['intrinsic']['name']!r}"
          " (smirl_latent needs TD-MPC2's latent model; offline data cannot take an env transform)")
@@ -72,40 +85,53 @@ def validate(cfg: dict) -> None:
 
 
 def make_env(env_cfg: dict, num_envs: int, device, intrinsic: dict | None = None, **overrides):
-    """The batched BotEvade env (with the SMiRL transform when ``intrinsic.name == "smirl"``).
-
-    The env's reward stays the task reward; SMiRL's bonus travels under ``("next", "smirl_bonus")`` and is added
-    to the sampled rewards by the replay buffer (:func:`make_buffer`), so TISB never reads a bonus as a puff."""
-    env = BotEvadeEnv(num_envs=num_envs, device=device, **{**env_cfg, **overrides})
-    if intrinsic is not None and intrinsic["name"] == "smirl":
-        opts = {k: v for k, v in intrinsic.items() if k not in ("name", "mode")}
-        return TransformedEnv(env, SMiRLTransform(mode="none", **opts))
-    return env
+    """The batched BotEvade env of ``env`` (its ``_target_``), with the intrinsic reward's env transform if it has
+    one (SMiRL: the reward stays the task reward; the bonus travels under ``("next", "smirl_bonus")`` and is added
+    to the sampled rewards by the replay buffer, :func:`make_buffer`, so TISB never reads a bonus as a puff)."""
+    env = build(env_cfg, num_envs=num_envs, device=device, **overrides)
+    transform = build(intrinsic).env_transform() if intrinsic is not None else None
+    return env if transform is None else TransformedEnv(env, transform)
 
 
 def base_env(env):
     return env.base_env if isinstance(env, TransformedEnv) else env
 
 
+def reward_keys(cfg: dict) -> tuple[tuple, tuple]:
+    """(reward-model key, TD-target reward key): TISB's ``amplified_key`` where ``buffer.amplify_targets`` sends it
+    (both | reward | td_target), else the raw ``("next", "reward")``."""
+    amplified = cfg["buffer"].get("options", {}).get("amplified_key")
+    raw = ("next", "reward")
+    amp = tuple(amplified) if amplified else raw
+    targets = cfg["buffer"].get("amplify_targets", "both")
+    return (amp if targets in ("both", "reward") else raw), (amp if targets in ("both", "td_target") else raw)
+
+
 def make_agent(cfg: dict, env, device):
-    """The agent named by ``agent.name`` (:data:`training.agents.AGENTS`), sized from ``env``'s specs."""
-    return AGENTS[cfg["agent"]["name"]].from_config({**cfg, "discount": resolve_discount(cfg)}, env, device)
+    """The agent of ``agent._target_``, sized from ``env``'s specs, with the run's :class:`RunContext`."""
+    reward_key, target_reward_key = reward_keys(cfg)
+    run = RunContext(discount=resolve_discount(cfg), seed=int(cfg["seed"]), device=torch.device(device),
+                     total_steps=int(cfg["total_steps"]), value=build(cfg["value"]), intrinsic=build(cfg["intrinsic"]),
+                     model=build(cfg["model"], _partial_=True), reward_key=reward_key,
+                     target_reward_key=target_reward_key)
+    return build(cfg["agent"], env=env, run=run)
 
 
 def make_buffer(cfg: dict, slice_len: int, device, planned_updates: int | None = None):
-    """The replay buffer of ``buffer`` (+ SMiRL's sample-time bonus). PER's ``beta_steps: null`` becomes
-    ``planned_updates`` (β advances once per update, so it reaches ``beta_end`` at the run's last update)."""
+    """The replay buffer of ``buffer``: its ``_target_`` called with ``buffer.options`` and the run's sizes, then
+    the intrinsic reward's replay transform (after TISB's amplifier: puffs are amplified, the bonus is not). PER's
+    ``beta_steps: null`` becomes ``planned_updates`` (β advances once per update, so it reaches ``beta_end`` at the
+    run's last update)."""
     b = cfg["buffer"]
     options = dict(b.get("options", {}))
-    if isinstance(options.get("amplified_key"), list):  # YAML lists → TensorDict nested keys
-        options["amplified_key"] = tuple(options["amplified_key"])
-    if b["kind"] == "per" and options.get("beta_steps") is None:
+    if "beta_steps" in options and options["beta_steps"] is None:
         options["beta_steps"] = max(1, int(planned_updates or 1))
-    rb = make_replay_buffer(b["kind"], int(cfg["buffer_capacity"]), int(cfg["batch_size"]), slice_len,
-                            device=device, seed=int(cfg["seed"]) + 3, **options)
-    if cfg["intrinsic"]["name"] == "smirl":  # after TISB's amplifier: puffs are amplified, the bonus is not
-        keys = [("next", "reward")] + ([options["amplified_key"]] if options.get("amplified_key") else [])
-        rb.append_transform(AddIntrinsicReward(("next", "smirl_bonus"), keys, mode=cfg["intrinsic"].get("mode", "bonus")))
+    rb = instantiate({"_target_": b["_target_"], **options}, _convert_="all", capacity=int(cfg["buffer_capacity"]),
+                     batch_size=int(cfg["batch_size"]), slice_len=slice_len, device=device, seed=int(cfg["seed"]) + 3)
+    keys = [("next", "reward")] + ([tuple(options["amplified_key"])] if options.get("amplified_key") else [])
+    transform = build(cfg["intrinsic"]).replay_transform(keys)
+    if transform is not None:
+        rb.append_transform(transform)
     return rb
 
 

@@ -42,7 +42,7 @@ from cellworld.trajectory import record_episodes
 from .checkpoint import load_checkpoint, save_checkpoint
 from .logger import RunLogger
 from .segment_writer import SegmentWriter
-from .setup import base_env, default_device, make_agent, make_buffer, make_dataset, make_env, validate
+from .setup import base_env, build, default_device, make_agent, make_buffer, make_dataset, make_env, validate
 
 CHECKPOINT = "checkpoint.pt"
 OUTPUTS = ("train.csv", "eval.csv", "summary.json", "rollouts.traj.pt")  # what a fresh start removes
@@ -119,7 +119,7 @@ class Trainer:
             self.n = base_env(self.env).num_envs
             self.rb = make_buffer(cfg, self.agent.slice_len, self.device,
                                   planned_updates(cfg, self.n, self.seed_steps, self.pretrain_updates))
-            extra = [("next", "smirl_bonus")] if cfg["intrinsic"]["name"] == "smirl" else []
+            extra = list(build(cfg["intrinsic"]).replay_keys)   # e.g. SMiRL's bonus, stored with each transition
             self.writer = SegmentWriter(self.n, int(cfg["segment_len"]), self.rb, self.device, extra_keys=extra)
             self.env.set_seed(seed)
             self.td = self.env.reset()
@@ -193,8 +193,10 @@ class Trainer:
         batch, info = self.rb.sample(return_info=True)
         batch = batch.reshape(-1, h) if h > 1 else batch  # [B, H] windows; [B] transitions for H = 1
         metrics, priority = self.agent.update(batch)
-        if self.cfg["buffer"]["kind"] == "per":
-            self.rb.update_priority(batch.get("index").reshape(-1, h)[:, 0], priority.detach())
+        if priority is not None:  # a no-op unless the buffer keeps priorities (PER)
+            starts = batch.get("index").reshape(-1, h)[:, 0]
+            self.rb.update_tensordict_priority(
+                TensorDict({"index": starts, self.rb.priority_key: priority.detach()}, batch_size=starts.shape))
         if "negative_share" in info:
             metrics["negative_share"] = float(info["negative_share"])
         self.counters["updates"] += 1
@@ -289,8 +291,8 @@ class Trainer:
             print(f"resuming {self.dir} from step {c['step']}", flush=True)
         else:
             self._start_fresh()
-        self.logger = RunLogger(self.dir, wandb=cfg["logger"].get("wandb"), config=cfg,
-                                resume_step=c["step"] if resumed else None)
+        self.logger: RunLogger = build(cfg["logger"], run_dir=self.dir, config=cfg,
+                                       resume_step=c["step"] if resumed else None)
         previous = self._install_signal_handlers()
         try:
             self._loop()

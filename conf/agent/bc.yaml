@@ -1,7 +1,11 @@
 # @package _global_
 # Behaviour cloning on the discrete cell actions of offline data (Cellworld_Offline, docs/PAPER.md §Offline RL).
 # A "step" is one update; evaluated in the arena with discrete actions and the 11-field observation.
+defaults:
+  - base_bc@agent     # the schema of agent (training.agents.configs)
+  - _self_
 agent:
+  _target_: training.agents.bc.BCAgent
   name: bc
   hidden: [512, 256, 128, 64]
   lr: 3.0e-4

@@ -1,7 +1,11 @@
 # @package _global_
 # Discrete CQL on offline data: TorchRL's discrete-CQL example settings (the authors' are not documented).
 # A "step" is one update; evaluated in the arena with discrete actions and the 11-field observation.
+defaults:
+  - base_cql@agent     # the schema of agent (training.agents.configs)
+  - _self_
 agent:
+  _target_: training.agents.cql.CQLAgent
   name: cql
   hidden: [256, 256]
   tau: 0.005

@@ -1,7 +1,11 @@
 # @package _global_
 # Discrete IQL on offline data, the paper's "mouse policy": the authors' Cellworld_Offline settings
 # (docs/PAPER.md §Offline RL). A "step" is one update; evaluated in the arena with discrete actions, 11 fields.
+defaults:
+  - base_iql@agent     # the schema of agent (training.agents.configs)
+  - _self_
 agent:
+  _target_: training.agents.iql.IQLAgent
   name: iql
   hidden: [256, 256]
   lr: 3.0e-4

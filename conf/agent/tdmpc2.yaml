@@ -1,4 +1,8 @@
 # TD-MPC2 (official defaults, docs/TD_MPC2.md §Defaults; the authors' fork differs where noted, §Fork).
+defaults:
+  - base_tdmpc2
+  - _self_
+_target_: training.agents.tdmpc2.TDMPC2Agent
 name: tdmpc2
 horizon: 3
 lr: 3.0e-4
@@ -6,7 +10,9 @@ enc_lr_scale: 0.3
 grad_clip_norm: 20.0
 tau: 0.01                 # Polyak rate of the target Q heads
 train_mpc: true           # plan while collecting (false: act with the policy prior; eval follows eval.mpc)
-loss:
+loss:                     # losses.TDMPC2Loss's options
+  _target_: losses.TDMPC2Loss
+  _partial_: true         # called with the world model
   rho: 0.5
   consistency_coef: 20.0
   reward_coef: 0.1
@@ -15,7 +21,9 @@ loss:
   policy_q: avg           # avg (official) | min
   policy_loss: official   # official | fork
   scale_tau: 0.01
-planner:
+planner:                  # modules.MPPIPlanner's options
+  _target_: modules.MPPIPlanner
+  _partial_: true
   mpc: true
   iterations: 6           # the authors' fork: 5
   num_samples: 512

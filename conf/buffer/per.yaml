@@ -1,4 +1,8 @@
 # Proportional prioritized replay over window starts (Schaul et al. 2016; pure PyTorch).
+defaults:
+  - base_per
+  - _self_
+_target_: replay.buffers.per_buffer
 kind: per
 options:
   alpha: 0.6

@@ -1,4 +1,8 @@
 # Trauma-Inspired Safety Buffer: a share of windows with a puff in every batch, negative rewards x200 when sampled.
+defaults:
+  - base_tisb
+  - _self_
+_target_: replay.buffers.tisb_buffer
 kind: tisb
 amplify_targets: both     # which losses see amplified rewards: both (authors') | reward | td_target
                           # (reward / td_target need options.amplified_key, so the raw reward survives)

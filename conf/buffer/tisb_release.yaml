@@ -1,4 +1,8 @@
 # TISB as the authors shipped it (config.yaml of the release): 35 % negative windows.
+defaults:
+  - base_tisb
+  - _self_
+_target_: replay.buffers.tisb_buffer
 kind: tisb
 amplify_targets: both     # which losses see amplified rewards: both (authors') | reward | td_target
 options:

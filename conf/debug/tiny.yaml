@@ -12,12 +12,6 @@ segment_len: 20
 log_every: 40
 env:
   max_steps: 30
-agent:
-  planner:
-    iterations: 2
-    num_samples: 32
-    num_elites: 4
-    num_pi_trajs: 4
 eval:
   every: 120
   episodes: 2

@@ -1,1 +1,6 @@
+
+defaults:
+  - base_none
+  - _self_
+_target_: training.intrinsic.NoIntrinsic
 name: none

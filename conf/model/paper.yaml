@@ -1,4 +1,8 @@
 # The authors' "5M" model (TD-MPC2 size 5): 4.94M parameters with the 10-dim observation.
+defaults:
+  - base_world_model
+  - _self_
+_target_: modules.ModelConfig
 latent_dim: 512
 enc_dim: 256
 num_enc_layers: 2

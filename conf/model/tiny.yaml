@@ -1,4 +1,8 @@
 # Toy model for tests and smoke runs.
+defaults:
+  - base_world_model
+  - _self_
+_target_: modules.ModelConfig
 latent_dim: 16
 enc_dim: 32
 num_enc_layers: 2

@@ -1,9 +1,9 @@
-# The paper's VP target, exactly as the authors' code: r + gamma * (Q_tgt - alpha * clamp(Var, 0, 1000)),
-# Var over all online Q heads x a 20x20 (x, y) grid with wait = 1. Costly on CPU: see README (grid_size).
+# The paper's VP target, exactly as the authors' code: r + gamma * (Q_tgt - alpha * clamp(Var, 0, max_variance)),
+# Var over all online Q heads x a grid_size x grid_size (x, y) grid with wait = 1. Costly on CPU: see README (grid_size).
+# Its options and their defaults (the authors' values) are the fields of losses.value_estimators.VariancePenalty:
+# alpha, max_variance, grid_size, wait, actions (grid | sample), variance (joint | ensemble | actions).
+defaults:
+  - base_variance_penalized
+  - _self_
+_target_: losses.value_estimators.VariancePenalty
 name: variance_penalized
-alpha: 0.2
-max_variance: 1000.0
-grid_size: 20
-wait: 1.0
-actions: grid             # grid | sample
-variance: joint           # joint | ensemble | actions

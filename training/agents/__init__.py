@@ -1,4 +1,5 @@
-"""Agents of the training loop (the contract is documented in :mod:`training.agents.base`).
+"""Agents of the training loop (the contract is documented in :mod:`training.agents.base`; their config schemas are
+in :mod:`training.agents.configs`). ``conf/agent/<name>.yaml`` names the class in ``agent._target_``.
 
 =========  ==========================================  ==========  =======  ==========================
 name       class                                       action      data     losses
@@ -18,7 +19,4 @@ from .iql import IQLAgent
 from .sac import SACAgent
 from .tdmpc2 import TDMPC2Agent
 
-AGENTS = {"tdmpc2": TDMPC2Agent, "sac": SACAgent, "dqn": DQNAgent, "bc": BCAgent, "cql": CQLAgent,
-          "iql": IQLAgent}
-
-__all__ = ["AGENTS", "TDMPC2Agent", "SACAgent", "DQNAgent", "BCAgent", "CQLAgent", "IQLAgent"]
+__all__ = ["TDMPC2Agent", "SACAgent", "DQNAgent", "BCAgent", "CQLAgent", "IQLAgent"]

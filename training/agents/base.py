@@ -9,9 +9,12 @@ An agent is anything with
   ``priority`` = |δ| per window (PER adds ε);
 * ``slice_len`` (H, transitions per replay window), ``offline`` (trained from a fixed dataset),
   ``state_dict()`` / ``load_state_dict()`` (everything needed to resume exactly);
-* class attributes ``action_space`` (``"continuous"`` | ``"discrete"``), ``buffers``, ``values`` and
-  ``intrinsics`` (the ``buffer.kind``, ``value.name`` and ``intrinsic.name`` choices it supports; checked at
-  start-up by :func:`training.setup.validate`), and a classmethod ``from_config(cfg, env, device)``.
+* class attributes ``name`` (its ``agent.name``), ``action_space`` (``"continuous"`` | ``"discrete"``), ``buffers``,
+  ``values`` and ``intrinsics`` (the ``buffer.kind``, ``value.name`` and ``intrinsic.name`` choices it supports;
+  checked at start-up by :func:`training.setup.validate`);
+* a constructor ``Agent(env, run, **options)``: ``env`` gives the specs, ``run`` is the :class:`RunContext` and the
+  options are the keys of its ``conf/agent`` file (typed by its schema in :mod:`training.agents.configs`);
+  ``agent._target_`` names the class and :func:`training.setup.make_agent` builds it with ``hydra.utils.instantiate``.
 
 ``TorchRLAgent`` implements it for one torchrl ``LossModule`` with one (fused) Adam optimiser over all of the loss's
 parameters (Adam is per-parameter, so this equals one optimiser per network at equal learning rates), optional
@@ -21,10 +24,39 @@ against a minimal hand-written loop (``benchmarks/baselines_speed.py``).
 from __future__ import annotations
 
 import contextlib
+from dataclasses import dataclass
+from typing import Any
 
 import torch
 from tensordict import TensorDictBase
 from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+
+@dataclass
+class RunContext:
+    """What an agent is built with besides its own options (assembled by :func:`training.setup.make_agent`).
+
+    Args:
+        discount: γ.
+        seed: the run's seed (each agent derives its generators' seeds from it).
+        device: where the networks live.
+        total_steps: the run's length (env steps; updates for offline agents).
+        value: the ``value`` group's target (:class:`losses.value_estimators.TDTarget` or ``VariancePenalty``).
+        intrinsic: the ``intrinsic`` group's reward (:mod:`training.intrinsic`).
+        model: the ``model`` group as ``model(obs_dim=...) -> modules.ModelConfig`` (TD-MPC2's world model).
+        reward_key, target_reward_key: the replay keys of the reward-model target and of the TD target's reward
+            (TISB's ``amplified_key`` where ``buffer.amplify_targets`` routes it).
+    """
+
+    discount: float
+    seed: int
+    device: torch.device
+    total_steps: int
+    value: Any
+    intrinsic: Any
+    model: Any = None
+    reward_key: tuple = ("next", "reward")
+    target_reward_key: tuple = ("next", "reward")
 
 
 class TorchRLAgent:

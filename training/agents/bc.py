@@ -18,14 +18,16 @@ from torchrl.objectives import BCLoss
 
 from modules.model_free import categorical_actor
 
+from .base import RunContext
 from .offline import OfflineAgent
 
 
 class BCAgent(OfflineAgent):
+    name = "bc"
     buffers = ("uniform",)  # no TD error (PER) and no reward to balance (TISB)
 
-    def __init__(self, obs_dim: int, num_actions: int, hidden=(512, 256, 128, 64), lr: float = 3e-4,
-                 grad_clip_norm: float | None = None, device="cpu"):
+    def __init__(self, env, run: RunContext, *, hidden, lr: float, grad_clip_norm: float | None):
+        obs_dim, num_actions, device = env.observation_spec["observation"].shape[-1], env.action_spec.n, run.device
         self.num_actions = int(num_actions)
         actor = categorical_actor(obs_dim, num_actions, hidden, one_hot=True, device=device)
         with warnings.catch_warnings():  # torchrl 0.15 warns about its own unannotated target attribute
@@ -39,9 +41,3 @@ class BCAgent(OfflineAgent):
     def update(self, batch: TensorDictBase):
         batch.set("action", torch.nn.functional.one_hot(batch.get("action"), self.num_actions).float())
         return super().update(batch)
-
-    @classmethod
-    def from_config(cls, cfg: dict, env, device) -> "BCAgent":
-        a = cfg["agent"]
-        return cls(env.observation_spec["observation"].shape[-1], env.action_spec.n, hidden=a["hidden"], lr=a["lr"],
-                   grad_clip_norm=a.get("grad_clip_norm"), device=device)

@@ -11,25 +11,19 @@ from torchrl.objectives import DiscreteCQLLoss, SoftUpdate
 
 from modules.model_free import discrete_q
 
-from .dqn import make_td0
+from .base import RunContext
 from .offline import OfflineAgent
 
 
 class CQLAgent(OfflineAgent):
+    name = "cql"
     values = ("td", "variance_penalized")
     td_error_squared = True
 
-    def __init__(self, obs_dim: int, num_actions: int, hidden=(256, 256), lr: float = 1e-3, tau: float = 0.005,
-                 loss_function: str = "l2", grad_clip_norm: float | None = None, discount: float = 0.99,
-                 value: dict | None = None, device="cpu"):
+    def __init__(self, env, run: RunContext, *, hidden, lr: float, tau: float, loss_function: str,
+                 grad_clip_norm: float | None):
+        obs_dim, num_actions, device = env.observation_spec["observation"].shape[-1], env.action_spec.n, run.device
         qnet = discrete_q(obs_dim, num_actions, hidden, device)
         loss = DiscreteCQLLoss(qnet, action_space="categorical", delay_value=True, loss_function=loss_function)
-        make_td0(loss, value or {"name": "td"}, discount)
+        run.value.for_q_loss(loss, run.discount)
         super().__init__(loss, qnet, lr, grad_clip_norm, SoftUpdate(loss, tau=float(tau)), device)
-
-    @classmethod
-    def from_config(cls, cfg: dict, env, device) -> "CQLAgent":
-        a = cfg["agent"]
-        return cls(env.observation_spec["observation"].shape[-1], env.action_spec.n, hidden=a["hidden"], lr=a["lr"],
-                   tau=a["tau"], loss_function=a["loss_function"], grad_clip_norm=a.get("grad_clip_norm"),
-                   discount=cfg["discount"], value=cfg["value"], device=device)

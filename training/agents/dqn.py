@@ -5,29 +5,17 @@ Defaults (``conf/agent/dqn.yaml``) are the authors' stable-baselines3 script plu
 γ 0.99, Huber loss, gradient norm 10, target copy every 10 000 updates, ε 1 → 0.05 linearly over the first 10 % of
 ``total_steps`` env steps. Double DQN is on (this project's choice; SB3's DQN is plain: ``agent.double_dqn=false``).
 ``value=variance_penalized`` swaps in :class:`losses.VariancePenalizedTD0Estimator` (next value
-− α·clamp(Var_a Q_target(s′, a), 0, max_variance)).
+− α·clamp(Var_a Q_target(s′, a), 0, max_variance)); its grid options belong to TD-MPC2 and are refused here.
 """
 from __future__ import annotations
 
 import torch
 from tensordict import TensorDictBase
-from torchrl.objectives import DQNLoss, HardUpdate, ValueEstimators
+from torchrl.objectives import DQNLoss, HardUpdate
 
-from losses import VariancePenalizedTD0Estimator
 from modules.model_free import discrete_q
 
-from .base import TorchRLAgent
-
-
-def make_td0(loss, value: dict, discount: float) -> None:
-    """Give a Q-learning loss (DQN, discrete CQL) its TD(0) target: plain or variance-penalised."""
-    opts = {k: v for k, v in value.items() if k != "name"}
-    if value["name"] == "variance_penalized":
-        loss.make_value_estimator(VariancePenalizedTD0Estimator, gamma=float(discount), value_network=loss.value_network,
-                                  alpha=float(opts.get("alpha", 0.2)),
-                                  max_variance=float(opts.get("max_variance", 1000.0)))
-    else:
-        loss.make_value_estimator(ValueEstimators.TD0, gamma=float(discount))
+from .base import RunContext, TorchRLAgent
 
 
 class EpsilonGreedy:
@@ -89,25 +77,19 @@ class DiscreteQAgent(TorchRLAgent):
 
 
 class DQNAgent(DiscreteQAgent):
+    name = "dqn"
     values = ("td", "variance_penalized")
 
-    def __init__(self, obs_dim: int, num_actions: int, hidden=(64, 64), lr: float = 1e-4, double_dqn: bool = True,
-                 loss_function: str = "smooth_l1", grad_clip_norm: float | None = 10.0, target_update: int = 10_000,
-                 eps_start: float = 1.0, eps_end: float = 0.05, eps_steps: int = 10_000, discount: float = 0.99,
-                 value: dict | None = None, seed: int = 0, device="cpu"):
-        qnet = discrete_q(obs_dim, num_actions, hidden, device)
+    def __init__(self, env, run: RunContext, *, hidden, lr: float, double_dqn: bool, loss_function: str,
+                 grad_clip_norm: float | None, target_update: int, eps_start: float, eps_end: float,
+                 eps_fraction: float):
+        obs_dim, num_actions = env.observation_spec["observation"].shape[-1], env.action_spec.n
+        qnet = discrete_q(obs_dim, num_actions, hidden, run.device)
         loss = DQNLoss(qnet, double_dqn=bool(double_dqn), delay_value=True, action_space="categorical",
                        loss_function=loss_function)
-        make_td0(loss, value or {"name": "td"}, discount)
+        run.value.for_q_loss(loss, run.discount)
         updater = HardUpdate(loss, value_network_update_interval=int(target_update))
+        eps_steps = int(float(eps_fraction) * int(run.total_steps))  # ε anneals over the first eps_fraction of the run
         super().__init__(loss, qnet, lr, grad_clip_norm, updater,
-                         EpsilonGreedy(num_actions, eps_start, eps_end, eps_steps, seed, device), device)
-
-    @classmethod
-    def from_config(cls, cfg: dict, env, device) -> "DQNAgent":
-        a = cfg["agent"]
-        return cls(env.observation_spec["observation"].shape[-1], env.action_spec.n, hidden=a["hidden"], lr=a["lr"],
-                   double_dqn=a["double_dqn"], loss_function=a["loss_function"], grad_clip_norm=a["grad_clip_norm"],
-                   target_update=a["target_update"], eps_start=a["eps_start"], eps_end=a["eps_end"],
-                   eps_steps=int(float(a["eps_fraction"]) * int(cfg["total_steps"])), discount=cfg["discount"],
-                   value=cfg["value"], seed=int(cfg["seed"]) + 4, device=device)
+                         EpsilonGreedy(num_actions, eps_start, eps_end, eps_steps, run.seed + 4, run.device),
+                         run.device)

@@ -11,28 +11,22 @@ from torchrl.objectives import DiscreteIQLLoss, HardUpdate, ValueEstimators
 
 from modules.model_free import categorical_actor, discrete_q_vector, state_value
 
+from .base import RunContext
 from .offline import OfflineAgent
 
 
 class IQLAgent(OfflineAgent):
+    name = "iql"
     td_error_squared = True
 
-    def __init__(self, obs_dim: int, num_actions: int, hidden=(256, 256), lr: float = 3e-4, expectile: float = 0.8,
-                 temperature: float = 100.0, num_qvalue_nets: int = 2, loss_function: str = "l2",
-                 target_update: int = 10, grad_clip_norm: float | None = 100.0, discount: float = 0.99, device="cpu"):
+    def __init__(self, env, run: RunContext, *, hidden, lr: float, expectile: float, temperature: float,
+                 num_qvalue_nets: int, loss_function: str, target_update: int, grad_clip_norm: float | None):
+        obs_dim, num_actions, device = env.observation_spec["observation"].shape[-1], env.action_spec.n, run.device
         actor = categorical_actor(obs_dim, num_actions, hidden, device=device)
         loss = DiscreteIQLLoss(actor, discrete_q_vector(obs_dim, num_actions, hidden, device),
                                state_value(obs_dim, hidden, device), action_space="categorical",
                                num_qvalue_nets=int(num_qvalue_nets), expectile=float(expectile),
                                temperature=float(temperature), loss_function=loss_function)
-        loss.make_value_estimator(ValueEstimators.TD0, gamma=float(discount))
+        loss.make_value_estimator(ValueEstimators.TD0, gamma=float(run.discount))
         super().__init__(loss, actor, lr, grad_clip_norm,
                          HardUpdate(loss, value_network_update_interval=int(target_update)), device)
-
-    @classmethod
-    def from_config(cls, cfg: dict, env, device) -> "IQLAgent":
-        a = cfg["agent"]
-        return cls(env.observation_spec["observation"].shape[-1], env.action_spec.n, hidden=a["hidden"], lr=a["lr"],
-                   expectile=a["expectile"], temperature=a["temperature"], num_qvalue_nets=a["num_qvalue_nets"],
-                   loss_function=a["loss_function"], target_update=a["target_update"],
-                   grad_clip_norm=a.get("grad_clip_norm"), discount=cfg["discount"], device=device)

@@ -10,49 +10,47 @@ import torch
 from tensordict import TensorDictBase
 
 from losses import TDMPC2Loss
-from modules import ModelConfig, MPPIPlanner, WorldModel
+from modules import MPPIPlanner, WorldModel
+
+from .base import RunContext
 
 
 class TDMPC2Agent:
     """TD-MPC2 with configurable TD target (``value``) and latent-surprise intrinsic reward.
 
     Args:
-        obs_dim, action_low, action_high: from the env's specs.
-        model: :class:`modules.ModelConfig` fields.
-        agent: ``horizon``, ``lr``, ``enc_lr_scale``, ``grad_clip_norm``, ``tau``, ``loss`` (TDMPC2Loss options) and
-            ``planner`` (MPPIPlanner options), as in ``conf/agent/tdmpc2.yaml``.
-        value: ``{"name": "td" | "variance_penalized", **options}``.
-        discount: γ.
-        surprise_coef, surprise_target: latent-surprise intrinsic reward (``intrinsic=smirl_latent``).
-        reward_key, target_reward_key: replay keys read by the reward loss and the TD target.
-        device, seed.
+        env: gives the observation and action specs.
+        run: the :class:`~training.agents.base.RunContext` (discount, seed, device, ``model`` → the world model's
+            :class:`modules.ModelConfig`, ``value`` → the TD target, ``intrinsic`` → the latent surprise, reward keys).
+        horizon, lr, enc_lr_scale, grad_clip_norm, tau, train_mpc: as in ``conf/agent/tdmpc2.yaml``.
+        loss: ``TDMPC2Loss`` with its options bound (``agent.loss``); planner: ``MPPIPlanner`` likewise
+            (``agent.planner``); both are called with the world model.
     """
 
+    name = "tdmpc2"
     action_space = "continuous"
     offline = False
     buffers = ("uniform", "per", "tisb")
     values = ("td", "variance_penalized")
     intrinsics = ("none", "smirl", "smirl_latent")
 
-    def __init__(self, obs_dim: int, action_low, action_high, model: dict, agent: dict, value: dict,
-                 discount: float, surprise_coef: float = 0.0, surprise_target: str = "next",
-                 reward_key=("next", "reward"), target_reward_key=("next", "reward"), device="cpu", seed: int = 0):
-        self.device = torch.device(device)
-        self.train_mpc = bool(agent["planner"].get("mpc", True)) and bool(agent.get("train_mpc", True))
-        self.horizon = int(agent["horizon"])
-        self.lr, self.enc_lr_scale = float(agent["lr"]), float(agent["enc_lr_scale"])
-        self.grad_clip, self.tau = float(agent["grad_clip_norm"]), float(agent["tau"])
+    def __init__(self, env, run: RunContext, *, horizon: int, lr: float, enc_lr_scale: float, grad_clip_norm: float,
+                 tau: float, train_mpc: bool, loss, planner):
+        spec, seed, discount = env.action_spec, int(run.seed), run.discount
+        self.device = torch.device(run.device)
+        self.horizon = int(horizon)
+        self.lr, self.enc_lr_scale = float(lr), float(enc_lr_scale)
+        self.grad_clip, self.tau = float(grad_clip_norm), float(tau)
         with torch.random.fork_rng(devices=[]):  # the initial weights depend on the seed only, not global state
             torch.manual_seed(seed)
-            self.world_model = WorldModel(ModelConfig.from_kwargs(obs_dim=obs_dim, **model), action_low,
-                                          action_high, device=self.device)
-        self.planner = MPPIPlanner(self.world_model, discount=discount, horizon=self.horizon, seed=seed + 1,
-                                   **agent["planner"])
-        value = dict(value)
-        self.loss = TDMPC2Loss(self.world_model, discount=discount, surprise_coef=surprise_coef,
-                               surprise_target=surprise_target, reward_key=reward_key,
-                               target_reward_key=target_reward_key, seed=seed + 2, **agent["loss"])
-        self.loss.make_value_estimator(value.pop("name"), **value)
+            self.world_model = WorldModel(run.model(obs_dim=env.observation_spec["observation"].shape[-1]),
+                                          spec.space.low[0], spec.space.high[0], device=self.device)
+        self.planner: MPPIPlanner = planner(self.world_model, discount=discount, horizon=self.horizon, seed=seed + 1)
+        self.train_mpc = bool(self.planner.mpc) and bool(train_mpc)
+        self.loss: TDMPC2Loss = loss(self.world_model, discount=discount, surprise_coef=run.intrinsic.surprise_coef,
+                                     surprise_target=run.intrinsic.surprise_target, reward_key=run.reward_key,
+                                     target_reward_key=run.target_reward_key, seed=seed + 2)
+        self.loss.make_value_estimator(run.value.for_world_model(self.world_model, discount, self.loss.generator))
         groups = self.world_model.model_parameters()
         fused = {"fused": True}  # one kernel over all parameters (CPU and CUDA): much cheaper for small models
         self.optim = torch.optim.Adam([{"params": groups["encoder"], "lr": self.lr * self.enc_lr_scale},
@@ -74,22 +72,6 @@ class TDMPC2Agent:
              "agent.planner.num_pi_trajs must be smaller than agent.planner.num_samples")
         need(1 <= int(pl["num_elites"]) <= int(pl["num_samples"]),
              "agent.planner.num_elites must be in [1, agent.planner.num_samples]")
-
-    @classmethod
-    def from_config(cls, cfg: dict, env, device) -> "TDMPC2Agent":
-        spec, intrinsic = env.action_spec, cfg["intrinsic"]
-        amplified = cfg["buffer"].get("options", {}).get("amplified_key")
-        amplified = tuple(amplified) if isinstance(amplified, list) else amplified
-        tisb_targets = cfg["buffer"].get("amplify_targets", "both")  # which losses see the amplified rewards
-        raw, amp = ("next", "reward"), amplified or ("next", "reward")
-        latent = intrinsic["name"] == "smirl_latent"
-        return cls(env.observation_spec["observation"].shape[-1], spec.space.low[0], spec.space.high[0],
-                   cfg["model"], cfg["agent"], cfg["value"], cfg["discount"],
-                   surprise_coef=float(intrinsic.get("coef", 0.0)) if latent else 0.0,
-                   surprise_target=intrinsic.get("target", "next"),
-                   reward_key=amp if tisb_targets in ("both", "reward") else raw,
-                   target_reward_key=amp if tisb_targets in ("both", "td_target") else raw,
-                   device=device, seed=int(cfg["seed"]))
 
     @property
     def policy(self) -> MPPIPlanner:
