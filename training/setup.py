@@ -18,10 +18,16 @@ from .agents.base import RunContext
 LABELS = ("name", "kind", "amplify_targets")  # config keys that describe a component instead of configuring it
 
 
+def bind(node: dict):
+    """A component node's ``_target_`` with its options bound (``instantiate(..., _partial_=True)``; its
+    :data:`LABELS` left out, nested nodes as plain containers)."""
+    return instantiate({k: v for k, v in node.items() if k not in LABELS}, _convert_="all", _partial_=True)
+
+
 def build(node: dict, **kwargs):
-    """``instantiate`` a component node (its :data:`LABELS` left out) with the run's ``kwargs``; nested nodes
-    arrive as plain containers."""
-    return instantiate({k: v for k, v in node.items() if k not in LABELS}, _convert_="all", **kwargs)
+    """The component of a config node, called with the run's ``kwargs`` (objects such as the env or the device,
+    passed as they are)."""
+    return bind(node)(**kwargs)
 
 
 def agent_class(cfg: dict) -> type:
@@ -112,7 +118,7 @@ def make_agent(cfg: dict, env, device):
     reward_key, target_reward_key = reward_keys(cfg)
     run = RunContext(discount=resolve_discount(cfg), seed=int(cfg["seed"]), device=torch.device(device),
                      total_steps=int(cfg["total_steps"]), value=build(cfg["value"]), intrinsic=build(cfg["intrinsic"]),
-                     model=build(cfg["model"], _partial_=True), reward_key=reward_key,
+                     model=bind(cfg["model"]), reward_key=reward_key,
                      target_reward_key=target_reward_key)
     return build(cfg["agent"], env=env, run=run)
 
@@ -126,8 +132,8 @@ def make_buffer(cfg: dict, slice_len: int, device, planned_updates: int | None =
     options = dict(b.get("options", {}))
     if "beta_steps" in options and options["beta_steps"] is None:
         options["beta_steps"] = max(1, int(planned_updates or 1))
-    rb = instantiate({"_target_": b["_target_"], **options}, _convert_="all", capacity=int(cfg["buffer_capacity"]),
-                     batch_size=int(cfg["batch_size"]), slice_len=slice_len, device=device, seed=int(cfg["seed"]) + 3)
+    rb = build({"_target_": b["_target_"], **options}, capacity=int(cfg["buffer_capacity"]),
+               batch_size=int(cfg["batch_size"]), slice_len=slice_len, device=device, seed=int(cfg["seed"]) + 3)
     keys = [("next", "reward")] + ([tuple(options["amplified_key"])] if options.get("amplified_key") else [])
     transform = build(cfg["intrinsic"]).replay_transform(keys)
     if transform is not None:
