@@ -15,7 +15,7 @@ defaults:
   - preset: null           # cpu | paper: the sizes of the paper's comparison (training.reproduce)
   - experiment: null
   - debug: null
-  - optional debug/planner@agent.planner: ${debug}_${agent}   # debug=tiny's toy TD-MPC2 planner (debug/planner/)
+  - optional debug/planner@agent.planner: ${oc.select:debug,none}_${agent}  # debug=tiny: a toy TD-MPC2 planner
 
 experiment_name: tdmpc2
 seed: 0
