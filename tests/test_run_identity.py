@@ -168,3 +168,19 @@ def test_submitit_local_job_is_requeued_and_resumes(tmp_path):
     steps = _steps(run / "train.csv")
     assert steps == sorted(set(steps)) and steps[-1] == 2000
     assert _strict_json(run / "summary.json")["step"] == 2000
+
+
+def test_run_stored_before_targets_still_resumes(tmp_path):
+    """A run directory whose stored config predates the ``_target_`` keys (no key is built from it) is still
+    opened with its stored values: the build keys come from its overrides recomposed."""
+    run = tmp_path / "run"
+    _train(run, "debug=tiny", "total_steps=120", "agent=dqn", "buffer=per")
+    path = run / ".hydra" / "config.yaml"
+
+    def strip(node):
+        return {k: strip(v) for k, v in node.items() if k not in ("_target_", "_partial_")} if isinstance(node, dict) \
+            else node
+    path.write_text(yaml.safe_dump(strip(yaml.safe_load(path.read_text())), sort_keys=False))
+    (run / "summary.json").unlink()                                      # unfinished: it must build and resume
+    out = _train(run).stdout
+    assert "resuming" in out and (run / "summary.json").exists()

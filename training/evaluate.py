@@ -31,9 +31,25 @@ def _checkpoint_of(run_dir) -> pathlib.Path:
     return path
 
 
+def _recompose(run_dir) -> dict:
+    """The config of a run's stored overrides, composed from today's ``conf/``."""
+    import yaml
+    from hydra import compose, initialize_config_dir
+    from omegaconf import OmegaConf
+
+    from .run_dir import OVERRIDES
+
+    path = pathlib.Path(run_dir) / OVERRIDES
+    overrides = (yaml.safe_load(path.read_text()) or []) if path.exists() else []
+    conf = pathlib.Path(__file__).resolve().parents[1] / "conf"
+    with initialize_config_dir(config_dir=str(conf), version_base="1.3"):
+        return OmegaConf.to_container(compose(config_name="train", overrides=list(overrides)), resolve=True)
+
+
 def load_agent(run_dir, device="cpu"):
     """(training config, agent with the checkpoint's weights) of a training run directory."""
     from .checkpoint import CheckpointError, load_checkpoint
+    from .run_dir import with_targets
     from .setup import make_agent, make_env
 
     path = _checkpoint_of(run_dir)
@@ -42,6 +58,7 @@ def load_agent(run_dir, device="cpu"):
     if not isinstance(cfg, dict) or not {"env", "intrinsic", "agent"} <= cfg.keys() or "agent" not in state:
         raise CheckpointError(f"{path}: not a training checkpoint (needs 'agent' and a 'config' with env, intrinsic "
                               "and agent)")
+    cfg = with_targets(cfg, lambda: _recompose(run_dir))
     env = make_env(cfg["env"], 1, device, cfg["intrinsic"])
     agent = make_agent(cfg, env, device)
     agent.load_state_dict(state["agent"])

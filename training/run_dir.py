@@ -8,7 +8,8 @@ A run directory is the identity of a run. :func:`open_run` is called once at sta
   sweep) or a subset of them (``hydra.run.dir=<dir>`` alone) resumes it; other overrides are applied on top of the
   stored ones and recomposed, and if that changes any key (other than :data:`RUNTIME_KEYS`) the launch is refused
   with the differing keys (``seed=1`` on a seed-0 run is an error).
-  ``resume=false`` refuses any existing run (start fresh in a new directory).
+  ``resume=false`` refuses any existing run (start fresh in a new directory). A run stored before the configs had
+  ``_target_`` keys gets them from its overrides recomposed (:func:`with_targets`); its values stay the stored ones.
 
 :class:`RunLock` keeps two processes from training in one directory (a sweep whose jobs share a folder fails
 loudly instead of corrupting both runs).
@@ -92,9 +93,27 @@ def open_run(run_dir, cfg: dict, overrides: list[str], compose: Callable[[list[s
         raise RunDirError(f"{run_dir} holds a run with a different config; refusing to mix two runs in one "
                           f"directory. Differing keys:\n{lines}{more}\nResume with `hydra.run.dir={run_dir}` and "
                           "no other overrides, or start a new run in a new directory.")
-    out = dict(stored)
+    out = with_targets(dict(stored), lambda: compose(list(old)))
     out.update({k: cfg[k] for k in RUNTIME_KEYS if k in cfg})
     return out
+
+
+BUILD_KEYS = ("_target_", "_partial_")
+
+
+def with_targets(cfg: dict, recompose: Callable[[], dict]) -> dict:
+    """``cfg`` with the ``_target_`` / ``_partial_`` keys of ``recompose()`` added where it lacks them (configs
+    stored before the components were built by ``hydra.utils.instantiate``); ``cfg`` itself when it has them."""
+    if "_target_" in (cfg.get("agent") or {}):
+        return cfg
+
+    def graft(old, new):
+        if not (isinstance(old, dict) and isinstance(new, dict)):
+            return old
+        out = {k: graft(v, new.get(k)) for k, v in old.items()}
+        out.update({k: new[k] for k in BUILD_KEYS if k in new and k not in old})
+        return out
+    return graft(cfg, recompose())
 
 
 class RunLock:
