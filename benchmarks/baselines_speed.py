@@ -8,7 +8,7 @@ Columns:
   * update: ``agent.update(batch)`` (ours: loss, backward, clip, Adam, target update, metrics, TD error) versus
     ``loss(batch)`` → sum of ``loss_*`` → backward → clip → Adam → ``updater.step()`` on the agent's own loss
     module with a fresh Adam (minimal; fused, like the agent's), on one pre-sampled batch;
-  * sample + update: the same, each with a fresh batch from its buffer — ours: :func:`replay.make_replay_buffer`
+  * sample + update: the same, each with a fresh batch from its buffer — ours: :func:`replay.uniform_buffer`
     (``uniform``, windows of 1 transition, seeded); minimal: torchrl's ``TensorDictReplayBuffer`` with its default
     ``RandomSampler``, both over the same 100k rows.
 The overhead is ours / minimal − 1 (the target: under 10 %).
@@ -16,34 +16,45 @@ The overhead is ours / minimal − 1 (the target: under 10 %).
 from __future__ import annotations
 
 import argparse
+import pathlib
 import statistics
+import sys
 import time
 
 import torch
 from tensordict import TensorDict
 
-# name: (agent class name, obs dim, discrete?, batch, kwargs) at the authors' sizes
-# (docs/PAPER.md §Model-free baselines, §Offline RL)
+# name: (obs dim, discrete?, batch, hidden) at the authors' sizes (docs/PAPER.md §Model-free baselines, §Offline RL)
 SIZES = {
-    "sac": ("SACAgent", 10, False, 256, {"hidden": (256, 256)}),
-    "dqn": ("DQNAgent", 11, True, 32, {"hidden": (64, 64)}),
-    "cql": ("CQLAgent", 11, True, 256, {"hidden": (256, 256)}),
-    "iql": ("IQLAgent", 11, True, 256, {"hidden": (256, 256)}),
+    "sac": (10, False, 256, [256, 256]),
+    "dqn": (11, True, 32, [64, 64]),
+    "cql": (11, True, 256, [256, 256]),
+    "iql": (11, True, 256, [256, 256]),
 }
 NUM_CELLS, ROWS = 295, 100_000
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))
 
 
 def _make(name: str):
-    import training.agents as agents
+    """The agent of ``conf/agent/<name>.yaml`` (built as the training app builds it) for specs of these sizes."""
+    from types import SimpleNamespace
 
-    cls_name, obs_dim, discrete, batch, kw = SIZES[name]
-    cls = getattr(agents, cls_name)
+    from hydra import compose, initialize_config_dir
+    from omegaconf import OmegaConf
+    from torchrl.data import Bounded, Categorical, Composite, Unbounded
+
+    from training.setup import make_agent
+
+    obs_dim, discrete, batch, hidden = SIZES[name]
+    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
+        cfg = OmegaConf.to_container(compose(config_name="train", overrides=[f"agent={name}", f"agent.hidden={hidden}"]),
+                                     resolve=True)
+    action = Categorical(NUM_CELLS) if discrete else Bounded(torch.zeros(3), torch.ones(3), (3,))
+    env = SimpleNamespace(observation_spec=Composite(observation=Unbounded((obs_dim,))), action_spec=action)
     torch.manual_seed(0)
-    if discrete:
-        agent = cls(obs_dim, NUM_CELLS, **kw)
-    else:
-        agent = cls(obs_dim, torch.zeros(3), torch.ones(3), **kw)
-    return agent, obs_dim, discrete, batch
+    return make_agent(cfg, env, "cpu"), obs_dim, discrete, batch
 
 
 def _data(obs_dim: int, discrete: bool, n: int) -> TensorDict:
@@ -93,11 +104,11 @@ def _paired_rates(fa, fb, seconds: float) -> tuple[float, float]:
 def measure(name: str, rounds: int, seconds: float) -> dict:
     from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
 
-    from replay import make_replay_buffer
+    from replay import uniform_buffer
 
     agent, obs_dim, discrete, batch = _make(name)
     data = _data(obs_dim, discrete, ROWS)
-    ours_rb = make_replay_buffer("uniform", ROWS, batch, slice_len=1, seed=0)
+    ours_rb = uniform_buffer(ROWS, batch, slice_len=1, seed=0)
     ours_rb.extend(data)
     min_rb = TensorDictReplayBuffer(storage=LazyTensorStorage(ROWS), batch_size=batch)
     min_rb.extend(data)

@@ -13,10 +13,12 @@ import time
 
 import hydra
 import torch
+from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 from tqdm import tqdm
 
-from .env import BotEvadeEnv
+import training  # noqa: F401  (registers the config schemas that conf/env extends)
+
 from .render import write_video
 
 GOAL_ACTION = (1.0, 0.5, 0.0)
@@ -50,8 +52,8 @@ def run(cfg: DictConfig, out_dir: pathlib.Path) -> dict:
     env_opts = OmegaConf.to_container(cfg.env, resolve=True)
     if env_opts.get("action") == "discrete":
         raise ValueError("the demo policies use continuous (x, y, wait) actions; keep env.action=continuous")
-    env = BotEvadeEnv(num_envs=int(cfg.num_envs), device=cfg.device, compile_engine=bool(cfg.compile_engine),
-                      **env_opts)
+    env = instantiate(cfg.env, num_envs=int(cfg.num_envs), device=cfg.device,  # env._target_: BotEvadeEnv
+                      compile_engine=bool(cfg.compile_engine))
     env.set_seed(int(cfg.seed))
     policy = make_policy(cfg.policy, env.num_envs, torch.Generator().manual_seed(int(cfg.seed)))
     td = env.reset()

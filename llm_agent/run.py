@@ -34,8 +34,10 @@ import hydra
 import numpy as np
 import torch
 from hydra.core.hydra_config import HydraConfig
+from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 
+import training  # noqa: F401  (registers the config schemas that conf/env extends)
 from analysis.jsonio import write_json
 
 os.environ.setdefault("RL_WARNINGS", "0")
@@ -191,7 +193,6 @@ def llm_view_frames(world, traj, rows: list[dict], episode: int, size: int = 512
 
 
 def run(cfg: DictConfig, out_dir) -> dict:
-    from cellworld import BotEvadeEnv
     from cellworld.render import write_video
     from cellworld.trajectory import Trajectories, record_episodes
     from . import LLMPolicy, make_backend
@@ -205,7 +206,7 @@ def run(cfg: DictConfig, out_dir) -> dict:
     if env_opts.get("action") != "continuous" or not env_opts.get("wait_action", True):
         raise ValueError("the LLM agent acts with continuous (x, y, wait) actions: keep env.action=continuous and "
                          "env.wait_action=true")
-    env = BotEvadeEnv(num_envs=int(cfg.num_envs), device=cfg.device, **env_opts)
+    env = instantiate(cfg.env, num_envs=int(cfg.num_envs), device=cfg.device)  # env._target_: BotEvadeEnv
     backend_cfg = OmegaConf.to_container(cfg.backend, resolve=True)
     t0 = time.perf_counter()
     backend = make_backend(backend_cfg, device=cfg.device)

@@ -5,7 +5,7 @@
 * :class:`NegativeRewardAmplifier` is a replay-buffer transform that multiplies every negative reward of the
   **sampled** batch by ``factor`` (×200 in the paper); the stored data keep the raw env rewards.
 
-Use either alone or both (``make_replay_buffer("tisb", ...)`` builds both, each toggleable).
+Use either alone or both (``replay.tisb_buffer(...)`` builds both, each toggleable).
 """
 from __future__ import annotations
 

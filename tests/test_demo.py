@@ -15,17 +15,22 @@ torch.set_num_threads(1)
 CONF = pathlib.Path(__file__).resolve().parents[1] / "conf"
 
 
+def _options(env_cfg) -> dict:
+    """The env options of a composed env node (its ``_target_`` is what builds it, not an option)."""
+    return {k: v for k, v in env_cfg.items() if k != "_target_"}
+
+
 @pytest.mark.parametrize("env", sorted(p.stem for p in (CONF / "env").glob("*.yaml")))
 def test_every_env_config_composes_into_a_valid_config(env):
     with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
         cfg = compose(config_name="demo", overrides=[f"env={env}"])
-    BotEvadeConfig.from_kwargs(**cfg.env)  # raises on unknown keys or bad values
+    BotEvadeConfig.from_kwargs(**_options(cfg.env))  # raises on unknown keys or bad values
 
 
 def test_env_group_default_equals_the_dataclass_defaults():
     with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
         cfg = compose(config_name="demo")
-    assert BotEvadeConfig.from_kwargs(**cfg.env) == BotEvadeConfig()
+    assert BotEvadeConfig.from_kwargs(**_options(cfg.env)) == BotEvadeConfig()
 
 
 @pytest.mark.parametrize("policy", ["random", "straight", "cautious"])
