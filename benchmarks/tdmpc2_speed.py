@@ -74,7 +74,6 @@ VP_VARIANTS = {  # label -> value-estimator options (None: the plain td target)
     "vp grid 5": {"grid_size": 5, "actions": "grid"},
     "vp sample 25": {"grid_size": 5, "actions": "sample"},
 }
-VP_BASE = {"alpha": 0.2, "max_variance": 1000.0, "wait": 1.0, "variance": "joint"}
 
 
 def _pressure() -> str:
@@ -89,7 +88,9 @@ def _pressure() -> str:
 def _load_yaml(path: pathlib.Path) -> dict:
     from omegaconf import OmegaConf
 
-    return OmegaConf.to_container(OmegaConf.load(path), resolve=True)
+    cfg = OmegaConf.to_container(OmegaConf.load(path), resolve=True)
+    cfg.pop("defaults", None)  # its schema (training.configs); the file's own values are what the benchmark uses
+    return cfg
 
 
 def make_batch(b: int, h: int, seed: int = 0):
@@ -117,10 +118,24 @@ def to_torchrl_batch(batch):
 
 # ---------------------------------------------------------------------------------------------- builders
 def build_ours(model: dict, agent: dict, value: dict | None, seed: int = 0):
-    from training.agents.tdmpc2 import TDMPC2Agent
+    """Our agent from a ``conf/model`` and a ``conf/agent`` node, as the training app builds it; ``value``: the
+    variance-penalty options (``None``: the plain TD target)."""
+    from types import SimpleNamespace
 
-    value = {"name": "td"} if value is None else {"name": "variance_penalized", **VP_BASE, **value}
-    return TDMPC2Agent(OBS_DIM, 0.0, 1.0, model=model, agent=agent, value=value, discount=DISCOUNT, seed=seed)
+    import torch
+    from torchrl.data import Bounded, Composite, Unbounded
+
+    from losses.value_estimators import TDTarget, VariancePenalty
+    from training.agents.base import RunContext
+    from training.intrinsic import NoIntrinsic
+    from training.setup import bind, build
+
+    env = SimpleNamespace(observation_spec=Composite(observation=Unbounded((OBS_DIM,))),
+                          action_spec=Bounded(torch.zeros(ACTION_DIM), torch.ones(ACTION_DIM), (ACTION_DIM,)))
+    run = RunContext(discount=DISCOUNT, seed=seed, device=torch.device("cpu"), total_steps=0,
+                     value=TDTarget() if value is None else VariancePenalty(**value), intrinsic=NoIntrinsic(),
+                     model=bind(model))
+    return build(agent, env=env, run=run)
 
 
 def _swap_activation(module, new_cls) -> int:

@@ -41,7 +41,7 @@ def measure(run_dir, grids, states: int, seed: int = 0) -> dict:
     n = len(t.rb)
     idx = torch.randint(n, (min(states, n),), generator=g)
     obs = t.rb.storage[idx]["next", "observation"]
-    opts = {k: v for k, v in cfg["value"].items() if k not in ("name", "grid_size")}
+    opts = {k: v for k, v in cfg["value"].items() if k not in ("name", "grid_size", "_target_")}
     with torch.no_grad():
         z = wm.encode(obs)
         pen = {G: VariancePenalizedTarget(wm, grid_size=int(G), **opts).penalty(z).flatten().double()

@@ -93,7 +93,7 @@ def open_run(run_dir, cfg: dict, overrides: list[str], compose: Callable[[list[s
         raise RunDirError(f"{run_dir} holds a run with a different config; refusing to mix two runs in one "
                           f"directory. Differing keys:\n{lines}{more}\nResume with `hydra.run.dir={run_dir}` and "
                           "no other overrides, or start a new run in a new directory.")
-    out = with_targets(dict(stored), lambda: compose(list(old)))
+    out = dict(stored) if compose is None else with_targets(dict(stored), lambda: compose(list(old)))
     out.update({k: cfg[k] for k in RUNTIME_KEYS if k in cfg})
     return out
 
