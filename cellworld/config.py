@@ -3,8 +3,10 @@ cellworld_game 0.0.187–0.0.193, see docs/ENVIRONMENT.md §Fidelity); each alte
 text / the real rig or as a convenience."""
 from __future__ import annotations
 
+import dataclasses
 import math
 import numbers
+import typing
 from dataclasses import asdict, dataclass, fields
 from typing import Union
 
@@ -129,3 +131,16 @@ class BotEvadeConfig:
 
     def to_dict(self) -> dict:
         return asdict(self)
+
+
+def _env_schema() -> type:
+    """The config schema of ``conf/env`` (registered as ``env/base_botevade``): ``_target_`` = :class:`BotEvadeEnv`
+    and the fields, types and defaults of :class:`BotEvadeConfig` (mutable, so that Hydra can merge into it)."""
+    hints = typing.get_type_hints(BotEvadeConfig)
+    schema = dataclasses.make_dataclass("BotEvadeEnvConfig", [("_target_", str, "cellworld.BotEvadeEnv")] + [
+        (f.name, hints[f.name], f.default) for f in fields(BotEvadeConfig)])
+    schema.__module__ = __name__
+    return schema
+
+
+BotEvadeEnvConfig = _env_schema()

@@ -13,13 +13,16 @@ import time
 
 import hydra
 import torch
+from hydra.core.config_store import ConfigStore
 from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 from tqdm import tqdm
 
-import training  # noqa: F401  (registers the config schemas that conf/env extends)
-
+from .config import BotEvadeEnvConfig
 from .render import write_video
+
+# the one schema the demo's config extends (the training app registers it with the others: training/configs.py)
+ConfigStore.instance().store(group="env", name="base_botevade", node=BotEvadeEnvConfig)
 
 GOAL_ACTION = (1.0, 0.5, 0.0)
 

@@ -8,7 +8,7 @@ Each ``conf/<group>/<option>.yaml`` extends its schema through its defaults list
 =========  ===================================  =============================================================
 group      schema                               builds
 =========  ===================================  =============================================================
-env        :data:`EnvConfig` (BotEvadeConfig)   ``cellworld.BotEvadeEnv``
+env        ``cellworld.config``                 ``cellworld.BotEvadeEnv`` (the fields of BotEvadeConfig)
 model      :data:`ModelSchema` (ModelConfig)    ``modules.ModelConfig`` (TD-MPC2's world model sizes)
 agent      :mod:`training.agents.configs`       the agent class (and TD-MPC2's ``loss`` and ``planner``)
 buffer     :mod:`replay.buffers`                a ``WindowReplayBuffer`` (uniform, PER, TISB)
@@ -24,7 +24,7 @@ import typing
 
 from hydra.core.config_store import ConfigStore
 
-from cellworld.config import BotEvadeConfig
+from cellworld.config import BotEvadeEnvConfig
 from losses.value_estimators import TDConfig, VariancePenalizedConfig
 from modules.world_model import ModelConfig
 from replay.buffers import PERBufferConfig, TISBBufferConfig, UniformBufferConfig
@@ -45,7 +45,7 @@ def schema_of(component, target: str, exclude=()) -> type:
     return schema
 
 
-EnvConfig = schema_of(BotEvadeConfig, "cellworld.BotEvadeEnv")
+EnvConfig = BotEvadeEnvConfig
 ModelSchema = schema_of(ModelConfig, "modules.ModelConfig", exclude=("obs_dim", "action_dim"))
 
 #: (group, option) → schema; ``conf/<group>/<file>.yaml`` lists ``base_<option>`` first in its defaults
