@@ -10,10 +10,16 @@ from __future__ import annotations
 import ast
 import pathlib
 import re
+from functools import partial
+from types import SimpleNamespace
 
 import torch
 from tensordict import TensorDict, unravel_key_list
 
+from losses import TDMPC2Loss
+from losses.value_estimators import TDTarget, VariancePenalty
+from modules import ModelConfig, MPPIPlanner
+from training.agents.base import RunContext
 from training.agents.tdmpc2 import TDMPC2Agent
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
@@ -37,6 +43,22 @@ SETTINGS = {  # name -> (model, agent, value, agent keyword options)
 }
 
 
+def build_agent(model: dict, agent_cfg: dict, value: dict, *, seed: int, low=0.0, high=1.0,
+                surprise_coef: float = 0.0) -> TDMPC2Agent:
+    """The agent as ``training.setup.make_agent`` builds it, from plain option dicts and a stand-in env (specs)."""
+    space = SimpleNamespace(low=torch.as_tensor(low, dtype=torch.float32).expand(3).clone(),
+                            high=torch.as_tensor(high, dtype=torch.float32).expand(3).clone())
+    env = SimpleNamespace(action_spec=SimpleNamespace(space=space), observation_spec={"observation": torch.zeros(10)})
+    options = dict(value)
+    target = TDTarget() if options.pop("name") == "td" else VariancePenalty(**options)
+    run = RunContext(discount=0.9833, seed=seed, device=torch.device("cpu"), total_steps=1000, value=target,
+                     intrinsic=SimpleNamespace(surprise_coef=surprise_coef, surprise_target="next"),
+                     model=partial(ModelConfig.from_kwargs, **model))
+    cfg = dict(agent_cfg)
+    return TDMPC2Agent(env, run, loss=partial(TDMPC2Loss, **cfg.pop("loss")),
+                       planner=partial(MPPIPlanner, **cfg.pop("planner")), **cfg)
+
+
 def _obs(n: int, g: torch.Generator, init: bool) -> TensorDict:
     return TensorDict(observation=torch.randn(n, 10, generator=g), is_init=torch.full((n, 1), init), batch_size=[n])
 
@@ -56,7 +78,7 @@ def reference_run(name: str) -> dict[str, torch.Tensor]:
     """Acting (plan / prior, exploring / eval, warm starts) and three updates of one setting, at fixed seeds."""
     model, agent_cfg, value, extra = SETTINGS[name]
     torch.manual_seed(0)  # dropout draws from the global generator
-    agent = TDMPC2Agent(10, 0.0, 1.0, model=model, agent=agent_cfg, value=value, discount=0.9833, seed=3, **extra)
+    agent = build_agent(model, agent_cfg, value, seed=3, **extra)
     g = torch.Generator().manual_seed(11)
     out = {}
     for step in range(3):
@@ -91,8 +113,8 @@ def _documented_keys() -> dict[str, tuple[list, list]]:
 
 def _agent(low=0.0, high=1.0, action_space="symmetric", value=None) -> TDMPC2Agent:
     model, agent_cfg, _, _ = SETTINGS["official"]
-    return TDMPC2Agent(10, low, high, model={**model, "action_space": action_space}, agent=agent_cfg,
-                       value=value or {"name": "td"}, discount=0.9833, seed=0)
+    return build_agent({**model, "action_space": action_space}, agent_cfg, value or {"name": "td"}, seed=0, low=low,
+                       high=high)
 
 
 def test_documented_keys_are_the_modules_keys():
