@@ -359,8 +359,12 @@ def before_vp_target(agent):
             var = variance_over(torch.cat(values, 1), self.variance).clamp(0.0, self.max_variance)
             return self.alpha * var.reshape(*next_z.shape[:-1], 1)
 
+    from dataclasses import asdict
+
+    from losses.value_estimators import VariancePenalty
+
     target = BeforeVP(agent.world_model, gamma=agent.loss.discount, generator=agent.loss.generator,
-                      **VP_BASE, **VP_VARIANTS["vp grid 20 (exact)"])
+                      **{**asdict(VariancePenalty()), **VP_VARIANTS["vp grid 20 (exact)"]})
     agent.loss.make_value_estimator(target)
     return agent
 
