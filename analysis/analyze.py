@@ -94,16 +94,21 @@ def scripted_rollouts(cfg: DictConfig, out_dir: pathlib.Path, progress: bool = F
     ``out_dir/rollouts``) and return them pooled per policy."""
     from cellworld import BotEvadeEnv
     from cellworld.demo import make_policy
+    from cellworld.policies import SCHEMAS as POLICIES
     from cellworld.trajectory import record_episodes
 
     env_opts = OmegaConf.to_container(cfg.env, resolve=True) or {}
     out = OrderedDict()
     for name in cfg.policies:
+        if ("policy", name) not in POLICIES:
+            raise ValueError(f"unknown policy {name!r}: choose from {[o for _, o in POLICIES]}")
+        node = OmegaConf.structured(POLICIES[("policy", name)])  # the schema of conf/policy/<name>.yaml
+        if "danger" in node:
+            node.danger = float(cfg.danger)
         runs = []
         for seed in cfg.seeds:
             env = BotEvadeEnv(num_envs=int(cfg.num_envs), **env_opts)
-            act = make_policy(OmegaConf.create({"name": name, "danger": float(cfg.danger)}), env.num_envs,
-                              torch.Generator().manual_seed(int(seed)))
+            act = make_policy(node, env.num_envs, torch.Generator().manual_seed(int(seed)))
 
             def policy(td, act=act):
                 td.set("action", act(td.get("observation")))

@@ -19,35 +19,27 @@ from omegaconf import DictConfig, OmegaConf
 from tqdm import tqdm
 
 from .config import BotEvadeEnvConfig
+from .policies import SCHEMAS as POLICY_SCHEMAS
 from .render import write_video
 
-# the one schema the demo's config extends (the training app registers it with the others: training/configs.py)
-ConfigStore.instance().store(group="env", name="base_botevade", node=BotEvadeEnvConfig)
 
-GOAL_ACTION = (1.0, 0.5, 0.0)
+def register_configs() -> None:
+    """Store the schemas the demo's config extends, ``env/base_botevade`` and ``policy/base_<option>``, in Hydra's
+    ConfigStore (the training app registers the env's with its own: training/configs.py)."""
+    cs = ConfigStore.instance()
+    for (group, option), node in {("env", "botevade"): BotEvadeEnvConfig, **POLICY_SCHEMAS}.items():
+        cs.store(group=group, name=f"base_{option}", node=node)
 
 
-def make_policy(cfg: DictConfig, num_envs: int, generator: torch.Generator):
-    """A function observation [N, 10|11] -> continuous action [N, 3] (x, y, wait)."""
-    name = cfg.name
-    goal = torch.tensor(GOAL_ACTION).expand(num_envs, 3)
-    if name == "random":
-        # the wait dimension is drawn like x and y, so half of the random actions are "wait"
-        return lambda obs: torch.rand(num_envs, 3, generator=generator)
-    if name == "straight":
-        return lambda obs: goal.clone()
-    if name == "cautious":
-        danger = float(cfg.danger)
+register_configs()
 
-        def cautious(obs):
-            pred_xy, prey_xy = obs[:, 3:5], obs[:, 0:2]
-            seen = pred_xy.abs().sum(-1) > 0  # predator fields are 0 while it is hidden
-            close = seen & ((pred_xy - prey_xy).norm(dim=-1) < danger)
-            act = goal.clone()
-            act[close, 2] = 1.0  # wait
-            return act
-        return cautious
-    raise ValueError(f"unknown policy {name!r}: choose random, straight or cautious")
+
+def make_policy(cfg, num_envs: int, generator: torch.Generator):
+    """A function observation [N, 10|11] -> continuous action [N, 3] (x, y, wait): the ``_target_`` of a
+    ``conf/policy`` node (:mod:`cellworld.policies`) with its options (``name`` is a label), for ``num_envs``
+    arenas, drawing from ``generator``."""
+    options = {k: v for k, v in cfg.items() if k != "name"}
+    return instantiate(options, _partial_=True)(num_envs=num_envs, generator=generator)
 
 
 def run(cfg: DictConfig, out_dir: pathlib.Path) -> dict:

@@ -15,7 +15,8 @@ Rows are grouped episode by episode, so the window samplers of :mod:`replay` (un
 from __future__ import annotations
 
 import pathlib
-from typing import Iterable
+from dataclasses import dataclass
+from typing import Iterable, List, Optional
 
 import torch
 from tensordict import TensorDict
@@ -96,3 +97,14 @@ def build_offline_dataset(paths: Iterable | None = None, observation: str = "ful
     if data is None or data.shape[0] == 0:
         raise ValueError(f"no transitions in {paths}")
     return data.to(device)
+
+
+# ---------------------------------------------------------------------------------------------- config schema
+@dataclass
+class OfflineDataConfig:
+    """Schema of ``conf/data/*.yaml``: :func:`build_offline_dataset` of ``paths``; the run supplies the env's
+    ``observation`` layout, ``world`` and the device."""
+
+    _target_: str = "replay.offline.build_offline_dataset"
+    name: str = "mice"                        # a label: which dataset this is
+    paths: Optional[List[str]] = None         # None: the shipped mouse episodes

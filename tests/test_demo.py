@@ -33,6 +33,34 @@ def test_env_group_default_equals_the_dataclass_defaults():
     assert BotEvadeConfig.from_kwargs(**_options(cfg.env)) == BotEvadeConfig()
 
 
+@pytest.mark.parametrize("override, message", [
+    ("policy=cautious,policy.dangr=0.3", "dangr"),
+    ("policy=cautious,policy.danger=abc", "danger"),
+    ("policy=random,policy.danger=0.3", "danger"),   # an option of another policy
+])
+def test_wrong_policy_key_or_type_fails_at_compose_time(override, message):
+    from hydra.errors import ConfigCompositionException
+
+    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
+        with pytest.raises(ConfigCompositionException, match=message):
+            compose(config_name="demo", overrides=override.split(","))
+
+
+def test_policy_is_built_from_its_target():
+    from cellworld.demo import make_policy
+
+    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
+        cfg = compose(config_name="demo", overrides=["policy=cautious", "policy.danger=0.5"])
+    assert cfg.policy._target_ == "cellworld.policies.cautious_policy"
+    obs = torch.zeros(2, 10)
+    obs[:, 0:2] = torch.tensor([0.5, 0.5])
+    obs[:, 3:5] = torch.tensor([[0.9, 0.5], [0.8, 0.5]])   # predator seen 0.4 and 0.3 away
+    act = make_policy(cfg.policy, 2, torch.Generator().manual_seed(0))(obs)
+    assert act[:, 2].tolist() == [1.0, 1.0]                 # both closer than danger=0.5: wait
+    cfg.policy.danger = 0.35
+    assert make_policy(cfg.policy, 2, torch.Generator())(obs)[:, 2].tolist() == [0.0, 1.0]
+
+
 @pytest.mark.parametrize("policy", ["random", "straight", "cautious"])
 def test_tiny_demo_run_writes_summary_and_gif(tmp_path, policy):
     with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):

@@ -68,3 +68,25 @@ def test_bad_input_is_reported(tmp_path):
         build_offline_dataset([tmp_path / "missing.json"])
     with pytest.raises(ValueError, match="observation"):
         build_offline_dataset(None, observation="twelve")
+
+
+def test_data_config_builds_the_dataset_through_its_target(tmp_path):
+    """``data=mice`` names ``build_offline_dataset`` in ``_target_``; ``make_dataset`` adds the env's layout."""
+    import pathlib
+
+    from hydra import compose, initialize_config_dir
+    from omegaconf import OmegaConf
+
+    import training  # noqa: F401  (registers the schemas)
+    from training.setup import make_dataset
+
+    conf = pathlib.Path(__file__).resolve().parents[1] / "conf"
+    episode = sorted((pathlib.Path(replay.offline.__file__).resolve().parents[1] / "cellworld" / "data" / "mice")
+                     .glob("*.json*"))[0]
+    with initialize_config_dir(config_dir=str(conf), version_base="1.3"):
+        cfg = OmegaConf.to_container(compose(config_name="train", overrides=[
+            "agent=iql", "data=mice", f"data.paths=[{episode}]"]), resolve=True)
+    assert cfg["data"]["_target_"] == "replay.offline.build_offline_dataset"
+    data = make_dataset(cfg, "cpu")
+    expected = build_offline_dataset([episode], observation=cfg["env"]["observation"])
+    assert data.shape == expected.shape and torch.equal(data["action"], expected["action"])

@@ -89,6 +89,8 @@ def test_bad_config_fails_at_start_up(override, message, tmp_path):
     ("model.latent_dim=1.5", "latent_dim"),
     ("intrinsic=smirl,intrinsic.coef=abc", "coef"),
     ("logger=wandb,logger.wandb.projct=x", "projct"),
+    ("agent=iql,data=mice,data.pathz=[x]", "pathz"),
+    ("agent=iql,data=mice,data.paths=3", "paths"),
 ])
 def test_wrong_key_or_type_fails_at_compose_time(override, message):
     """Every component's schema types its options: a misspelt key or a mistyped value is a Hydra error."""

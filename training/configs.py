@@ -15,7 +15,12 @@ buffer     :mod:`replay.buffers`                a ``WindowReplayBuffer`` (unifor
 value      :mod:`losses.value_estimators`       the TD target (``TDTarget``, ``VariancePenalty``)
 intrinsic  :mod:`training.intrinsic`            the intrinsic reward's env / replay / loss parts
 logger     :mod:`training.logger`               ``RunLogger`` (CSV, optional wandb)
+data       :mod:`replay.offline`                the offline dataset of agent=bc|cql|iql (``build_offline_dataset``)
 =========  ===================================  =============================================================
+
+The LLM agent's ``backend`` group is registered by its app (:mod:`llm_agent.run`, schemas beside the backends)
+and the demo's ``policy`` group by :mod:`cellworld.demo` (schemas in :mod:`cellworld.policies`): this package
+sits below ``llm_agent`` and composes neither.
 """
 from __future__ import annotations
 
@@ -28,6 +33,7 @@ from cellworld.config import BotEvadeEnvConfig
 from losses.value_estimators import TDConfig, VariancePenalizedConfig
 from modules.world_model import ModelConfig
 from replay.buffers import PERBufferConfig, TISBBufferConfig, UniformBufferConfig
+from replay.offline import OfflineDataConfig
 
 from .agents import configs as agents
 from .intrinsic import LatentSurpriseConfig, NoIntrinsicConfig, SMiRLConfig
@@ -67,6 +73,7 @@ SCHEMAS = {
     ("intrinsic", "smirl"): SMiRLConfig,
     ("intrinsic", "smirl_latent"): LatentSurpriseConfig,
     ("logger", "logger"): LoggerConfig,
+    ("data", "mice"): OfflineDataConfig,
 }
 
 

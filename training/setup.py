@@ -150,9 +150,7 @@ def default_device(name: str) -> torch.device:
 
 
 def make_dataset(cfg: dict, device):
-    """The offline dataset of ``data.paths`` (null: the shipped mouse episodes) in the env's observation layout."""
-    from replay.offline import build_offline_dataset
-
-    paths = cfg["data"].get("paths")
-    return build_offline_dataset(paths, observation=cfg["env"].get("observation", "paper10"),
-                                 world=cfg["env"].get("world", "21_05"), device=device)
+    """The offline dataset of ``data`` (its ``_target_``, e.g. ``data.paths``; null: the shipped mouse episodes) in
+    the env's observation layout and world."""
+    return build(cfg["data"], observation=cfg["env"].get("observation", "paper10"),
+                 world=cfg["env"].get("world", "21_05"), device=device)
