@@ -39,6 +39,11 @@ from omegaconf import DictConfig, OmegaConf
 
 import training  # noqa: F401  (registers the config schemas that conf/env extends)
 from analysis.jsonio import write_json
+from training.configs import register_configs
+
+from .factory import SCHEMAS as BACKEND_SCHEMAS
+
+register_configs(BACKEND_SCHEMAS)  # conf/backend/*.yaml extend backend/base_<option>
 
 os.environ.setdefault("RL_WARNINGS", "0")
 log = logging.getLogger(__name__)

@@ -21,8 +21,7 @@ import time
 import uuid
 from http.server import BaseHTTPRequestHandler, HTTPServer
 
-from .backends import ChatBackend
-from .factory import make_backend
+from .backends import ChatBackend, FakeBackend
 
 
 def _is_loopback(host: str) -> bool:
@@ -111,11 +110,12 @@ def main(argv=None) -> None:
     p.add_argument("--num-threads", type=int, default=1)
     a = p.parse_args(argv)
     if a.backend == "fake":
-        backend = make_backend({"kind": "fake", "seed": a.seed})
+        backend = FakeBackend(seed=a.seed)
     else:
-        backend = make_backend({"kind": "local", "model_path": a.model_path, "temperature": a.temperature,
-                                "max_new_tokens": a.max_new_tokens, "seed": a.seed, "num_threads": a.num_threads},
-                               device=a.device)
+        from .local import TransformersBackend  # noqa: PLC0415 (needs the llm extra)
+
+        backend = TransformersBackend(model_path=a.model_path, device=a.device, temperature=a.temperature,
+                                      max_new_tokens=a.max_new_tokens, seed=a.seed, num_threads=a.num_threads)
     server = serve(backend, a.host, a.port)
     host, port = server.server_address[:2]
     print(f"listening on http://{host}:{port}/v1 (model {backend.name})", flush=True)

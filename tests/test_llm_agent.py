@@ -11,6 +11,7 @@ import time
 import pytest
 import torch
 from hydra import compose, initialize_config_dir
+from omegaconf import OmegaConf
 
 from cellworld.trajectory import Trajectories
 from llm_agent import local
@@ -29,6 +30,32 @@ def _cfg(*overrides):
 def test_every_backend_config_composes(backend, monkeypatch):
     cfg = _cfg(f"backend={backend}")
     assert cfg.backend.kind == backend and cfg.env.max_steps == 20 and cfg.agent.max_step == 0.2
+
+
+@pytest.mark.parametrize("override, message", [
+    ("backend=local,backend.temperatur=0", "temperatur"),
+    ("backend=local,backend.max_new_tokens=abc", "max_new_tokens"),
+    ("backend=openai,backend.max_tokens=abc", "max_tokens"),
+    ("backend=openai,backend.vision=maybe", "vision"),
+    ("backend=fake,backend.jitter=3", "jitter"),
+    ("backend=fake,backend.seed=abc", "seed"),
+    ("backend=fake,backend.max_tokens=10", "max_tokens"),   # an option of another backend
+])
+def test_wrong_backend_key_or_type_fails_at_compose_time(override, message):
+    from hydra.errors import ConfigCompositionException
+
+    with pytest.raises(ConfigCompositionException, match=message):
+        _cfg(*override.split(","))
+
+
+def test_backend_is_built_from_its_target():
+    from llm_agent import FakeBackend, make_backend
+
+    cfg = _cfg("backend=fake", "backend.step=0.05", "backend.seed=4")
+    assert cfg.backend._target_ == "llm_agent.backends.FakeBackend"
+    backend = make_backend(OmegaConf.to_container(cfg.backend))
+    assert isinstance(backend, FakeBackend) and backend.step == 0.05
+    assert backend.generator.initial_seed() == 4
 
 
 def test_fake_run_writes_trajectories_steps_csv_summary_and_gifs(tmp_path):

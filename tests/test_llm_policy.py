@@ -124,9 +124,14 @@ def test_pictures_for_a_text_only_backend_are_refused(env):
         LLMPolicy(FakeBackend(vision=False), env.world, vision=True)
 
 
-def test_make_backend_rejects_unknown_kinds_and_bad_replies():
-    assert isinstance(make_backend({"kind": "fake", "seed": 1}), FakeBackend)
+def test_make_backend_builds_the_target_and_rejects_unknown_ones():
+    fake = make_backend({"_target_": "llm_agent.backends.FakeBackend", "kind": "fake", "seed": 1, "step": 0.1})
+    assert isinstance(fake, FakeBackend) and fake.step == 0.1
+    with pytest.raises(ValueError, match="needs a _target_"):
+        make_backend({"kind": "fake"})
     with pytest.raises(ValueError, match="unknown LLM backend"):
-        make_backend({"kind": "gpt5"})
+        make_backend({"_target_": "llm_agent.nowhere.GPT5Backend"})
+    with pytest.raises(ValueError, match="not a ChatBackend"):
+        make_backend({"_target_": "llm_agent.backends.Completion"})
     with pytest.raises(ValueError, match="non-empty"):
         FakeBackend(replies=[])

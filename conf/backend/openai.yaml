@@ -1,5 +1,9 @@
 # Any OpenAI-compatible chat-completions endpoint. null values fall back to OPENAI_MODEL / OPENAI_BASE_URL /
 # OPENAI_API_KEY (base URL default https://api.openai.com/v1; a key is needed except on 127.0.0.1).
+defaults:
+  - base_openai
+  - _self_
+_target_: llm_agent.openai_client.OpenAIBackend
 kind: openai
 model: null               # null: $OPENAI_MODEL or gpt-4o
 base_url: null
