@@ -19,8 +19,8 @@ keys in :mod:`modules.world_model`) run on TensorDicts of the loss's own, so no 
 
 The TD target y comes from the value estimator's ``value_estimate`` (:mod:`losses.value_estimators`) on a
 TensorDict holding the encoded next observations, the TD-target reward and the termination flags under the
-estimator's keys; the estimator is swapped with ``make_value_estimator("td" | "variance_penalized", **options)``
-or any :class:`LatentTDTarget` instance.
+estimator's keys; the estimator is swapped with ``make_value_estimator(estimator)``, a :class:`LatentTDTarget`
+instance (the ``value`` configs build one) or subclass.
 
 Reward keys: the reward-model loss reads ``reward`` and the TD target ``target_reward`` (both
 ``("next", "reward")`` by default), so TISB's amplification can feed one or both. ``surprise_coef`` β > 0 adds the
@@ -37,9 +37,7 @@ from torchrl.objectives import LossModule
 from modules.world_model import (ACTION, ENV_ACTION, LATENT, NEXT_LATENT, OBSERVATION, POLICY_KEYS, Q_LOGITS, Q_VALUE,
                                  REWARD_LOGITS)
 
-from .value_estimators import LatentTDTarget, VariancePenalizedTarget
-
-ESTIMATORS = {"td": LatentTDTarget, "variance_penalized": VariancePenalizedTarget}
+from .value_estimators import LatentTDTarget
 
 
 class RunningScale(torch.nn.Module):
@@ -118,19 +116,21 @@ class TDMPC2Loss(LossModule):
         pass  # the TD target reads its inputs from the loss, not from the batch
 
     # ------------------------------------------------------------------ value estimator
-    def make_value_estimator(self, value_type="td", **hyperparams):
-        """Set the TD target: ``"td"``, ``"variance_penalized"`` (options of :class:`VariancePenalizedTarget`),
-        a :class:`LatentTDTarget` subclass (instantiated with ``hyperparams``) or an instance."""
+    def make_value_estimator(self, value_type=None, **hyperparams):
+        """Set the TD target (torchrl's convention): a :class:`LatentTDTarget` instance (what a ``value`` config
+        builds, e.g. ``VariancePenalty(alpha=0.1).for_world_model(world_model, gamma, generator)``), a
+        :class:`LatentTDTarget` subclass (built on the loss's world model and generator with ``hyperparams``,
+        ``gamma`` defaulting to the loss's discount) or ``None``: the plain :class:`LatentTDTarget`."""
         if isinstance(value_type, LatentTDTarget):
+            if hyperparams:
+                raise TypeError(f"options {sorted(hyperparams)} go to the estimator's constructor, not with an instance")
             self._value_estimator = value_type
             return self
-        if isinstance(value_type, type) and issubclass(value_type, LatentTDTarget):
-            cls = value_type
-        elif value_type in ESTIMATORS:
-            cls = ESTIMATORS[value_type]
-        else:
-            raise ValueError(f"unknown value estimator {value_type!r}; choose one of {sorted(ESTIMATORS)} or pass "
-                             "a LatentTDTarget instance")
+        cls = LatentTDTarget if value_type is None else value_type
+        if not (isinstance(cls, type) and issubclass(cls, LatentTDTarget)):
+            raise TypeError(f"TDMPC2Loss.make_value_estimator takes a LatentTDTarget instance or subclass, got "
+                            f"{value_type!r} (a value config builds one: losses.value_estimators.TDTarget, "
+                            "VariancePenalty)")
         hyperparams.setdefault("gamma", self.discount)
         self._value_estimator = cls(self.world_model, generator=self.generator, **hyperparams)
         return self
@@ -138,7 +138,7 @@ class TDMPC2Loss(LossModule):
     @property
     def value_estimator(self) -> LatentTDTarget:
         if self._value_estimator is None:
-            self.make_value_estimator("td")
+            self.make_value_estimator()
         return self._value_estimator
 
     # ------------------------------------------------------------------ loss

@@ -1,6 +1,7 @@
 """Swappable TD targets, as torchrl value estimators.
 
-For the TD-MPC2 loss (set with ``TDMPC2Loss.make_value_estimator("td" | "variance_penalized", **options)``):
+For the TD-MPC2 loss (set with ``TDMPC2Loss.make_value_estimator(estimator)``; the ``value`` group's
+:class:`TDTarget` and :class:`VariancePenalty` build them with ``for_world_model``):
 
 * :class:`LatentTDTarget` (``td``, the original): y = r + γ·(1 − terminated)·min(Q^tgt_k1, Q^tgt_k2)(z', a'),
   z' = enc(o'), a' ~ π(z'), k1 ≠ k2 two random target heads.

@@ -52,12 +52,12 @@ def test_bf16_per_op_error_is_bounded_and_outputs_stay_fp32():
 
 
 def test_bf16_update_losses_close_to_fp32():
-    from losses import TDMPC2Loss
+    from losses import LatentTDTarget, TDMPC2Loss
 
     def loss_values(precision):
         wm = _model().train()
         loss = TDMPC2Loss(wm, seed=0)
-        loss.make_value_estimator("td")
+        loss.make_value_estimator(LatentTDTarget(wm, loss.discount, loss.generator))
         g = torch.Generator().manual_seed(2)
         b, h = 32, 3
         batch = TensorDict({"observation": torch.rand(b, h, 10, generator=g), "action": torch.rand(b, h, 3, generator=g),
