@@ -89,6 +89,7 @@ def test_bad_config_fails_at_start_up(override, message, tmp_path):
     ("model.latent_dim=1.5", "latent_dim"),
     ("intrinsic=smirl,intrinsic.coef=abc", "coef"),
     ("logger=wandb,logger.wandb.projct=x", "projct"),
+    ("agent=iql,data.pathz=[x]", "pathz"),             # data from the offline agent file
     ("agent=iql,data=mice,data.pathz=[x]", "pathz"),
     ("agent=iql,data=mice,data.paths=3", "paths"),
 ])

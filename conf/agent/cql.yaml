@@ -3,6 +3,7 @@
 # A "step" is one update; evaluated in the arena with discrete actions and the 11-field observation.
 defaults:
   - base_cql@agent     # the schema of agent (training.agents.configs)
+  - /data/base_mice@data  # the schema of data (replay.offline)
   - _self_
 agent:
   _target_: training.agents.cql.CQLAgent
@@ -17,6 +18,7 @@ env:
   observation: full11     # models fitted on mouse data see the 11 original fields
   episode_mode: terminate
 data:                     # = data=mice; pass data.paths=[<files or folders>] for other episodes
+  _target_: replay.offline.build_offline_dataset
   name: mice
   paths: null             # null: the two real mouse episodes shipped with micebench
 discount: 0.99

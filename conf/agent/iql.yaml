@@ -3,6 +3,7 @@
 # (docs/PAPER.md §Offline RL). A "step" is one update; evaluated in the arena with discrete actions, 11 fields.
 defaults:
   - base_iql@agent     # the schema of agent (training.agents.configs)
+  - /data/base_mice@data  # the schema of data (replay.offline)
   - _self_
 agent:
   _target_: training.agents.iql.IQLAgent
@@ -20,6 +21,7 @@ env:
   observation: full11
   episode_mode: terminate
 data:                     # = data=mice; pass data.paths=[<files or folders>] for other episodes
+  _target_: replay.offline.build_offline_dataset
   name: mice
   paths: null             # null: the two real mouse episodes shipped with micebench
 discount: 0.99
