@@ -122,7 +122,7 @@ class MPPIPlanner(TensorDictModuleBase):
         return out
 
     # ------------------------------------------------------------------ MPPI
-    def _normal(self, n: int, shape: tuple, rows: torch.Tensor | None) -> torch.Tensor | None:
+    def _normal(self, n: int, shape: tuple, rows: torch.Tensor | None) -> torch.Tensor:
         """N(0, 1) draws [n, *shape] from the planner's generator, restricted to ``rows`` (None: all)."""
         x = torch.randn((n, *shape), generator=self.generator, device=self.generator.device)
         return x if rows is None else x[rows]
