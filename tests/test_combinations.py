@@ -219,3 +219,15 @@ def test_smirl_bonus_reaches_the_loss(agent):
 
     total = _total_loss(t.agent.loss)
     assert total(batch) != pytest.approx(total(no_bonus), rel=1e-4)
+
+
+@pytest.mark.parametrize("agent", ["tdmpc2", "dqn"])
+def test_trainer_update_writes_priorities_into_the_per_sampler(agent):
+    """The trainer's update sends the agent's |TD error| through update_tensordict_priority into the sampler: the
+    priorities of the sampled windows change (new rows start at the maximum), the others stay."""
+    t = _filled([f"agent={agent}", "buffer=per"])
+    before = t.rb.sampler.priorities.clone()
+    t._update()
+    after = t.rb.sampler.priorities
+    changed = after != before
+    assert 0 < int(changed.sum()) <= t.rb.batch_size

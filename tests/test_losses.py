@@ -185,17 +185,21 @@ def test_variance_penalized_estimator_in_a_stock_dqn_loss():
     torch.testing.assert_close(out["loss"], torch.nn.functional.mse_loss(q, target))  # DQNLoss default: l2
 
 
+def _discrete_batch(b: int = 6) -> TensorDict:
+    """b one-step transitions with 4-d observations and 5 one-hot actions (draws from the global generator)."""
+    return TensorDict({"observation": torch.randn(b, 4),
+                       "action": torch.nn.functional.one_hot(torch.randint(5, (b,)), 5),
+                       ("next", "observation"): torch.randn(b, 4), ("next", "reward"): torch.randn(b, 1),
+                       ("next", "done"): torch.zeros(b, 1, dtype=torch.bool),
+                       ("next", "terminated"): torch.zeros(b, 1, dtype=torch.bool)}, [b])
+
+
 @pytest.mark.parametrize("double", [False, True])
 def test_zero_penalty_equals_stock_td0_in_dqn(double):
     torch.manual_seed(0)
     net = torch.nn.Linear(4, 5)
     actor = QValueActor(net, in_keys=["observation"], action_space="one-hot")
-    b = 6
-    td = TensorDict({"observation": torch.randn(b, 4),
-                     "action": torch.nn.functional.one_hot(torch.randint(5, (b,)), 5),
-                     ("next", "observation"): torch.randn(b, 4), ("next", "reward"): torch.randn(b, 1),
-                     ("next", "done"): torch.zeros(b, 1, dtype=torch.bool),
-                     ("next", "terminated"): torch.zeros(b, 1, dtype=torch.bool)}, [b])
+    td = _discrete_batch()
     stock = DQNLoss(actor, action_space="one-hot", delay_value=True, double_dqn=double)
     stock.make_value_estimator(gamma=0.9)
     ours = DQNLoss(actor, action_space="one-hot", delay_value=True, double_dqn=double)
@@ -212,12 +216,7 @@ def test_variance_penalized_estimator_in_a_stock_discrete_cql_loss():
 
     torch.manual_seed(0)
     actor = QValueActor(torch.nn.Linear(4, 5), in_keys=["observation"], action_space="one-hot")
-    b = 6
-    td = TensorDict({"observation": torch.randn(b, 4),
-                     "action": torch.nn.functional.one_hot(torch.randint(5, (b,)), 5),
-                     ("next", "observation"): torch.randn(b, 4), ("next", "reward"): torch.randn(b, 1),
-                     ("next", "done"): torch.zeros(b, 1, dtype=torch.bool),
-                     ("next", "terminated"): torch.zeros(b, 1, dtype=torch.bool)}, [b])
+    td = _discrete_batch()
     out = {}
     for name, alpha in (("stock", None), ("zero", 0.0), ("penalised", 1.0)):
         loss = DiscreteCQLLoss(actor, action_space="one-hot", delay_value=True)
