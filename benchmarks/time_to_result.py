@@ -1,11 +1,13 @@
 """Time to result: evaluation success of a training run against wall-clock and env steps.
 
-    python -m training.train experiment=tdmpc2 time_limit_s=3600 hydra.run.dir=outputs/ttr/tdmpc2
-    python benchmarks/time_to_result.py outputs/ttr/tdmpc2 --target 0.8 --png docs/img/time_to_result.png
+    python -m training.train eval.episodes=50 seed=0 hydra.run.dir=outputs/ttr/seed0      # one per seed
+    python benchmarks/time_to_result.py outputs/ttr/seed* --metric goal_rate --target 0.95 --consecutive 2
 
-Reads ``eval.csv`` of one or more run directories, prints a markdown table (env steps, updates, training
-wall-clock, wall-clock including evaluations, success = goal without a puff, goal rate, puffs, steps to the goal)
-and the first evaluation at or above ``--target``; optionally plots success and goal rate against both axes.
+Reads ``eval.csv`` of one or more run directories, prints a markdown table per run (env steps, updates, training
+wall-clock, wall-clock including evaluations, success = goal without a puff, goal rate, puffs, steps to the goal),
+then one row per run: the first evaluation that ends ``--consecutive`` evaluations in a row with ``--metric`` at or
+above ``--target``, its wall-clock and the no-puff success there (or, when not reached, how far the run got).
+Optionally plots success and goal rate against both axes.
 """
 from __future__ import annotations
 
@@ -37,6 +39,30 @@ def table(rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
+def first_hit(rows: list[dict], metric: str, target: float, consecutive: int) -> dict | None:
+    """The evaluation that completes the first run of ``consecutive`` evaluations with ``metric >= target``."""
+    streak = 0
+    for r in rows:
+        streak = streak + 1 if r[metric] >= target else 0
+        if streak >= consecutive:
+            return r
+    return None
+
+
+def summary(runs: dict[str, list[dict]], metric: str, target: float, consecutive: int) -> str:
+    lines = [f"| run | {metric} >= {target:g} in {consecutive} consecutive evaluations | env steps | "
+             "train wall (min) | incl. evals (min) | success there | evaluations | best " + metric + " |",
+             "|---|---|---:|---:|---:|---:|---:|---:|"]
+    for name, rows in runs.items():
+        hit = first_hit(rows, metric, target, consecutive)
+        r = hit or rows[-1]   # not reached: where the run stopped
+        best = max((x[metric] for x in rows), default=float("nan"))
+        lines.append(f"| {name} | {'reached' if hit else 'not reached by the last evaluation'} | "
+                     f"{int(r['step']):,} | {r['wall_s'] / 60:.1f} | {r['wall_total_s'] / 60:.1f} | "
+                     f"{r['success']:.2f} | {len(rows)} | {best:.2f} |")
+    return "\n".join(lines)
+
+
 def plot(runs: dict[str, list[dict]], png, target: float) -> None:
     import matplotlib
 
@@ -64,19 +90,21 @@ def plot(runs: dict[str, list[dict]], png, target: float) -> None:
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("runs", nargs="+", help="training run directories")
-    ap.add_argument("--target", type=float, default=0.8)
+    ap.add_argument("--target", type=float, default=0.95)
+    ap.add_argument("--metric", choices=("goal_rate", "success"), default="goal_rate")
+    ap.add_argument("--consecutive", type=int, default=2, help="evaluations in a row at or above the target")
     ap.add_argument("--png", default=None)
     args = ap.parse_args(argv)
+    if args.consecutive < 1:
+        ap.error("--consecutive must be >= 1")
     runs = {}
     for d in args.runs:
         rows = read_eval(d)
-        name = pathlib.Path(d).name
-        runs[name] = rows
-        print(f"\n### {name}\n\n{table(rows)}")
-        hit = next((r for r in rows if r["success"] >= args.target), None)
-        print(f"\nfirst evaluation with success >= {args.target:.0%}: " + (
-            f"{int(hit['step']):,} env steps, {hit['wall_s'] / 60:.1f} min of training "
-            f"({hit['wall_total_s'] / 60:.1f} min including evaluations)" if hit else "not reached"))
+        if not rows:
+            raise SystemExit(f"{d}: eval.csv has no evaluation yet")
+        runs[pathlib.Path(d).name] = rows
+        print(f"\n### {pathlib.Path(d).name}\n\n{table(rows)}")
+    print(f"\n### Time to result\n\n{summary(runs, args.metric, args.target, args.consecutive)}")
     if args.png:
         plot(runs, args.png, args.target)
 

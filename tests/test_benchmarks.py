@@ -87,3 +87,25 @@ def test_gym_speed_smoke():
     for side in ("| gym fast |", "| gym via TorchRL (fast=False) |", "| baseline: `gymnasium.make` default |"):
         assert side in proc.stdout
     assert "load before" in proc.stdout
+
+
+def test_time_to_result_needs_the_streak(tmp_path):
+    """The target counts only evaluations in a row: 0.96, 0.90, 0.97, 0.98 completes 2-in-a-row at the 4th."""
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    try:
+        import time_to_result as ttr
+    finally:
+        sys.path.pop(0)
+    run = tmp_path / "seed0"
+    run.mkdir()
+    header = "step,success,goal_rate,puffs,return,steps_to_goal,length,eval_s,wall_s,updates\n"
+    goal = [0.96, 0.90, 0.97, 0.98]
+    rows = [f"{2000 * (i + 1)},0.5,{g},1.0,0.0,20.0,30.0,60.0,{120.0 * (i + 1)},{1000 * i}\n" for i, g in enumerate(goal)]
+    (run / "eval.csv").write_text(header + "".join(rows))
+    loaded = ttr.read_eval(run)
+    assert loaded[-1]["wall_total_s"] == 480.0 + 4 * 60.0   # training wall-clock plus every evaluation so far
+    assert ttr.first_hit(loaded, "goal_rate", 0.95, 2)["step"] == 8000
+    assert ttr.first_hit(loaded, "goal_rate", 0.95, 1)["step"] == 2000
+    assert ttr.first_hit(loaded, "goal_rate", 0.99, 2) is None
+    assert "| seed0 | not reached" in ttr.summary({"seed0": loaded}, "goal_rate", 0.99, 2)
+    assert "| seed0 | reached | 8,000 | 8.0 | 12.0 | 0.50 | 4 | 0.98 |" in ttr.summary({"seed0": loaded}, "goal_rate", 0.95, 2)
