@@ -334,14 +334,16 @@ def write_study(study: dict, conditions: dict[str, list[str]], sweep_dir, out_di
 def _load_stats(load_log, t0: float, t1: float) -> str:
     if load_log is None or not pathlib.Path(load_log).exists():
         return f"1-min load average when this report was written: {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores"
-    vals = []
+    times, vals = [], []
     for line in pathlib.Path(load_log).read_text().splitlines():
         parts = line.split()
         if len(parts) >= 2 and t0 <= float(parts[0]) <= t1:
+            times.append(float(parts[0]))
             vals.append(float(parts[1]))
     if not vals:
         return "no load samples in the runs' time window"
-    return (f"1-min load average sampled every minute while the runs trained: mean {np.mean(vals):.2f}, "
+    every = f" every {np.median(np.diff(times)):.0f} s" if len(times) > 1 else ""
+    return (f"1-min load average sampled{every} while the runs trained: mean {np.mean(vals):.2f}, "
             f"max {np.max(vals):.2f} on {os.cpu_count()} cores ({len(vals)} samples)")
 
 

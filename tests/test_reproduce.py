@@ -69,3 +69,13 @@ def test_seed_statistics():
     assert math.isnan(bootstrap_ci([])[0])
     assert override_map(["seed=0", "progress=false", "a.b=1e-3"]) == {"seed": 0.0, "a.b": 0.001}
     assert np.isfinite(contrast([1, 2], [3, 4])["p_mannwhitney"])
+
+
+def test_load_stats_reads_the_window_and_the_sampling_interval(tmp_path):
+    from analysis.study import _load_stats
+
+    log = tmp_path / "load.log"
+    log.write_text("".join(f"{1000 + 30 * i} {load} 1.0 1.0\n" for i, load in enumerate([9.0, 2.0, 3.0, 9.0])))
+    line = _load_stats(log, 1030, 1060)   # the middle two samples only
+    assert "sampled every 30 s" in line and "mean 2.50" in line and "max 3.00" in line and "(2 samples)" in line
+    assert _load_stats(log, 0, 10) == "no load samples in the runs' time window"
