@@ -170,7 +170,8 @@ def main(argv=None) -> int:
         conds = condition_overrides(study, preset, extra)
         out = pathlib.Path(args.results) / study["name"]
         res = write_study(study, conds, sweep_dir, out, command=command, preset=preset,
-                          wall_s=None if args.analyze_only else time.time() - t0, runs_commit=args.runs_commit, load_log=args.load_log)
+                          wall_s=None if args.analyze_only else time.time() - t0,
+                          runs_commit=args.runs_commit, load_log=args.load_log)
         print(f"{study['name']}: {res['complete']}/{res['expected']} runs finished -> {out}", flush=True)
     return 1 if failed else 0
 
