@@ -19,6 +19,7 @@ from omegaconf import DictConfig, OmegaConf
 from cellworld.trajectory import SUFFIX, Trajectories
 
 from cellworld.mouse import load_mouse
+from training import run_dir as _run_dir  # noqa: F401  (registers the launch_id resolver of the output directory)
 from .report import write_report
 
 _SEED_KEYS = ("seed", "env.seed", "eval.seed", "train.seed")
@@ -44,7 +45,7 @@ def _overrides_name(path: pathlib.Path) -> str | None:
     for parent in list(path.parents)[:4]:
         f = parent / ".hydra" / "overrides.yaml"
         if f.is_file():
-            items = [str(x) for x in (OmegaConf.load(f) or [])]
+            items = [str(x) for x in (_run_dir.stored_overrides(parent) or [])]  # plain strings, never resolved
             items = [x for x in items if x.split("=")[0].lstrip("+~") not in _SEED_KEYS]
             return ",".join(items) or parent.name
     return None

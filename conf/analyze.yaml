@@ -38,9 +38,9 @@ progress: true
 
 hydra:
   run:
-    dir: outputs/analyze/${now:%Y-%m-%d_%H-%M-%S}
+    dir: outputs/analyze/${now:%Y-%m-%d_%H-%M-%S}-${launch_id:}
   sweep:
-    dir: multirun/analyze/${now:%Y-%m-%d_%H-%M-%S}
+    dir: multirun/analyze/${now:%Y-%m-%d_%H-%M-%S}-${launch_id:}
     subdir: ${hydra.job.num}
   job:
     chdir: false

@@ -11,6 +11,6 @@ gif: true                 # GIF of the first episode
 progress: true
 hydra:
   run:
-    dir: ${run_dir}/evaluate/${now:%Y-%m-%d_%H-%M-%S}
+    dir: ${run_dir}/evaluate/${now:%Y-%m-%d_%H-%M-%S}-${launch_id:}
   job:
     chdir: false

@@ -28,9 +28,9 @@ env:
 
 hydra:
   run:
-    dir: outputs/llm_agent/${backend.kind}/${now:%Y-%m-%d_%H-%M-%S}
+    dir: outputs/llm_agent/${backend.kind}/${now:%Y-%m-%d_%H-%M-%S}-${launch_id:}
   sweep:
-    dir: multirun/llm_agent/${now:%Y-%m-%d_%H-%M-%S}
+    dir: multirun/llm_agent/${now:%Y-%m-%d_%H-%M-%S}-${launch_id:}
     subdir: ${hydra.job.num}
   job:
     chdir: false

@@ -16,6 +16,6 @@ device: cpu
 num_threads: 1
 hydra:
   run:
-    dir: outputs/policy_kl/${now:%Y-%m-%d_%H-%M-%S}
+    dir: outputs/policy_kl/${now:%Y-%m-%d_%H-%M-%S}-${launch_id:}
   job:
     chdir: false

@@ -35,6 +35,9 @@ def make_backend(cfg: dict, device="cpu") -> ChatBackend:
     if not target:
         raise ValueError(f"an LLM backend config needs a _target_ (a ChatBackend class, see conf/backend/*.yaml), "
                          f"got keys {sorted(options)}")
+    from training.targets import check_targets
+
+    check_targets(options, "backend", "the backend config")
     try:
         cls = get_class(target)
     except (ImportError, ValueError) as e:

@@ -38,8 +38,10 @@ from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 
 import training  # noqa: F401  (registers the config schemas that conf/env extends)
+import training.run_dir  # noqa: F401  (registers the launch_id resolver of the output directory)
 from analysis.jsonio import write_json
 from training.configs import register_configs
+from training.targets import check_targets
 
 from .factory import SCHEMAS as BACKEND_SCHEMAS
 
@@ -211,6 +213,7 @@ def run(cfg: DictConfig, out_dir) -> dict:
     if env_opts.get("action") != "continuous" or not env_opts.get("wait_action", True):
         raise ValueError("the LLM agent acts with continuous (x, y, wait) actions: keep env.action=continuous and "
                          "env.wait_action=true")
+    check_targets(env_opts, "env")
     env = instantiate(cfg.env, num_envs=int(cfg.num_envs), device=cfg.device)  # env._target_: BotEvadeEnv
     backend_cfg = OmegaConf.to_container(cfg.backend, resolve=True)
     t0 = time.perf_counter()

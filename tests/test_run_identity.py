@@ -127,11 +127,24 @@ def test_open_run_unit(tmp_path):
 
 
 def test_run_lock_refuses_a_live_owner(tmp_path):
-    (tmp_path / "run.lock").write_text(str(os.getppid()))               # a live process that is not us
-    with pytest.raises(RunDirError, match="another process"):
-        with RunLock(tmp_path):
-            pass
-    (tmp_path / "run.lock").write_text("999999999")                     # a dead one: taken over
+    r, w = os.pipe()
+    pid = os.fork()
+    if pid == 0:                                                        # a live owner holding the lock
+        try:
+            with RunLock(tmp_path):
+                os.write(w, b"1")
+                time.sleep(30)
+        finally:
+            os._exit(0)
+    try:
+        assert os.read(r, 1) == b"1"
+        with pytest.raises(RunDirError, match=f"another process \\(pid {pid}\\)"):
+            with RunLock(tmp_path):
+                pass
+    finally:
+        os.kill(pid, signal.SIGKILL)
+        os.waitpid(pid, 0)
+    (tmp_path / "run.lock").write_text("999999999")                     # a dead owner's file (or an empty one)
     with RunLock(tmp_path):
         assert (tmp_path / "run.lock").read_text() == str(os.getpid())
     assert not (tmp_path / "run.lock").exists()

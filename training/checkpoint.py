@@ -23,26 +23,33 @@ class CheckpointError(ValueError):
 
 
 def non_plain(obj, where: str = "state") -> str | None:
-    """The key path of the first entry of ``obj`` that is not a tensor or plain container (None: all plain)."""
-    if isinstance(obj, torch.Tensor):
-        return None if type(obj) in (torch.Tensor, torch.nn.Parameter) else f"{where} ({type(obj).__name__})"
-    if isinstance(obj, _SCALARS):
-        return None
-    if isinstance(obj, dict):
-        for k, v in obj.items():
-            if not isinstance(k, (str, int)):
-                return f"{where} key {k!r} ({type(k).__name__})"
-            bad = non_plain(v, f"{where}[{k!r}]")
-            if bad:
-                return bad
-        return None
-    if isinstance(obj, (list, tuple)):
-        for i, v in enumerate(obj):
-            bad = non_plain(v, f"{where}[{i}]")
-            if bad:
-                return bad
-        return None
-    return f"{where} ({type(obj).__module__}.{type(obj).__qualname__})"
+    """The key path of the first entry of ``obj`` that is not a tensor or plain container (None: all plain).
+
+    Iterative and linear: a container reached twice (shared references, e.g. a config read from YAML anchors) is
+    visited once, so nine-fold nested aliases cost what their distinct objects cost, not 9^depth."""
+    stack, seen = [(where, obj)], set()
+    while stack:
+        where, obj = stack.pop()
+        if isinstance(obj, torch.Tensor):
+            if type(obj) not in (torch.Tensor, torch.nn.Parameter):
+                return f"{where} ({type(obj).__name__})"
+        elif isinstance(obj, _SCALARS):
+            continue
+        elif isinstance(obj, (dict, list, tuple)):
+            if id(obj) in seen:
+                continue
+            seen.add(id(obj))
+            if isinstance(obj, dict):
+                for k in obj:
+                    if not isinstance(k, (str, int)):
+                        return f"{where} key {k!r} ({type(k).__name__})"
+                items = [(f"{where}[{k!r}]", v) for k, v in obj.items()]
+            else:
+                items = [(f"{where}[{i}]", v) for i, v in enumerate(obj)]
+            stack += reversed(items)
+        else:
+            return f"{where} ({type(obj).__module__}.{type(obj).__qualname__})"
+    return None
 
 
 def save_checkpoint(path, state: dict) -> pathlib.Path:

@@ -21,6 +21,8 @@ from omegaconf import DictConfig
 
 from analysis.jsonio import json_safe, write_json
 
+from . import run_dir as _run_dir  # noqa: F401  (registers the launch_id resolver of the output directory)
+
 os.environ.setdefault("RL_WARNINGS", "0")
 
 
@@ -33,14 +35,12 @@ def _checkpoint_of(run_dir) -> pathlib.Path:
 
 def _recompose(run_dir) -> dict:
     """The config of a run's stored overrides, composed from today's ``conf/``."""
-    import yaml
     from hydra import compose, initialize_config_dir
     from omegaconf import OmegaConf
 
-    from .run_dir import OVERRIDES
+    from .run_dir import stored_overrides
 
-    path = pathlib.Path(run_dir) / OVERRIDES
-    overrides = (yaml.safe_load(path.read_text()) or []) if path.exists() else []
+    overrides = stored_overrides(run_dir)
     conf = pathlib.Path(__file__).resolve().parents[1] / "conf"
     with initialize_config_dir(config_dir=str(conf), version_base="1.3"):
         return OmegaConf.to_container(compose(config_name="train", overrides=list(overrides)), resolve=True)
@@ -51,6 +51,7 @@ def load_agent(run_dir, device="cpu"):
     from .checkpoint import CheckpointError, load_checkpoint
     from .run_dir import with_targets
     from .setup import make_agent, make_env
+    from .targets import check_targets, walk
 
     path = _checkpoint_of(run_dir)
     state = load_checkpoint(path, map_location=device)
@@ -58,7 +59,10 @@ def load_agent(run_dir, device="cpu"):
     if not isinstance(cfg, dict) or not {"env", "intrinsic", "agent"} <= cfg.keys() or "agent" not in state:
         raise CheckpointError(f"{path}: not a training checkpoint (needs 'agent' and a 'config' with env, intrinsic "
                               "and agent)")
+    for _ in walk(cfg, where=f"{path} (its stored config)"):  # bounded before any other walk
+        pass
     cfg = with_targets(cfg, lambda: _recompose(run_dir))
+    check_targets(cfg, source=f"{path} (its stored config)")   # it names no code but the project's own classes
     env = make_env(cfg["env"], 1, device, cfg["intrinsic"])
     agent = make_agent(cfg, env, device)
     agent.load_state_dict(state["agent"])

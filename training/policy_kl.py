@@ -23,6 +23,7 @@ from analysis.policy_kl import (SENSITIVITY, _row, cell_distribution, episode_fo
 from cellworld.world import World
 from replay.offline import build_offline_dataset
 
+from . import run_dir as _run_dir  # noqa: F401  (registers the launch_id resolver of the output directory)
 from .evaluate import load_agent
 
 os.environ.setdefault("RL_WARNINGS", "0")

@@ -16,11 +16,16 @@ loudly instead of corrupting both runs).
 """
 from __future__ import annotations
 
+import fcntl
 import os
 import pathlib
+import secrets
 from collections.abc import Callable
 
 import yaml
+from omegaconf import OmegaConf
+
+from .targets import TargetError, check_targets, load_yaml
 
 CONFIG = pathlib.Path(".hydra") / "config.yaml"
 OVERRIDES = pathlib.Path(".hydra") / "overrides.yaml"
@@ -30,6 +35,20 @@ RUNTIME_KEYS = ("resume", "progress", "num_threads")  # may differ between the l
 
 class RunDirError(RuntimeError):
     """A launch that would mix two runs in one directory."""
+
+
+_LAUNCH_IDS: dict[int, str] = {}  # pid -> its launch id (a forked child gets its own)
+
+
+def launch_id() -> str:
+    """This launch's part of an output directory name: the pid and 4 random hex digits (``12345-a3f9``), the same
+    for every use within one process. The apps that write a new directory per launch (evaluate, policy_kl,
+    analyze, llm_agent) name it ``${now:...}-${launch_id:}``, so two launches in the same second never share one."""
+    return _LAUNCH_IDS.setdefault(os.getpid(), f"{os.getpid()}-{secrets.token_hex(2)}")
+
+
+if not OmegaConf.has_resolver("launch_id"):
+    OmegaConf.register_new_resolver("launch_id", launch_id)
 
 
 def override_key(override: str) -> str:
@@ -56,9 +75,31 @@ def config_diff(old: dict, new: dict, ignore=RUNTIME_KEYS) -> dict[str, tuple]:
             if a.get(k, missing) != b.get(k, missing) and k.split(".")[0] not in ignore}
 
 
+def _load(path):
+    try:
+        return load_yaml(path)
+    except (OSError, ValueError) as e:
+        raise RunDirError(str(e)) from None
+
+
 def stored_config(run_dir) -> dict | None:
+    """The run's ``.hydra/config.yaml`` (bounded: :func:`training.targets.load_yaml`), None if there is none."""
     path = pathlib.Path(run_dir) / CONFIG
-    return yaml.safe_load(path.read_text()) if path.exists() else None
+    if not path.exists():
+        return None
+    cfg = _load(path)
+    if not isinstance(cfg, dict):
+        raise RunDirError(f"{path}: a stored config must be a mapping, got {type(cfg).__name__}")
+    return cfg
+
+
+def stored_overrides(run_dir) -> list[str]:
+    """The run's ``.hydra/overrides.yaml`` (a list of strings; missing: none)."""
+    path = pathlib.Path(run_dir) / OVERRIDES
+    old = (_load(path) or []) if path.exists() else []
+    if not (isinstance(old, list) and all(isinstance(o, str) for o in old)):
+        raise RunDirError(f"{path}: stored overrides must be a list of strings")
+    return old
 
 
 def open_run(run_dir, cfg: dict, overrides: list[str], compose: Callable[[list[str]], dict]) -> dict:
@@ -73,6 +114,7 @@ def open_run(run_dir, cfg: dict, overrides: list[str], compose: Callable[[list[s
     run_dir = pathlib.Path(run_dir)
     stored = stored_config(run_dir)
     if stored is None:
+        check_targets(cfg, source="this launch's config")
         (run_dir / CONFIG).parent.mkdir(parents=True, exist_ok=True)
         with open(run_dir / CONFIG, "x") as f:
             yaml.safe_dump(cfg, f, sort_keys=False)
@@ -82,7 +124,7 @@ def open_run(run_dir, cfg: dict, overrides: list[str], compose: Callable[[list[s
     if cfg.get("resume", True) is False:
         raise RunDirError(f"{run_dir} already holds a run and resume=false never reuses a run directory: "
                           "choose a new hydra.run.dir (or hydra.sweep.dir)")
-    old = yaml.safe_load((run_dir / OVERRIDES).read_text()) or [] if (run_dir / OVERRIDES).exists() else []
+    old = stored_overrides(run_dir)
     mine = [o for o in overrides if override_key(o) not in RUNTIME_KEYS]
     # the run's own overrides (or a subset: hydra.run.dir alone) identify it, even if defaults changed since
     diff = {} if set(mine) <= set(map(str, old)) else config_diff(stored, compose(list(old) + mine))
@@ -95,7 +137,32 @@ def open_run(run_dir, cfg: dict, overrides: list[str], compose: Callable[[list[s
                           "no other overrides, or start a new run in a new directory.")
     out = dict(stored) if compose is None else with_targets(dict(stored), lambda: compose(list(old)))
     out.update({k: cfg[k] for k in RUNTIME_KEYS if k in cfg})
+    try:
+        check_targets(out, source=str(run_dir / CONFIG))
+    except TargetError as e:
+        raise RunDirError(str(e)) from None
     return out
+
+
+def discard_fresh_dir(run_dir) -> None:
+    """Remove ``run_dir`` if this launch created it and wrote nothing of a run (only Hydra's ``*.log``), then its
+    parents that are left empty (up to the working directory): a refused launch leaves no directory behind."""
+    run_dir = pathlib.Path(run_dir).resolve()
+    if not run_dir.is_dir() or (run_dir / CONFIG).exists():
+        return
+    entries = list(run_dir.iterdir())
+    if not all(e.is_file() and e.suffix == ".log" for e in entries):
+        return
+    for e in entries:
+        e.unlink()
+    cwd = pathlib.Path.cwd().resolve()
+    for d in [run_dir, *run_dir.parents]:
+        if d == cwd or cwd not in d.parents:
+            break
+        try:
+            d.rmdir()
+        except OSError:                                 # not empty: someone else's
+            break
 
 
 BUILD_KEYS = ("_target_", "_partial_")
@@ -117,34 +184,49 @@ def with_targets(cfg: dict, recompose: Callable[[], dict]) -> dict:
 
 
 class RunLock:
-    """``run.lock`` holding the training process's pid; a lock whose process is gone is taken over."""
+    """``run.lock``: an exclusive ``flock`` on the file, which then holds the owner's pid (for the message).
+
+    The kernel drops the lock when its process ends, however it ends, so there is no stale lock to judge and
+    take over; a lock file that exists but is not locked (a crashed owner, an empty file) is simply taken. After
+    locking, the file is checked to still be the one at ``run.lock`` (an owner that released it may have
+    unlinked it meanwhile); otherwise the lock is taken again."""
 
     def __init__(self, run_dir):
         self.path = pathlib.Path(run_dir) / LOCK
-        self.held = False
+        self.fd: int | None = None
+
+    @property
+    def held(self) -> bool:
+        return self.fd is not None
 
     def __enter__(self) -> "RunLock":
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        for _ in range(2):
+        while True:
+            fd = os.open(self.path, os.O_CREAT | os.O_RDWR, 0o644)
             try:
-                fd = os.open(self.path, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
-            except FileExistsError:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                os.close(fd)
                 pid = _read_pid(self.path)
-                if pid is not None and pid != os.getpid() and _alive(pid):
-                    raise RunDirError(f"another process (pid {pid}) is training in {self.path.parent}; "
-                                      "two runs never share a directory") from None
-                self.path.unlink(missing_ok=True)           # stale: its process is gone
-                continue
-            with os.fdopen(fd, "w") as f:
-                f.write(str(os.getpid()))
-            self.held = True
-            return self
-        raise RunDirError(f"could not take {self.path}")
+                raise RunDirError(f"another process{f' (pid {pid})' if pid else ''} is training in "
+                                  f"{self.path.parent}; two runs never share a directory") from None
+            try:
+                same = os.stat(self.path).st_ino == os.fstat(fd).st_ino
+            except FileNotFoundError:
+                same = False
+            if same:
+                break
+            os.close(fd)                                 # unlinked by its last owner: lock the new file
+        os.ftruncate(fd, 0)
+        os.write(fd, str(os.getpid()).encode())
+        self.fd = fd
+        return self
 
     def __exit__(self, *exc) -> None:
-        if self.held:
-            self.path.unlink(missing_ok=True)
-            self.held = False
+        if self.fd is not None:
+            self.path.unlink(missing_ok=True)            # while still locked: a waiter re-checks the inode
+            os.close(self.fd)
+            self.fd = None
 
 
 def _read_pid(path) -> int | None:
@@ -154,11 +236,3 @@ def _read_pid(path) -> int | None:
         return None
 
 
-def _alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True

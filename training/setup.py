@@ -14,13 +14,15 @@ from torchrl.envs import TransformedEnv
 from cellworld import BotEvadeConfig
 
 from .agents.base import RunContext
+from .targets import check_targets
 
 LABELS = ("name", "kind", "amplify_targets")  # config keys that describe a component instead of configuring it
 
 
 def bind(node: dict):
     """A component node's ``_target_`` with its options bound (``instantiate(..., _partial_=True)``; its
-    :data:`LABELS` left out, nested nodes as plain containers)."""
+    :data:`LABELS` left out, nested nodes as plain containers; its targets checked first by :func:`~training.targets.check_targets`)."""
+    check_targets(node)
     return instantiate({k: v for k, v in node.items() if k not in LABELS}, _convert_="all", _partial_=True)
 
 
@@ -32,6 +34,7 @@ def build(node: dict, **kwargs):
 
 def agent_class(cfg: dict) -> type:
     """The class ``agent._target_`` names (its ``buffers``, ``values``, ... are checked before it is built)."""
+    check_targets(cfg["agent"], "agent")
     return get_class(cfg["agent"]["_target_"])
 
 

@@ -51,25 +51,43 @@ def _compose(overrides: list[str]) -> dict:
     return OmegaConf.to_container(compose(config_name="train", overrides=overrides), resolve=True)
 
 
+class LaunchError(ValueError):
+    """A launch refused before anything is written: a config that fails validation."""
+
+
 def run(cfg: DictConfig, run_dir: str, overrides: list[str] = ()) -> dict:
-    """Open (or resume) the run in ``run_dir`` and train it; see the module docstring."""
-    from .run_dir import RunLock, open_run
+    """Open (or resume) the run in ``run_dir`` and train it; see the module docstring. A new run's config is
+    validated before its directory is written to (:class:`LaunchError`)."""
+    from .run_dir import RunLock, open_run, stored_config
+    from .setup import validate
+    from .targets import check_new_keys, check_targets
     from .trainer import Trainer
 
-    print(f"run directory: {run_dir}", flush=True)
     resolved = OmegaConf.to_container(cfg, resolve=True)
+    if stored_config(run_dir) is None:
+        try:
+            check_new_keys(overrides, resolved)
+            check_targets(resolved, source="this launch's config")
+            validate(resolved)
+        except ValueError as e:
+            raise LaunchError(str(e)) from None
+    print(f"run directory: {run_dir}", flush=True)
     with RunLock(run_dir):
         return Trainer(open_run(run_dir, resolved, list(overrides), _compose), run_dir).run()
 
 
 @hydra.main(version_base="1.3", config_path="../conf", config_name="train")
 def main(cfg: DictConfig) -> float:
-    from .run_dir import RunDirError
+    from .run_dir import RunDirError, discard_fresh_dir
     from .trainer import RunInterrupted
 
     hc = HydraConfig.get()
     try:
         summary = run(cfg, hc.runtime.output_dir, list(hc.overrides.task))
+    except LaunchError as e:
+        discard_fresh_dir(hc.runtime.output_dir)  # only Hydra's log in it: nothing of a run is left behind
+        print(f"error: {e}", file=sys.stderr, flush=True)
+        sys.exit(2)
     except RunDirError as e:
         print(f"error: {e}", file=sys.stderr, flush=True)
         sys.exit(2)

@@ -27,6 +27,7 @@ from __future__ import annotations
 import json
 import math
 import pathlib
+import shlex
 import signal
 import threading
 import time
@@ -50,12 +51,12 @@ STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
 
 class RunInterrupted(Exception):
-    """Training stopped by a signal after writing its checkpoint (rerun the same command to resume)."""
+    """Training stopped by a signal after writing its checkpoint; the message gives the command that resumes."""
 
     def __init__(self, signum: int, step: int, run_dir):
         self.signum, self.step, self.run_dir = int(signum), int(step), run_dir
         super().__init__(f"stopped by {signal.Signals(signum).name} at step {step}: checkpoint saved in {run_dir}; "
-                         "rerun the same command to resume")
+                         f"resume with: python -m training.train {shlex.quote(f'hydra.run.dir={run_dir}')}")
 
 
 def planned_updates(cfg: dict, num_envs: int, seed_steps: int, pretrain_updates: int) -> int:

@@ -1,0 +1,149 @@
+"""A run directory is data: a crafted checkpoint ``config``, ``.hydra/config.yaml`` or ``.hydra/overrides.yaml``
+makes none of training.train (resume), training.evaluate, training.policy_kl and analysis.analyze call anything
+but the project's own classes; ``_target_`` on the command line names only declared classes; stored YAML is
+read with a bound on its alias-expanded size, and every walk over a config is linear."""
+from __future__ import annotations
+
+import pathlib
+import time
+
+import pytest
+import torch
+import yaml
+from hydra import compose, initialize_config_dir
+from omegaconf import OmegaConf
+
+import training  # noqa: F401  (registers the schemas)
+from training.checkpoint import non_plain
+from training.run_dir import RunDirError, stored_config
+from training.targets import TargetError, allowed_targets, check_new_keys, check_targets, load_yaml
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+BOMB = "a: &a [x, x, x, x, x, x, x, x, x]\n" + "".join(
+    f"{c}: &{c} [*{p}, *{p}, *{p}, *{p}, *{p}, *{p}, *{p}, *{p}, *{p}]\n" for p, c in zip("abcdefg", "bcdefgh"))
+
+
+def _compose(*overrides, name="train", hydra_cfg=False):
+    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
+        return compose(config_name=name, overrides=list(overrides), return_hydra_config=hydra_cfg)
+
+
+def _evil(marker: pathlib.Path) -> dict:
+    """A node that, if instantiated and called, creates ``marker`` (``open(marker, "w")``)."""
+    return {"_target_": "builtins.open", "_args_": [str(marker), "w"]}
+
+
+@pytest.fixture(scope="module")
+def tiny_cfg() -> dict:
+    return OmegaConf.to_container(_compose("debug=tiny", "agent=dqn"), resolve=True)
+
+
+def _crafted_run(tmp_path, cfg, marker, where="value") -> pathlib.Path:
+    run = tmp_path / "run"
+    (run / ".hydra").mkdir(parents=True)
+    bad = {**cfg, where: _evil(marker)}
+    (run / ".hydra" / "config.yaml").write_text(yaml.safe_dump(bad, sort_keys=False))
+    (run / ".hydra" / "overrides.yaml").write_text(yaml.safe_dump([]))
+    torch.save({"config": bad, "agent": {}}, run / "checkpoint.pt")  # weights_only-valid: plain containers only
+    return run
+
+
+def test_allow_list_is_the_projects_own_classes():
+    allowed = allowed_targets()
+    assert "losses.value_estimators.VariancePenalty" in allowed["value"]
+    assert "training.agents.tdmpc2.TDMPC2Agent" in allowed["agent"] and "cellworld.BotEvadeEnv" in allowed["env"]
+    assert all(t.split(".")[0] in {"training", "losses", "replay", "modules", "cellworld", "llm_agent"}
+               for ts in allowed.values() for t in ts)
+    check_targets({"value": {"_target_": "losses.value_estimators.TDTarget"}})
+    with pytest.raises(TargetError, match=r"agent\._target_='losses.value_estimators.TDTarget' .* for agent"):
+        check_targets({"_target_": "losses.value_estimators.TDTarget"}, "agent")   # another group's class
+    with pytest.raises(TargetError, match=r"value\.nested\._target_='os.system'"):
+        check_targets({"value": {"_target_": "losses.value_estimators.TDTarget", "nested": {"_target_": "os.system"}}})
+    with pytest.raises(TargetError, match="interpolation"):
+        check_targets({"value": {"alpha": "${oc.env:OPENAI_API_KEY}"}})
+
+
+def test_resume_of_a_crafted_run_directory_calls_nothing(tmp_path, tiny_cfg):
+    from training.train import run
+
+    marker = tmp_path / "ran"
+    run_dir = _crafted_run(tmp_path, tiny_cfg, marker)
+    with pytest.raises(RunDirError, match=r"config.yaml: value\._target_='builtins.open' is not a class"):
+        run(OmegaConf.create(tiny_cfg), str(run_dir), [])
+    assert not marker.exists()
+
+
+@pytest.mark.parametrize("where", ["value", "env", "intrinsic"])
+def test_evaluate_and_policy_kl_of_a_crafted_checkpoint_call_nothing(tmp_path, tiny_cfg, where):
+    from training.evaluate import load_agent
+    from training.policy_kl import kl_table
+
+    marker = tmp_path / "ran"
+    run_dir = _crafted_run(tmp_path, tiny_cfg, marker, where)
+    with pytest.raises(TargetError, match=rf"checkpoint.pt \(its stored config\): {where}\._target_='builtins.open'"):
+        load_agent(run_dir)
+    with pytest.raises(TargetError, match="builtins.open"):
+        kl_table(str(run_dir), [])
+    assert not marker.exists()
+
+
+def test_command_line_targets_and_new_keys_are_refused(tmp_path):
+    from training.train import LaunchError, run
+
+    cfg = _compose("debug=tiny", "value._target_=builtins.print")
+    with pytest.raises(LaunchError, match="value._target_='builtins.print'"):
+        run(cfg, str(tmp_path / "a"), ["value._target_=builtins.print"])
+    cfg = _compose("debug=tiny", "+value.a=1")
+    with pytest.raises(LaunchError, match=r"\+value\.a: adds a key to the typed node 'value'"):
+        run(cfg, str(tmp_path / "b"), ["+value.a=1"])
+    check_new_keys(["+new_top_key=1", "seed=2", "hydra.run.dir=x"], {"value": {"_target_": "x"}})
+    assert not (tmp_path / "a").exists() and not (tmp_path / "b").exists()
+
+
+def test_setup_refuses_an_undeclared_target_wherever_a_node_is_built(tmp_path):
+    from training.setup import bind
+
+    marker = tmp_path / "ran"
+    with pytest.raises(TargetError):
+        bind(_evil(marker))
+    assert not marker.exists()
+    assert callable(bind({"_target_": "losses.value_estimators.TDTarget"}))
+
+
+def test_llm_backend_and_env_targets_are_checked():
+    from llm_agent.factory import make_backend
+
+    with pytest.raises(TargetError, match="backend._target_='os.getcwd'"):
+        make_backend({"_target_": "os.getcwd", "kind": "x"})
+    assert make_backend({"_target_": "llm_agent.backends.FakeBackend", "kind": "fake"}).name == "fake"
+
+
+def test_analyze_reads_stored_overrides_as_plain_strings(tmp_path, monkeypatch):
+    from analysis.analyze import _overrides_name
+
+    monkeypatch.setenv("MICEBENCH_SECRET_PROBE", "leaked")
+    run = tmp_path / "job"
+    (run / ".hydra").mkdir(parents=True)
+    (run / ".hydra" / "overrides.yaml").write_text(yaml.safe_dump(["x=${oc.env:MICEBENCH_SECRET_PROBE}", "seed=1"]))
+    assert _overrides_name(run / "rollouts.traj.pt") == "x=${oc.env:MICEBENCH_SECRET_PROBE}"   # never resolved
+    (run / ".hydra" / "overrides.yaml").write_text(BOMB)
+    t0 = time.perf_counter()
+    with pytest.raises(RunDirError, match="more than .* nodes once YAML aliases are expanded"):
+        _overrides_name(run / "rollouts.traj.pt")
+    assert time.perf_counter() - t0 < 2
+
+
+def test_alias_bomb_is_refused_and_every_walk_is_linear(tmp_path):
+    path = tmp_path / "config.yaml"
+    path.write_text(BOMB)
+    assert len(BOMB) < 400
+    t0 = time.perf_counter()
+    with pytest.raises(ValueError, match="aliases"):
+        load_yaml(path)
+    (tmp_path / ".hydra").mkdir()
+    (tmp_path / ".hydra" / "config.yaml").write_text(BOMB)
+    with pytest.raises(RunDirError, match="aliases"):
+        stored_config(tmp_path)
+    bomb = yaml.safe_load(BOMB)                  # 9^8 leaves once expanded, 73 distinct lists
+    assert non_plain({"config": bomb}) is None   # the checkpoint's save-time walk visits each list once
+    assert time.perf_counter() - t0 < 2
