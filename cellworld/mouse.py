@@ -133,11 +133,17 @@ def read_json(path, max_bytes: int = MAX_FILE_BYTES) -> object:
             data = f.read(max_bytes + 1)
         if len(data) > max_bytes:
             raise MouseDataError(f"{path}: larger than {max_bytes} bytes (decompressed); not a mouse episode file")
-        return json.loads(data.decode("utf-8"))
+        return json.loads(data.decode("utf-8"), parse_int=_json_int)
     except FileNotFoundError:
         raise
-    except (json.JSONDecodeError, UnicodeDecodeError, OSError, EOFError, RecursionError) as e:
+    except (json.JSONDecodeError, UnicodeDecodeError, OSError, EOFError, RecursionError, ValueError) as e:
         raise MouseDataError(f"{path}: not a valid JSON file ({type(e).__name__}: {e})") from e
+
+
+def _json_int(text: str):
+    """A JSON integer: an int, or (more than 18 digits, beyond any real count or stamp) a float, so that a
+    400- or 5,000-digit literal neither hits Python's int-conversion limit nor escapes :func:`_number`'s check."""
+    return int(text) if len(text.lstrip("-")) <= 18 else float(text)
 
 
 # ---------------------------------------------------------------------------------------------- validation
@@ -205,10 +211,14 @@ def _tracks(episode: dict, where: str, opts: MouseOptions) -> dict[str, dict[str
 
 
 def _number(value, field: str) -> float:
-    """A finite JSON number as float (``true``, strings, null and NaN/inf are refused)."""
+    """A finite JSON number as float (``true``, strings, null, NaN/inf and integers beyond a float are refused):
+    the one conversion every number of a mouse file goes through."""
     if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise TypeError(f"{field} must be a number, got {value!r}")
-    out = float(value)
+        raise TypeError(f"{field} must be a number, got {str(value)[:40]!r}")
+    try:
+        out = float(value)
+    except OverflowError:
+        raise ValueError(f"{field} must be finite, got an integer of {len(str(abs(value)))} digits") from None
     if not math.isfinite(out):
         raise ValueError(f"{field} must be finite, got {value!r}")
     return out
@@ -222,7 +232,7 @@ def _captures(episode: dict, where: str) -> list:
     if not isinstance(caps, list):
         raise MouseDataError(f"{where}: 'captures' must be a list, got {type(caps).__name__}")
     try:
-        return [_number(c, "captures[]") if not isinstance(c, int) or isinstance(c, bool) else c for c in caps]
+        return [int(v) if isinstance(c, int) else v for c in caps for v in [_number(c, "captures[]")]]
     except (TypeError, ValueError) as e:
         raise MouseDataError(f"{where}: bad 'captures' entry ({e})") from e
 
@@ -252,11 +262,21 @@ def convert_episode(episode: dict, world: World, opts: MouseOptions = MouseOptio
     prey = tracks["prey"]
     pt = prey["t"]
     # prey ticks: first frame at or after t0 + k·dt, until none is left
-    # (the tick accumulates dt in floating point, as the original loop does)
-    idx, ticks = [0], [float(pt[0])]
+    # (the tick accumulates dt in floating point, as the original loop does). Stamps below 2^52·dt in magnitude
+    # have a float spacing below dt, so each tick advances by more than dt/2 and the loop ends within
+    # max_ticks, computed up front (the span is already bounded by max_duration_s).
+    limit = 2.0 ** 52 * opts.dt
+    for name, tr in tracks.items():
+        worst = float(tr["t"].abs().max())
+        if worst >= limit:
+            raise MouseDataError(f"{where}: {name} time stamps reach {worst:.6g} s, which float64 cannot resolve at "
+                                 f"the {opts.dt:g} s tick (at most {limit:.6g} s; time stamps must be seconds since "
+                                 "the episode start)")
     times = pt.tolist()
+    max_ticks = 2 * math.ceil((times[-1] - times[0]) / opts.dt) + 2
+    idx, ticks = [0], [float(pt[0])]
     j, tick = 0, float(pt[0])
-    while True:
+    for _ in range(max_ticks):
         tick += opts.dt
         while j < len(times) and times[j] < tick:
             j += 1
@@ -264,6 +284,8 @@ def convert_episode(episode: dict, world: World, opts: MouseOptions = MouseOptio
             break
         idx.append(j)
         ticks.append(tick)
+    else:
+        raise MouseDataError(f"{where}: resampling did not end within {max_ticks} ticks")  # unreachable by the bound
     idx_t = torch.tensor(idx)
     tick_times = torch.tensor(ticks, dtype=torch.float64)
     prey_xy = torch.stack([prey["x"], prey["y"]], -1)[idx_t]
