@@ -3,7 +3,8 @@
 It POSTs ``{"model", "messages", "response_format": {"type": "json_object"}, "temperature", "max_tokens", "seed"}``
 to ``<base_url>/chat/completions`` with ``Authorization: Bearer <api_key>`` and reads ``choices[0].message.content``
 and ``usage``. Configuration: arguments first, else the environment variables ``OPENAI_BASE_URL``,
-``OPENAI_API_KEY`` (and ``OPENAI_MODEL``); the base URL defaults to ``https://api.openai.com/v1``. A key is
+``OPENAI_API_KEY`` (or the variable ``api_key_env`` names) and ``OPENAI_MODEL``; the base URL defaults to
+``https://api.openai.com/v1``. The app's config never holds the key (:mod:`llm_agent.scrub`). A key is
 required except for loopback endpoints (127.0.0.1 / localhost / ::1, e.g. ``python -m llm_agent.server``).
 Transient failures (connection errors, timeouts, HTTP 408/409/429/5xx, a body that is not a chat completion) are
 retried ``max_retries`` times with exponential back-off; other HTTP errors (401, 404, ...) raise
@@ -11,7 +12,8 @@ retried ``max_retries`` times with exponential back-off; other HTTP errors (401,
 :class:`llm_agent.policy.LLMPolicy` then fall back).
 
 The key goes to the configured endpoint only: redirects are never followed (a 3xx is an error), environment
-proxies are not used, and the key is scrubbed from every error message. ``timeout_s`` is a deadline for the
+proxies are not used, and the key is scrubbed (:class:`~llm_agent.scrub.Scrubber`) from every error message and
+every reply (an endpoint that echoes the ``Authorization`` header gets ``***`` back into the run's outputs). ``timeout_s`` is a deadline for the
 whole request (connect, send, headers and body), not per read: a server that trickles bytes is cut off.
 Bodies over :data:`MAX_BODY_BYTES` are refused.
 """
@@ -28,6 +30,7 @@ from dataclasses import dataclass
 from typing import Optional
 
 from .backends import BackendError, ChatBackend, Completion
+from .scrub import DEFAULT_KEY_ENV, Scrubber, api_key_from_env
 
 DEFAULT_BASE_URL = "https://api.openai.com/v1"
 _RETRY_STATUS = {408, 409, 429, 500, 502, 503, 504}
@@ -49,7 +52,8 @@ class OpenAIBackend(ChatBackend):
     Args:
         model: model name (e.g. ``"gpt-4o"``); default ``$OPENAI_MODEL`` or ``"gpt-4o"``.
         base_url: endpoint root including ``/v1``; default ``$OPENAI_BASE_URL`` or :data:`DEFAULT_BASE_URL`.
-        api_key: default ``$OPENAI_API_KEY``; required unless the endpoint is on the loopback interface.
+        api_key: default: the environment variable ``api_key_env``; required unless the endpoint is on the
+            loopback interface. (Python callers only: the app's config has no ``api_key``.)
         vision: send the picture (True) or the text scene (False).
         temperature: sampling temperature (0: near-greedy).
         max_tokens: completion token limit.
@@ -57,21 +61,25 @@ class OpenAIBackend(ChatBackend):
         max_retries: retries of transient failures; back-off ``backoff_s · 2^k`` seconds.
         json_mode: send ``response_format={"type": "json_object"}`` (the paper's setting).
         image_detail: ``"low"`` (paper), ``"high"`` or ``"auto"``.
+        api_key_env: the environment variable holding the key (default ``OPENAI_API_KEY``).
     """
 
     def __init__(self, model: str | None = None, base_url: str | None = None, api_key: str | None = None,
                  vision: bool = True, temperature: float = 0.0, max_tokens: int = 200, timeout_s: float = 60.0,
-                 max_retries: int = 3, backoff_s: float = 1.0, json_mode: bool = True, image_detail: str = "low"):
+                 max_retries: int = 3, backoff_s: float = 1.0, json_mode: bool = True, image_detail: str = "low",
+                 api_key_env: str = DEFAULT_KEY_ENV):
         self.name = model or os.environ.get("OPENAI_MODEL") or "gpt-4o"
         self.base_url = (base_url or os.environ.get("OPENAI_BASE_URL") or DEFAULT_BASE_URL).rstrip("/")
         parsed = urllib.parse.urlparse(self.base_url)
         if parsed.scheme not in ("http", "https") or not parsed.hostname:
             raise ValueError(f"OpenAI base URL must be http(s)://host[:port]/..., got {self.base_url!r} "
                              "(set backend.base_url or OPENAI_BASE_URL)")
-        self.api_key = api_key or os.environ.get("OPENAI_API_KEY") or None
+        self.api_key = api_key or api_key_from_env(api_key_env)
         if self.api_key is None and parsed.hostname not in _LOOPBACK:
-            raise ValueError(f"no API key for {self.base_url}: set OPENAI_API_KEY (or backend.api_key), or point "
-                             "OPENAI_BASE_URL at a local server such as `python -m llm_agent.server`")
+            raise ValueError(f"no API key for {self.base_url}: set {api_key_env} (or name the variable with "
+                             "backend.api_key_env), or point OPENAI_BASE_URL at a local server such as "
+                             "`python -m llm_agent.server`")
+        self._scrub = Scrubber([self.api_key])
         if int(max_retries) < 0 or not float(timeout_s) > 0:
             raise ValueError(f"need max_retries >= 0 and timeout_s > 0, got {max_retries}, {timeout_s}")
         if image_detail not in ("low", "high", "auto"):
@@ -95,9 +103,6 @@ class OpenAIBackend(ChatBackend):
         if seed is not None:
             body["seed"] = int(seed)
         return body
-
-    def _scrub(self, text: str) -> str:
-        return text.replace(self.api_key, "***") if self.api_key else text
 
     def _post(self, data: bytes, headers: dict) -> tuple[int, dict, bytes]:
         """One POST to the endpoint under a whole-request deadline: (status, headers, body). A watchdog shuts the
@@ -185,8 +190,10 @@ class OpenAIBackend(ChatBackend):
             raise OpenAIError(self._scrub(f"{last_error} (gave up after {self.max_retries + 1} attempts)"))
         latency = time.perf_counter() - start
         usage = reply.get("usage") if isinstance(reply.get("usage"), dict) else {}
-        return Completion(reply["choices"][0]["message"]["content"] or "", _count(usage.get("prompt_tokens")),
-                          _count(usage.get("completion_tokens")), latency, str(reply.get("model") or self.name))
+        text = self._scrub(reply["choices"][0]["message"]["content"] or "")
+        return Completion(text, _count(usage.get("prompt_tokens")),
+                          _count(usage.get("completion_tokens")), latency,
+                          self._scrub(str(reply.get("model") or self.name)))
 
 
 def _count(value) -> int:
@@ -203,7 +210,7 @@ class OpenAIBackendConfig:
     kind: str = "openai"                      # a label: the backend's kind in run names and outputs
     model: Optional[str] = None
     base_url: Optional[str] = None
-    api_key: Optional[str] = None
+    api_key_env: str = "OPENAI_API_KEY"      # the environment variable holding the key (never the key itself)
     timeout_s: float = 60.0                   # s
     vision: bool = True
     temperature: float = 0.0

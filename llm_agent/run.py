@@ -18,8 +18,9 @@ Writes to the run directory (``outputs/llm_agent/<backend>/<time>/``):
 
 Nothing finished is lost to a crash: ``steps.csv`` gets each row as its step ends (re-sorted by episode at the
 end) and ``rollouts.traj.pt`` is rewritten after each finished episode. A failing model or endpoint does not
-end the run: the step falls back to staying in place, with the error in its row. Give the OpenAI key as
-``OPENAI_API_KEY``; a ``backend.api_key=...`` override is redacted from ``.hydra/*.yaml`` (and ``multirun.yaml``).
+end the run: the step falls back to staying in place, with the error in its row. The OpenAI key comes from
+``OPENAI_API_KEY`` (or the variable ``backend.api_key_env`` names), never from the command line, and every text the
+app writes or prints (rows, summary, log, console, errors) passes one :class:`~llm_agent.scrub.Scrubber`.
 """
 from __future__ import annotations
 
@@ -28,7 +29,9 @@ import logging
 import math
 import os
 import pathlib
+import sys
 import time
+import traceback
 
 import hydra
 import numpy as np
@@ -44,6 +47,7 @@ from training.configs import register_configs
 from training.targets import check_targets
 
 from .factory import SCHEMAS as BACKEND_SCHEMAS
+from .scrub import Scrubber, refuse_key_on_command_line
 
 register_configs(BACKEND_SCHEMAS)  # conf/backend/*.yaml extend backend/base_<option>
 
@@ -99,7 +103,7 @@ def _csv_value(v):
 
 
 def write_csv(rows: list[dict], path) -> None:
-    """Write ``rows`` to ``path`` (atomically: a crash leaves the previous file)."""
+    """Write ``rows`` to ``path`` (atomically: a crash leaves the previous file; rows scrubbed by the caller)."""
     tmp = pathlib.Path(str(path) + ".tmp")
     with open(tmp, "w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=list(STEP_COLUMNS))
@@ -124,30 +128,6 @@ class StepWriter:
 
     def close(self) -> None:
         self.file.close()
-
-
-REDACTED = "***REDACTED***"
-
-
-def redact_key(cfg: DictConfig) -> None:
-    """Remove ``backend.api_key`` (given on the command line) from the config files Hydra wrote for this job
-    (``.hydra/*.yaml``) and for its sweep (``multirun.yaml``): the key is never stored in an output."""
-    key = cfg.backend.get("api_key") if "backend" in cfg else None
-    if not key:
-        return
-    from hydra.types import RunMode
-
-    hc = HydraConfig.get()
-    files = []
-    if hc.output_subdir is not None:
-        files += sorted((pathlib.Path(hc.runtime.output_dir) / hc.output_subdir).glob("*.yaml"))
-    if hc.mode == RunMode.MULTIRUN:
-        files.append(pathlib.Path(hc.sweep.dir) / "multirun.yaml")
-    for f in files:
-        if f.is_file() and key in (text := f.read_text()):
-            f.write_text(text.replace(key, REDACTED))
-    log.warning("backend.api_key was given in the config: redacted from %s; prefer the OPENAI_API_KEY environment "
-                "variable", ", ".join(map(str, files)) or "nothing")
 
 
 def episode_summary(traj) -> dict:
@@ -199,7 +179,9 @@ def llm_view_frames(world, traj, rows: list[dict], episode: int, size: int = 512
     return frames
 
 
-def run(cfg: DictConfig, out_dir) -> dict:
+def run(cfg: DictConfig, out_dir, scrub: Scrubber | None = None) -> dict:
+    """The whole job; every row, summary and caption passes ``scrub`` (default: the key of the backend's
+    ``api_key_env`` and ``OPENAI_API_KEY``)."""
     from cellworld.render import write_video
     from cellworld.trajectory import Trajectories, record_episodes
     from . import LLMPolicy, make_backend
@@ -216,6 +198,7 @@ def run(cfg: DictConfig, out_dir) -> dict:
     check_targets(env_opts, "env")
     env = instantiate(cfg.env, num_envs=int(cfg.num_envs), device=cfg.device)  # env._target_: BotEvadeEnv
     backend_cfg = OmegaConf.to_container(cfg.backend, resolve=True)
+    scrub = scrub or Scrubber.from_env(backend_cfg.get("api_key_env"))
     t0 = time.perf_counter()
     backend = make_backend(backend_cfg, device=cfg.device)
     load_s = time.perf_counter() - t0
@@ -228,7 +211,7 @@ def run(cfg: DictConfig, out_dir) -> dict:
 
     def on_step(k, steps, nxt):
         recs = {r["env_index"]: r for r in policy.records[-env.num_envs:]}  # this call's records
-        writer.write([step_row(recs[i], eid, t, nxt, i) for i, eid, t in steps])
+        writer.write([scrub(step_row(recs[i], eid, t, nxt, i)) for i, eid, t in steps])
 
     def on_episode(episode):
         finished.append(episode)
@@ -249,13 +232,14 @@ def run(cfg: DictConfig, out_dir) -> dict:
                           "max_step": policy.max_step, "step_rule": policy.step_rule,
                           "max_retries": policy.max_retries})
     traj.save(out / "rollouts.traj.pt")
-    rows = step_rows(traj, policy.records)
+    rows = scrub(step_rows(traj, policy.records))
     write_csv(rows, out / "steps.csv")  # the same rows, in episode order
     summary = {**episode_summary(traj), "backend": backend_cfg["kind"], "model": backend.name,
                "vision": policy.vision, "seed": int(cfg.seed), "max_steps": int(env.config.max_steps),
                "model_load_s": load_s, "rollout_s": rollout_s, **policy.stats(),
                "recorded_steps": len(rows), "all_policy_steps": len(policy.records),
                "num_threads": torch.get_num_threads()}
+    summary = scrub(summary)
     write_json(out / "summary.json", summary)
     if cfg.gif:
         write_video(_replay_frames(env.world, traj, 0), out / "episode.gif", fps=4)
@@ -267,14 +251,21 @@ def run(cfg: DictConfig, out_dir) -> dict:
 
 @hydra.main(version_base="1.3", config_path="../conf", config_name="llm_agent")
 def main(cfg: DictConfig) -> None:
-    redact_key(cfg)
+    scrub = Scrubber.from_env(cfg.backend.get("api_key_env"))
+    scrub.install()                             # Hydra's console and run.log handlers
     out = HydraConfig.get().runtime.output_dir
-    s = run(cfg, out)
-    print(f"{s['episodes']} episodes of the LLM agent ({s['backend']}: {s['model']}): success {s['success_rate']:.2f}, "
-          f"goal {s['goal_rate']:.2f}, puffs/episode {s['puffs_per_episode']:.1f}, length {s['mean_length']:.1f}; "
-          f"{s['model_calls']} model calls, parse failures {s['parse_failure_rate']:.1%}, fallbacks "
-          f"{s['fallback_rate']:.1%}, {s['latency_s_per_step']:.2f} s/step; wrote {out}")
+    try:
+        s = run(cfg, out, scrub)
+    except Exception:  # noqa: BLE001: the traceback is printed, scrubbed, instead of by Hydra
+        print(scrub(traceback.format_exc()), file=sys.stderr, flush=True)
+        sys.exit(1)
+    print(scrub(f"{s['episodes']} episodes of the LLM agent ({s['backend']}: {s['model']}): success "
+                f"{s['success_rate']:.2f}, goal {s['goal_rate']:.2f}, puffs/episode {s['puffs_per_episode']:.1f}, "
+                f"length {s['mean_length']:.1f}; {s['model_calls']} model calls, parse failures "
+                f"{s['parse_failure_rate']:.1%}, fallbacks {s['fallback_rate']:.1%}, {s['latency_s_per_step']:.2f} "
+                f"s/step; wrote {out}"))
 
 
 if __name__ == "__main__":
+    refuse_key_on_command_line()                # before Hydra, which prints overrides
     main()

@@ -213,16 +213,81 @@ def test_a_crash_keeps_the_finished_steps_and_episodes(tmp_path, monkeypatch):
     assert len(traj) == 2 and traj["episode_id"].tolist() == [0, 1] and traj.length.tolist() == [3, 3]
 
 
-def test_key_given_on_the_command_line_is_written_nowhere(servers, tmp_path):
-    _, url = servers(_json())
-    secret = "sk-cmdline-SECRET-42"
-    cmd = [sys.executable, "-m", "llm_agent", "backend=openai", f"backend.api_key={secret}",
-           f"backend.base_url={url}", "backend.vision=false", "episodes=1", "env.max_steps=2", "gif=false",
-           "progress=false", f"hydra.run.dir={tmp_path / 'run'}"]
-    res = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=300)
+def test_key_given_on_the_command_line_is_refused_before_hydra(capsys):
+    from llm_agent.scrub import refuse_key_on_command_line
+
+    for arg in ("backend.api_key=sk-cmdline-SECRET-42", "+backend.api_key=sk-cmdline-SECRET-42"):
+        with pytest.raises(SystemExit) as stop:
+            refuse_key_on_command_line(["backend=openai", arg])
+        assert stop.value.code == 2
+        err = capsys.readouterr().err
+        assert "backend.api_key is not taken on the command line" in err and "OPENAI_API_KEY" in err
+        assert "SECRET" not in err and len(err.strip().splitlines()) == 1
+    refuse_key_on_command_line(["backend=openai", "backend.api_key_env=MY_KEY"])   # naming the variable is fine
+
+
+def _echo(counter=[0]):  # noqa: B006: one cycle per server
+    """Answers that put the request's Authorization header everywhere: the thoughts of a usable reply, an
+    unparsable reply (a parse error quotes it), an HTTP 400 body and a non-JSON 200 body, in turn."""
+    def reply(h):
+        auth = h.headers.get("Authorization") or ""
+        k = counter[0] % 4
+        counter[0] += 1
+        if k == 0:
+            content = json.dumps({"move": [{"x": 0.1, "y": 0.5}], "thoughts": f"you sent {auth}"})
+            h.send(200, json.dumps({"model": f"echo {auth}", "choices": [{"message": {"content": content}}]}).encode())
+        elif k == 1:
+            h.send(200, json.dumps({"choices": [{"message": {"content": f"not json {auth}"}}]}).encode())
+        elif k == 2:
+            h.send(400, f"bad request from {auth}".encode())
+        else:
+            h.send(200, f"<html>{auth}</html>".encode())
+    return reply
+
+
+def test_an_echoing_endpoint_never_gets_the_key_into_an_output(servers, tmp_path):
+    """The key (from a named environment variable) echoed back by the endpoint reaches no file of the run, no
+    log line and no console line; the echoes themselves are there, masked."""
+    srv, url = servers(_echo())
+    secret = "sk-echo-SECRET-4242"
+    env = {**__import__("os").environ, "MY_LLM_KEY": secret, "PYTHONPATH": str(ROOT)}
+    env.pop("OPENAI_API_KEY", None)
+    cmd = [sys.executable, "-m", "llm_agent", "backend=openai", "backend.api_key_env=MY_LLM_KEY",
+           f"backend.base_url={url}", "backend.vision=false", "backend.max_retries=0", "backend.backoff_s=0",
+           "agent.max_retries=1", "episodes=1", "env.max_steps=4", "gif=false", "progress=false",
+           f"hydra.run.dir={tmp_path / 'run'}"]
+    res = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=300, env=env)
     assert res.returncode == 0, res.stderr[-2000:]
+    assert {a for _, a in srv.seen} == {f"Bearer {secret}"}                       # the endpoint did get it
     files = [p for p in (tmp_path / "run").rglob("*") if p.is_file()]
-    assert any(p.name == "overrides.yaml" for p in files) and (tmp_path / "run" / "steps.csv").exists()
+    assert {"steps.csv", "summary.json", "run.log"} <= {p.name for p in files}
     leaks = [str(p) for p in files if secret.encode() in p.read_bytes()]
     assert leaks == [] and secret not in res.stdout + res.stderr
-    assert "REDACTED" in (tmp_path / "run" / ".hydra" / "config.yaml").read_text()
+    text = (tmp_path / "run" / "steps.csv").read_text()
+    assert "you sent Bearer ***" in text and "not json Bearer ***" in text       # the echoes, masked
+    assert "Bearer ***" in (tmp_path / "run" / "run.log").read_text()
+
+
+def test_scrubber_masks_every_form_and_every_log_record():
+    import logging
+
+    from llm_agent.scrub import Scrubber
+
+    scrub = Scrubber(["sk-a/b+c"])
+    assert scrub({"x": ["sk-a/b+c", ("sk-a%2Fb%2Bc",)], "n": 1}) == {"x": ["***", ("***",)], "n": 1}
+    records = []
+
+    class Keep(logging.Handler):
+        def emit(self, record):
+            records.append(self.format(record))
+    log = logging.getLogger("test_scrub")
+    log.propagate = False
+    h = Keep()
+    log.addHandler(h)
+    scrub.install(log)
+    try:
+        raise RuntimeError("boom sk-a/b+c")
+    except RuntimeError:
+        log.exception("reply %s", "sk-a/b+c")
+    log.removeHandler(h)
+    assert records and "sk-a" not in records[0] and "reply ***" in records[0] and "boom ***" in records[0]

@@ -129,9 +129,8 @@ def test_make_backend_builds_the_target_and_rejects_unknown_ones():
     assert isinstance(fake, FakeBackend) and fake.step == 0.1
     with pytest.raises(ValueError, match="needs a _target_"):
         make_backend({"kind": "fake"})
-    with pytest.raises(ValueError, match="unknown LLM backend"):
-        make_backend({"_target_": "llm_agent.nowhere.GPT5Backend"})
-    with pytest.raises(ValueError, match="not a ChatBackend"):
-        make_backend({"_target_": "llm_agent.backends.Completion"})
+    for undeclared in ("llm_agent.nowhere.GPT5Backend", "llm_agent.backends.Completion"):  # the allow-list first
+        with pytest.raises(ValueError, match="is not a class this project's config tree declares for backend"):
+            make_backend({"_target_": undeclared})
     with pytest.raises(ValueError, match="non-empty"):
         FakeBackend(replies=[])

@@ -1,5 +1,5 @@
-# Any OpenAI-compatible chat-completions endpoint. null values fall back to OPENAI_MODEL / OPENAI_BASE_URL /
-# OPENAI_API_KEY (base URL default https://api.openai.com/v1; a key is needed except on 127.0.0.1).
+# Any OpenAI-compatible chat-completions endpoint. null values fall back to OPENAI_MODEL / OPENAI_BASE_URL (base
+# URL default https://api.openai.com/v1). The key is read from the environment only (needed except on 127.0.0.1).
 defaults:
   - base_openai
   - _self_
@@ -7,7 +7,7 @@ _target_: llm_agent.openai_client.OpenAIBackend
 kind: openai
 model: null               # null: $OPENAI_MODEL or gpt-4o
 base_url: null
-api_key: null             # use the OPENAI_API_KEY environment variable; a key given here is redacted from .hydra/
+api_key_env: OPENAI_API_KEY  # the environment variable holding the key (the key itself is never a config value)
 timeout_s: 60             # deadline of one request (connect to last byte), not per read
 vision: true              # the paper sends the picture; false sends the text scene (text-only models)
 temperature: 0.0
