@@ -26,9 +26,11 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import pathlib
 import shlex
 import signal
+import sys
 import threading
 import time
 
@@ -50,13 +52,28 @@ OUTPUTS = ("train.csv", "eval.csv", "summary.json", "rollouts.traj.pt")  # what 
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
 
-class RunInterrupted(Exception):
-    """Training stopped by a signal after writing its checkpoint; the message gives the command that resumes."""
+def resume_command(run_dir) -> str:
+    return f"python -m training.train {shlex.quote(f'hydra.run.dir={run_dir}')}"
 
-    def __init__(self, signum: int, step: int, run_dir):
+
+class RunInterrupted(Exception):
+    """Training stopped by a signal, after writing its checkpoint or (``during`` pretraining or an evaluation,
+    whose state cannot be checkpointed halfway) leaving the previous one; the message gives the command that
+    resumes."""
+
+    def __init__(self, signum: int, step: int, run_dir, during: str | None = None):
         self.signum, self.step, self.run_dir = int(signum), int(step), run_dir
-        super().__init__(f"stopped by {signal.Signals(signum).name} at step {step}: checkpoint saved in {run_dir}; "
-                         f"resume with: python -m training.train {shlex.quote(f'hydra.run.dir={run_dir}')}")
+        name = signal.Signals(signum).name
+        if during is None:
+            what = f"at step {step}: checkpoint saved in {run_dir}"
+        else:
+            kept = f"the last one, at step {step}, is kept" if step else "none yet: the run starts afresh"
+            what = f"during {during}: no new checkpoint ({kept})"
+        super().__init__(f"stopped by {name} {what}; resume with: {resume_command(run_dir)}")
+
+
+class _Abandoned(Exception):
+    """A stop signal arrived in the middle of pretraining or an evaluation (its name)."""
 
 
 def planned_updates(cfg: dict, num_envs: int, seed_steps: int, pretrain_updates: int) -> int:
@@ -135,6 +152,8 @@ class Trainer:
         self.last_eval: dict = {}
         self.last_train: dict = {}
         self._stop: int | None = None  # the signal that asked the loop to stop
+        self._deadline: threading.Timer | None = None
+        self.saved_step = 0  # the step of the checkpoint on disk (0: none)
 
     # ------------------------------------------------------------------ checkpoint
     @property
@@ -152,10 +171,12 @@ class Trainer:
                  "action_gen": self.action_gen.get_state(), "torch_rng": torch.get_rng_state(),
                  "last_eval": self.last_eval, "config": self.cfg}
         save_checkpoint(self.checkpoint_path, state)  # atomic; refuses anything but tensors and plain containers
+        self.saved_step = int(self.counters["step"])
 
     def load(self) -> None:
         state = load_checkpoint(self.checkpoint_path, map_location=self.device)
         self.counters.update(state["counters"])  # in place: run() holds a reference
+        self.saved_step = int(self.counters["step"])
         self.agent.load_state_dict(state["agent"])
         self.rb.load_state_dict(state["rb"])
         if not self.offline:
@@ -215,6 +236,7 @@ class Trainer:
         if not c["pretrained"]:
             for _ in tqdm(range(self.pretrain_updates), desc="pretraining", leave=False,
                           disable=not self.cfg["progress"]):
+                self._check_stop("pretraining")
                 self.last_train = self._update()
             c["pretrained"] = True
             return
@@ -229,7 +251,8 @@ class Trainer:
         """Episodes of the current agent on the eval env (no exploration), in the shared trajectory format."""
         with self.agent.eval_policy(mpc=bool(mpc)) as policy:
             return record_episodes(self.eval_env, policy, episodes, seed=seed,
-                                   condition=self.cfg.get("experiment_name"), source="agent")
+                                   condition=self.cfg.get("experiment_name"), source="agent",
+                                   on_step=lambda *_: self._check_stop("an evaluation"))
 
     def evaluate(self) -> dict:
         ev = self.cfg["eval"]
@@ -262,12 +285,32 @@ class Trainer:
             return None
         return summary if summary.get("finished") else None
 
+    #: after SIGINT / SIGTERM the process ends within this many seconds (s), its checkpoint written or abandoned
+    stop_deadline_s = 60.0
+
     def _on_signal(self, signum, frame) -> None:
+        if self._stop is None and signum in STOP_SIGNALS:
+            self._deadline = threading.Timer(self.stop_deadline_s, self._abandon, (signum,))
+            self._deadline.daemon = True
+            self._deadline.start()
         self._stop = signum
+
+    def _abandon(self, signum: int) -> None:
+        """The deadline passed (a save stuck, e.g.): exit now; the atomic write leaves the previous checkpoint."""
+        print(f"stopped by {signal.Signals(signum).name}: the checkpoint did not finish within "
+              f"{self.stop_deadline_s:g} s and was abandoned (the previous one is intact); resume with: "
+              f"{resume_command(self.dir)}", file=sys.stderr, flush=True)
+        os._exit(128 + signum)
+
+    def _check_stop(self, during: str) -> None:
+        if self._stop is not None:
+            raise _Abandoned(during)
 
     def _install_signal_handlers(self) -> dict:
         """SIGINT / SIGTERM (and SIGUSR2 when submitit handles it) only set a flag: the loop stops at the next step
-        boundary, checkpoints and exits. Returns the previous handlers."""
+        boundary, checkpoints and exits; pretraining and an evaluation stop at their next update or env step,
+        without a checkpoint (their state is not one to resume from). After SIGINT / SIGTERM the process ends
+        within :attr:`stop_deadline_s` in any case. Returns the previous handlers."""
         if threading.current_thread() is not threading.main_thread():
             return {}
         sigs = list(STOP_SIGNALS)
@@ -302,19 +345,26 @@ class Trainer:
         previous = self._install_signal_handlers()
         try:
             self._loop()
+            if self._stop is None and self.last_eval.get("step") != c["step"]:  # stopped by the time limit
+                self.evaluate()                                                   # between evaluations
+                self.save()
+        except _Abandoned as e:
+            self.logger.close()
+            if self._deadline is not None:
+                self._deadline.cancel()
+            raise RunInterrupted(self._stop, self.saved_step, self.dir, during=str(e)) from None
         finally:
             for s, h in previous.items():
                 signal.signal(s, h)
         if self._stop is not None:
             self.save()
+            if self._deadline is not None:
+                self._deadline.cancel()
             self.logger.close()
             handler = previous.get(self._stop)
             if self._stop not in STOP_SIGNALS and callable(handler):
                 handler(self._stop, None)        # submitit: requeue this job (it exits here)
             raise RunInterrupted(self._stop, c["step"], self.dir)
-        if self.last_eval.get("step") != c["step"]:  # stopped by the time limit between evaluations
-            self.evaluate()
-            self.save()
         summary = {"finished": True, "step": c["step"], "updates": c["updates"], "episodes": c["episodes"],
                    "offline": self.offline, "wall_s": round(c["wall_s"], 2),
                    **{f"eval_{k}": v for k, v in self.last_eval.items()}}
