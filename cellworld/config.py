@@ -24,6 +24,9 @@ _CHOICES = {
     "invalid_action": ("raise", "clip"),
     "backend": ("auto", "torch", "c"),
 }
+#: bound on the magnitude of every float option: the arena computes in float32 (max ~3.4e38), and speeds, radii,
+#: angles and rewards beyond this give inf and then NaN observations and returns (a real value is below 400)
+MAX_MAGNITUDE = 1e6
 
 
 @dataclass(frozen=True)
@@ -107,8 +110,9 @@ class BotEvadeConfig:
             elif f.type == "int" and (isinstance(value, bool) or not isinstance(value, numbers.Integral)):
                 raise TypeError(f"BotEvadeConfig.{f.name} must be an integer, got {value!r}")
             elif f.type == "float" and (isinstance(value, bool) or not isinstance(value, numbers.Real)
-                                        or not math.isfinite(value)):
-                raise ValueError(f"BotEvadeConfig.{f.name} must be a finite number, got {value!r}")
+                                        or not math.isfinite(value) or abs(value) > MAX_MAGNITUDE):
+                raise ValueError(f"BotEvadeConfig.{f.name} must be a finite number of magnitude at most "
+                                 f"{MAX_MAGNITUDE:g} (the arena's float32 arithmetic), got {value!r}")
             elif f.type == "str" and not isinstance(value, str):
                 raise TypeError(f"BotEvadeConfig.{f.name} must be a string, got {value!r}")
         for name in ("capture_radius", "goal_radius", "cooldown_s", "wait_jitter", "prey_speed", "prey_turn_speed",

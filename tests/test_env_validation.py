@@ -151,3 +151,12 @@ def test_a_foreign_cellworld_package_is_named_in_a_warning(monkeypatch):
         _name_clash.warn_if_shadowed()
     monkeypatch.undo()
     assert _name_clash.foreign_distributions() == []
+
+
+@pytest.mark.parametrize("name, value", [("prey_turn_speed", 1e300), ("reward_puff", -1e308), ("prey_speed", 1e7),
+                                         ("capture_radius", 2e6), ("wait_jitter", float("inf"))])
+def test_finite_but_huge_options_are_refused_naming_the_key(name, value):
+    """Values the float32 arena arithmetic would turn into inf and NaN observations or returns."""
+    with pytest.raises(ValueError, match=rf"BotEvadeConfig\.{name} must be a finite number of magnitude at most 1e\+06"):
+        BotEvadeConfig(**{name: value})
+    BotEvadeConfig(reward_puff=-1e6, prey_turn_speed=1e6)           # the bound itself is accepted

@@ -121,16 +121,17 @@ def test_cached_library_is_used_without_a_compiler(cache, monkeypatch, tmp_path)
         build.build()
 
 
-def test_cache_folder_writable_by_others_is_refused(cache, monkeypatch, tmp_path):
+@pytest.mark.parametrize("mode", [0o777, 0o1777, 0o1773])  # sticky or not: another user could plant a library
+def test_cache_folder_writable_by_others_is_refused(cache, monkeypatch, tmp_path, mode):
     shared = tmp_path / "shared"
     shared.mkdir()
-    shared.chmod(0o777)
+    shared.chmod(mode)
     monkeypatch.setenv("MICEBENCH_CACHE_DIR", str(shared))
     monkeypatch.setattr(build.tempfile, "gettempdir", lambda: str(tmp_path / "tmp"))
     lib = build.build()
     assert lib.parent == tmp_path / "tmp" / f"micebench-{os.getuid()}" and not list(shared.iterdir())
     assert lib.parent.stat().st_mode & 0o077 == 0
-    lib.parent.chmod(0o777)  # the per-user fallback folder made writable by others: refused too
+    lib.parent.chmod(mode)  # the per-user fallback folder made writable by others: refused too
     with pytest.raises(KernelUnavailable, match="writable by other users"):
         build.build()
 

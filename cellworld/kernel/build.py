@@ -59,8 +59,8 @@ def _usable_dir(path: pathlib.Path) -> str | None:
         st = path.stat()
         if hasattr(os, "getuid") and st.st_uid != os.getuid():
             return f"{path} is owned by another user (uid {st.st_uid})"
-        if hasattr(os, "getuid") and st.st_mode & 0o022 and not st.st_mode & stat.S_ISVTX:
-            return f"{path} is writable by other users"
+        if hasattr(os, "getuid") and st.st_mode & 0o022:  # sticky or not: others could still plant a file
+            return f"{path} is writable by other users (mode {stat.S_IMODE(st.st_mode):o})"
         with tempfile.NamedTemporaryFile(dir=path, prefix=".probe-"):
             return None
     except OSError as err:
