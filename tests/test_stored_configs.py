@@ -5,6 +5,7 @@ read with a bound on its alias-expanded size, and every walk over a config is li
 from __future__ import annotations
 
 import pathlib
+import re
 import time
 
 import pytest
@@ -147,3 +148,31 @@ def test_alias_bomb_is_refused_and_every_walk_is_linear(tmp_path):
     bomb = yaml.safe_load(BOMB)                  # 9^8 leaves once expanded, 73 distinct lists
     assert non_plain({"config": bomb}) is None   # the checkpoint's save-time walk visits each list once
     assert time.perf_counter() - t0 < 2
+
+
+def _tiny_trainer(cfg, run_dir):
+    from training.trainer import Trainer
+
+    return Trainer({**cfg, "progress": False}, run_dir)
+
+
+def test_checkpoint_mismatch_names_the_file_and_the_first_differing_key(tmp_path, tiny_cfg):
+    from training.checkpoint import CheckpointError
+    from training.evaluate import load_agent
+
+    trainer = _tiny_trainer(tiny_cfg, tmp_path)
+    trainer.save()
+    state = torch.load(tmp_path / "checkpoint.pt", weights_only=True)
+    part = state["agent"]["loss"]
+    key = next(k for k, v in part.items() if isinstance(v, torch.Tensor) and v.dim() == 2)
+    part[key] = part[key][:, :1].clone()                                     # right structure, wrong shape
+    torch.save(state, tmp_path / "checkpoint.pt")
+    shape = re.escape(f"['agent']['loss'][{key!r}]: shape [") + r"\d+, 1\]"
+    with pytest.raises(CheckpointError, match=rf"checkpoint\.pt: does not fit this run at state{shape}"):
+        load_agent(tmp_path)
+    with pytest.raises(CheckpointError, match=rf"checkpoint\.pt: does not fit this run at state{shape}"):
+        _tiny_trainer(tiny_cfg, tmp_path).load()
+    del part[key]                                                             # a missing part
+    torch.save(state, tmp_path / "checkpoint.pt")
+    with pytest.raises(CheckpointError, match=r"state\['agent'\]\['loss'\]: missing \["):
+        load_agent(tmp_path)

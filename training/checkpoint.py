@@ -52,6 +52,56 @@ def non_plain(obj, where: str = "state") -> str | None:
     return None
 
 
+def first_difference(expected, got, where: str = "state") -> str | None:
+    """Where ``got`` first differs in structure from ``expected`` (a state this run would write): a missing key,
+    another container type or length, a tensor of another shape or dtype; None if the structures agree. Scalars
+    and keys only ``got`` has (an optimiser's per-parameter state, filled in by training) are not compared, nor
+    the shape where ``expected`` holds an empty tensor (a buffer sized on first use, e.g. the planner's mean)."""
+    stack = [(where, expected, got)]
+    while stack:
+        where, a, b = stack.pop()
+        if isinstance(a, torch.Tensor) or isinstance(b, torch.Tensor):
+            if not (isinstance(a, torch.Tensor) and isinstance(b, torch.Tensor)):
+                return f"{where}: {type(b).__name__} where this run has {type(a).__name__}"
+            if (a.shape != b.shape and a.numel() > 0) or a.dtype != b.dtype:  # an empty tensor: sized lazily
+                return f"{where}: shape {list(b.shape)} {b.dtype} where this run has {list(a.shape)} {a.dtype}"
+        elif isinstance(a, dict):
+            if not isinstance(b, dict):
+                return f"{where}: {type(b).__name__} where this run has a dict"
+            missing = [k for k in a if k not in b]  # extra keys are allowed: an optimiser's state fills in
+            if missing:
+                return f"{where}: missing {missing[:5]}"
+            stack += reversed([(f"{where}[{k!r}]", a[k], b[k]) for k in a])
+        elif isinstance(a, (list, tuple)):
+            if not isinstance(b, (list, tuple)) or len(a) != len(b):
+                return f"{where}: {type(b).__name__} of {len(b) if isinstance(b, (list, tuple)) else '-'} items " \
+                       f"where this run has {len(a)}"
+            stack += reversed([(f"{where}[{i}]", x, y) for i, (x, y) in enumerate(zip(a, b))])
+    return None
+
+
+_MISFIT = ("it was written by another config or version of the code: resume it with its own, or start a new run")
+
+
+def check_fits(path, expected: dict, got: dict, deep=("agent",)) -> None:
+    """Refuse (:class:`CheckpointError` naming the file and the first differing key or shape) a checkpoint that
+    lacks a part of ``expected`` (the state this run would write) or whose ``deep`` parts differ in structure:
+    some ``load_state_dict`` methods accept a tensor of another shape without a word."""
+    missing = [k for k in expected if k not in got]
+    if missing:
+        raise CheckpointError(f"{path}: does not fit this run: missing part(s) {missing}; {_MISFIT}")
+    for k in deep:
+        where = first_difference(expected[k], got[k], f"state[{k!r}]")
+        if where:
+            raise CheckpointError(f"{path}: does not fit this run at {where}; {_MISFIT}")
+
+
+def mismatch(path, error: Exception) -> CheckpointError:
+    """The error for a checkpoint part that its ``load_state_dict`` refused: the file and the code's message."""
+    text = (str(error).strip().splitlines() or [""])[0][:200]
+    return CheckpointError(f"{path}: does not fit this run ({type(error).__name__}: {text}); {_MISFIT}")
+
+
 def save_checkpoint(path, state: dict) -> pathlib.Path:
     """Write ``state`` (tensors and plain containers only, else :class:`CheckpointError`) atomically to ``path``."""
     path = pathlib.Path(path)

@@ -48,7 +48,7 @@ def _recompose(run_dir) -> dict:
 
 def load_agent(run_dir, device="cpu"):
     """(training config, agent with the checkpoint's weights) of a training run directory."""
-    from .checkpoint import CheckpointError, load_checkpoint
+    from .checkpoint import CheckpointError, check_fits, load_checkpoint, mismatch
     from .run_dir import with_targets
     from .setup import make_agent, make_env
     from .targets import check_targets, walk
@@ -63,9 +63,16 @@ def load_agent(run_dir, device="cpu"):
         pass
     cfg = with_targets(cfg, lambda: _recompose(run_dir))
     check_targets(cfg, source=f"{path} (its stored config)")   # it names no code but the project's own classes
-    env = make_env(cfg["env"], 1, device, cfg["intrinsic"])
-    agent = make_agent(cfg, env, device)
-    agent.load_state_dict(state["agent"])
+    try:
+        env = make_env(cfg["env"], 1, device, cfg["intrinsic"])
+        agent = make_agent(cfg, env, device)
+    except (KeyError, TypeError) as e:
+        raise CheckpointError(f"{path}: its stored config cannot build the agent ({type(e).__name__}: {e})") from None
+    check_fits(path, {"agent": agent.state_dict()}, state)
+    try:
+        agent.load_state_dict(state["agent"])
+    except (RuntimeError, KeyError, ValueError, TypeError, IndexError) as e:
+        raise mismatch(path, e) from None
     return cfg, agent
 
 

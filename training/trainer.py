@@ -42,7 +42,7 @@ from analysis import metrics
 from analysis.jsonio import write_json
 from cellworld.trajectory import record_episodes
 
-from .checkpoint import load_checkpoint, save_checkpoint
+from .checkpoint import check_fits, load_checkpoint, mismatch, save_checkpoint
 from .logger import RunLogger
 from .segment_writer import SegmentWriter
 from .setup import base_env, build, default_device, make_agent, make_buffer, make_dataset, make_env, validate
@@ -160,7 +160,8 @@ class Trainer:
     def checkpoint_path(self) -> pathlib.Path:
         return self.dir / CHECKPOINT
 
-    def save(self) -> None:
+    def state(self) -> dict:
+        """Everything a checkpoint holds (see the module docstring)."""
         online = not self.offline
         env = base_env(self.env) if online else None
         state = {"counters": dict(self.counters), "agent": self.agent.state_dict(), "rb": self.rb.state_dict(),
@@ -170,11 +171,21 @@ class Trainer:
                  "td": self.td.to_dict() if online else None, "is_init": self.is_init,
                  "action_gen": self.action_gen.get_state(), "torch_rng": torch.get_rng_state(),
                  "last_eval": self.last_eval, "config": self.cfg}
-        save_checkpoint(self.checkpoint_path, state)  # atomic; refuses anything but tensors and plain containers
+        return state
+
+    def save(self) -> None:
+        save_checkpoint(self.checkpoint_path, self.state())  # atomic; refuses anything but tensors, plain containers
         self.saved_step = int(self.counters["step"])
 
     def load(self) -> None:
         state = load_checkpoint(self.checkpoint_path, map_location=self.device)
+        check_fits(self.checkpoint_path, self.state(), state)
+        try:
+            self._restore(state)
+        except (RuntimeError, KeyError, ValueError, TypeError, IndexError) as e:
+            raise mismatch(self.checkpoint_path, e) from None
+
+    def _restore(self, state: dict) -> None:
         self.counters.update(state["counters"])  # in place: run() holds a reference
         self.saved_step = int(self.counters["step"])
         self.agent.load_state_dict(state["agent"])
