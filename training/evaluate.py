@@ -128,10 +128,12 @@ def main(cfg: DictConfig) -> None:
 
 if __name__ == "__main__":
     # check run_dir before Hydra creates <run_dir>/evaluate/<time> (a typo must not leave a directory behind)
-    for arg in sys.argv[1:]:
-        if arg.startswith("run_dir="):
-            try:
-                _checkpoint_of(arg.split("=", 1)[1])
-            except FileNotFoundError as err:
-                sys.exit(f"error: {err}")
+    given = [a.split("=", 1)[1] for a in sys.argv[1:] if a.startswith("run_dir=")]
+    if not given and not {"--help", "-h", "--cfg", "-c", "--info", "--hydra-help"} & set(sys.argv[1:]):
+        sys.exit("error: pass run_dir=<a training run directory> (the folder holding checkpoint.pt)")
+    for run_dir in given:
+        try:
+            _checkpoint_of(run_dir)
+        except FileNotFoundError as err:
+            sys.exit(f"error: {err}")
     main()
