@@ -27,6 +27,7 @@ def test_train_refused_by_validation_prints_one_line_and_writes_nothing(tmp_path
 
 @pytest.mark.parametrize("override, message", [
     ("env.reward_puff=-1e308", "BotEvadeConfig.reward_puff must be a finite number"),
+    ("env.reward_puff=nan", "BotEvadeConfig.reward_puff must be a finite number"),
     ("eval.episodes=-2", "eval.episodes >= 1"),
     ("value=variance_penalized", "agent sac supports value=td"),
 ])

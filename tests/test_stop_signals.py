@@ -72,3 +72,20 @@ def test_a_stuck_save_ends_on_sigterm_within_the_deadline(tmp_path):
     assert proc.returncode == 128 + signal.SIGTERM, err[-2000:]
     assert "did not finish within 2 s and was abandoned" in err and "hydra.run.dir=" in err
     assert load_checkpoint(run / "checkpoint.pt")["counters"]["step"] == 120      # the previous one, intact
+
+
+def test_a_stop_during_an_evaluation_ends_it_at_the_next_env_step(tmp_path):
+    """In process: with the stop flag set, an evaluation ends at its first env step instead of running its
+    episodes (the run then exits without a new checkpoint, as during pretraining)."""
+    import pytest
+    from hydra import compose, initialize_config_dir
+    from omegaconf import OmegaConf
+
+    from training.trainer import Trainer, _Abandoned
+
+    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
+        cfg = OmegaConf.to_container(compose(config_name="train", overrides=["debug=tiny", "agent=dqn"]), resolve=True)
+    trainer = Trainer(cfg, tmp_path)
+    trainer._stop = signal.SIGINT
+    with pytest.raises(_Abandoned, match="an evaluation"):
+        trainer.evaluate()

@@ -155,9 +155,10 @@ def discard_fresh_dir(run_dir) -> None:
         return
     for e in entries:
         e.unlink()
+    run_dir.rmdir()
     cwd = pathlib.Path.cwd().resolve()
-    for d in [run_dir, *run_dir.parents]:
-        if d == cwd or cwd not in d.parents:
+    for d in run_dir.parents:
+        if cwd not in d.parents:                        # only the folders Hydra made below the working directory
             break
         try:
             d.rmdir()
