@@ -1,20 +1,27 @@
-"""The lab's next-hop table and cell visibility graph, computed with the lab's own rules (C++ ``cell_world``).
+"""Computed next-hop tables and cell visibility graphs, built with the rules of the lab's C++ ``cell_world``.
 
-Both tables are built for all cell pairs at once in torch (float64 where the lab used doubles):
+These are *computed* tables: they are what the env uses for a world whose published tables (the lab's own
+``paths/hexagonal.<world>.astar`` and ``graph/hexagonal.<world>.cell_visibility``) are neither shipped nor
+imported (:mod:`cellworld.import_tables`). Both tables are built for all cell pairs at once in torch (float64
+where the lab used doubles).
 
-* **Next hop** (``Paths::get_astar``): from ``src`` towards ``dst`` take a neighbour one BFS hop closer to
-  ``dst`` whose distance to ``dst`` is smallest; neighbours are scanned in a fixed order and only a strictly
-  smaller distance replaces the current choice (ties keep the earlier neighbour). The lab's files follow one of
-  two versions of this rule:
+* **Next hop**: from ``src`` towards ``dst`` take a neighbour one BFS hop closer to ``dst`` whose distance to
+  ``dst`` is smallest; neighbours are scanned in a fixed order and only a strictly smaller distance replaces the
+  current choice (exact ties keep the earlier neighbour). Two rules (:data:`RULES`):
 
-  - ``"locations"`` (the published source, which made 21_05's table): Euclidean distance between canonical cell
-    locations (the lab's stored float64 values, ``sqrt(dy² + dx²)``), neighbours in connection-pattern order;
-  - ``"coordinates"`` (the numbered worlds' tables, e.g. 00_00 … 15_05): distance in doubled hex coordinates
-    (``dx² + dy²``, integers, so exact), neighbours in the order (-1,-1), (1,1), (-1,1), (1,-1), (-2,0), (2,0).
-    We did not find this version's source; the metric and the order are what the lab's tables show (every
-    choice is the nearest candidate in this metric, and the order is the only one consistent with all ties).
+  - ``"lab_current_rule"``: the rule of the lab's current source (``Paths::get_astar``): Euclidean distance
+    between the lab's stored float64 cell locations (``sqrt(dy² + dx²)``), neighbours in the graph's connection
+    order (the connection pattern's). It reproduces the published table of 21_05 on every pair, clump01_05's
+    on 98.4 % of the pairs of distinct free cells and the numbered worlds 00_00 … 15_05 on 70–90 % of them
+    (``tests/test_lab_tables.py``): the published files were written by different versions of the lab's code.
+  - ``"coordinates_rule"``: distance in doubled hex coordinates (``dx² + dy²``, integers, so exact), neighbours
+    in the order (-1,-1), (1,1), (-1,1), (1,-1), (-2,0), (2,0). We did not find this version's source; the metric
+    and the order are what the published tables of 00_00, 00_09, 05_05, 10_05 and 15_05 show (it reproduces all
+    five on every pair; every choice there is the nearest candidate in this metric, and the order is the only
+    one consistent with all ties).
 
-  Pairs without a path (and occluded cells) keep ``src`` (the lab's move (0, 0)).
+  The names of earlier versions, ``"locations"`` and ``"coordinates"``, still work. Pairs without a path (and
+  occluded cells, and ``src == dst``) keep ``src`` (the lab's move (0, 0)).
 * **Cell visibility** (``Coordinates_visibility::create_graph`` with ``Polygon::is_between``): for each pair
   ``s < d`` of free cells, ``d`` is hidden from ``s`` when some occluder hexagon is "between" them: the segment is
   at least as long as the distance to the occluder's centre minus its radius, and one of its vertices nearer than
@@ -22,6 +29,7 @@ Both tables are built for all cell pairs at once in torch (float64 where the lab
   (angles are the lab's ``atan2(dx, dy)``, normalised to [0, 2π)). The hexagon's rotation is 30° converted to
   radians twice, as in the lab's code. This is looser than exact line of sight where the segment touches an
   occluder (it then counts as visible). Every free cell sees itself; the graph is mirrored from ``s < d``.
+  It reproduces the published graphs of all seven worlds whose files we have.
 """
 from __future__ import annotations
 
@@ -31,7 +39,10 @@ import torch
 
 #: neighbour scan orders of the two next-hop rules, as indices into the connection pattern
 #: ((-2,0), (-1,1), (1,1), (2,0), (1,-1), (-1,-1))
-SCAN_ORDER = {"locations": (0, 1, 2, 3, 4, 5), "coordinates": (5, 2, 1, 4, 0, 3)}
+SCAN_ORDER = {"lab_current_rule": (0, 1, 2, 3, 4, 5), "coordinates_rule": (5, 2, 1, 4, 0, 3)}
+RULES = tuple(SCAN_ORDER)
+#: the rules' names in earlier versions
+RULE_ALIASES = {"locations": "lab_current_rule", "coordinates": "coordinates_rule"}
 #: the lab's cell hexagon: ``cell_transformation`` size (diameter) and rotation (degrees) of the canonical world
 CELL_SIZE = 0.05412658773652734
 CELL_ROTATION_DEG = 30.0
@@ -70,21 +81,23 @@ def hop_distances(neigh: torch.Tensor, occluded: torch.Tensor) -> torch.Tensor:
 
 def next_hop_table(coords: torch.Tensor, locations: torch.Tensor, occluded: torch.Tensor, pattern,
                    rule: str) -> torch.Tensor:
-    """[n, n] long next cell from src to dst under the lab's rule ``rule`` (see module docstring)."""
+    """[n, n] long next cell from src to dst under the next-hop rule ``rule`` (see module docstring)."""
+    rule = RULE_ALIASES.get(rule, rule)
+    if rule not in SCAN_ORDER:
+        raise ValueError(f"unknown next-hop rule {rule!r}; one of {list(RULES)} (or the earlier names "
+                         f"{list(RULE_ALIASES)})")
     n = coords.shape[0]
     neigh = neighbour_table(coords, occluded, pattern)
     dist = hop_distances(neigh, occluded)
     ok = neigh >= 0
     nb = neigh.clamp_min(0)
     on_path = ok.unsqueeze(-1) & (dist[nb] == dist.unsqueeze(1) - 1) & (dist <= n).unsqueeze(1)  # [n, 6, n]
-    if rule == "locations":
+    if rule == "lab_current_rule":
         delta = locations[nb].unsqueeze(2) - locations.view(1, 1, n, 2)  # [n, 6, n, 2]
         metric = torch.sqrt(delta[..., 1] * delta[..., 1] + delta[..., 0] * delta[..., 0])
-    elif rule == "coordinates":
+    else:
         delta = (coords[nb].unsqueeze(2) - coords.view(1, 1, n, 2)).double()
         metric = delta[..., 0] * delta[..., 0] + delta[..., 1] * delta[..., 1]
-    else:
-        raise ValueError(f"unknown next-hop rule {rule!r}; one of {sorted(SCAN_ORDER)}")
     src = torch.arange(n).unsqueeze(1).expand(n, n)
     best = torch.full((n, n), math.inf, dtype=torch.float64)
     hop = src.clone()

@@ -1,16 +1,24 @@
-"""On-disk cache of a world's computed tables, so that only the first build of a world on a machine pays for them.
+"""On-disk cache of a world's tables: computed ones, so that only the first build of a world on a machine pays for
+them, and the lab's published ones imported by :mod:`cellworld.import_tables`.
 
 What is cached: the tables :func:`cellworld.world._load_world` computes rather than reads from package data: the
-next-hop table and cell visibility graph (worlds whose ``tables_source`` is not ``"original"``; the shipped
-originals are never copied), the nearest-free-cell lookup ``snap_free`` (where not shipped) and the LOS
-candidates. The cheap derived tables (waypoints, spawn cells) are rebuilt from them on every load.
+next-hop table and cell visibility graph (worlds whose ``tables_source`` starts with ``"computed"``; the shipped
+and imported published tables are never copied), the nearest-free-cell lookup ``snap_free`` (where not shipped)
+and the LOS candidates. The cheap derived tables (waypoints, spawn cells) are rebuilt from them on every load.
+A computed entry holding more tables than a load asks for (a world computed before its tables were imported)
+serves the ones asked for.
+
+Imported published tables (:func:`store_published`, :func:`load_published`) live beside them as
+``<world>-published-v<PUBLISHED_FORMAT>.npz``: the next-hop table and visibility graph packed as above plus
+``source``, a JSON record of where they came from (files, sha256 checksums, import time and checks). They are
+data, not derived from the code, so their name carries no code hash: they survive upgrades of micebench.
 
 Where: ``$MICEBENCH_CACHE_DIR/world_tables/`` (default ``$XDG_CACHE_HOME/micebench/world_tables/`` or
-``~/.cache/micebench/world_tables/``), one compressed ``.npz`` per world named ``<world>-<hash>.npz``: int16 cell
-ids, visibility bit-packed along the destination. The hash covers the source files that build the tables
-(``lab_tables.py``, ``world.py``, ``geometry.py``), their inputs in package data (``worlds.json``: occluded cells
-and lab cell locations; ``lookup.npz``: the shipped lookups) and the numpy and torch versions, so any change there selects a new file (stale ones are
-simply never read again).
+``~/.cache/micebench/world_tables/``), one compressed ``.npz`` of computed tables per world named
+``<world>-<hash>.npz``: int16 cell ids, visibility bit-packed along the destination. The hash covers the source
+files that build the tables (``lab_tables.py``, ``world.py``, ``geometry.py``), their inputs in package data
+(``worlds.json``: occluded cells and lab cell locations; ``lookup.npz``: the shipped lookups) and the numpy and
+torch versions, so any change there selects a new file (stale ones are simply never read again).
 
 Safety: a cache directory not owned by the current user, or writable by its group or by others, is refused (one
 warning, then the tables are computed as if there were no cache); entries are loaded without pickle and validated
@@ -22,6 +30,7 @@ from __future__ import annotations
 
 import functools
 import hashlib
+import json
 import os
 import pathlib
 import stat
@@ -35,6 +44,8 @@ from .geometry import grid_coordinates
 
 #: bump when the layout of an entry changes
 FORMAT = 1
+#: bump when the layout of an imported (published) entry changes; entries of other versions are never read
+PUBLISHED_FORMAT = 1
 _SOURCES = ("lab_tables.py", "world.py", "geometry.py", "data/worlds.json", "data/lookup.npz")
 _N = 331
 _LOOKUP = 1000
@@ -91,6 +102,11 @@ def _safe_dir(create: bool) -> pathlib.Path | None:
     return path
 
 
+def published_entry_name(name: str) -> str:
+    """File name of world ``name``'s imported published tables."""
+    return f"{name}-published-v{PUBLISHED_FORMAT}.npz"
+
+
 def load(file_name: str, occluded: torch.Tensor, keys: tuple[str, ...]) -> dict[str, torch.Tensor] | None:
     """The cached tables ``keys`` (long / bool tensors) of an entry, or None when missing, unsafe or invalid."""
     path = _safe_dir(create=False)
@@ -98,7 +114,7 @@ def load(file_name: str, occluded: torch.Tensor, keys: tuple[str, ...]) -> dict[
         return None
     try:
         with np.load(path / file_name, allow_pickle=False) as f:
-            if sorted(f.files) != sorted(keys):
+            if not set(keys) <= set(f.files):
                 return None
             raw = {k: f[k] for k in keys}
         return _validate(raw, occluded)
@@ -106,12 +122,37 @@ def load(file_name: str, occluded: torch.Tensor, keys: tuple[str, ...]) -> dict[
         return None
 
 
-def store(file_name: str, tables: dict[str, torch.Tensor]) -> bool:
-    """Write an entry atomically; False (and nothing written) when the directory is unsafe or not writable."""
+def load_published(name: str, occluded: torch.Tensor) -> tuple[dict[str, torch.Tensor], dict] | None:
+    """World ``name``'s imported published tables (``next_hop``, ``visibility``) and their source record, or None
+    when there is no valid entry (never imported, unsafe directory, or a file that fails validation)."""
+    path = _safe_dir(create=False)
+    file = None if path is None else path / published_entry_name(name)
+    if file is None or not file.is_file():
+        return None
+    try:
+        with np.load(file, allow_pickle=False) as f:
+            source = json.loads(str(f["source"])) if sorted(f.files) == ["next_hop", "source", "visibility"] \
+                else {}
+            tables = _validate({k: f[k] for k in ("next_hop", "visibility")}, occluded) if source else None
+    except Exception:
+        tables = None
+    if tables is None or source.get("world") != name:
+        if str(file) not in _warned:
+            _warned.add(str(file))
+            warnings.warn(f"ignoring the imported tables {file}: the file is damaged or not world {name!r}'s; "
+                          "using computed tables (run python -m cellworld.import_tables again)", RuntimeWarning,
+                          stacklevel=4)
+        return None
+    return tables, source
+
+
+def store(file_name: str, tables: dict[str, torch.Tensor], extra: dict[str, np.ndarray] | None = None) -> bool:
+    """Write an entry atomically; False (and nothing written) when the directory is unsafe or not writable.
+    ``extra``: arrays stored as they are (e.g. a 0-d string array)."""
     path = _safe_dir(create=True)
     if path is None:
         return False
-    packed = {}
+    packed = dict(extra or {})
     for k, v in tables.items():
         packed[k] = np.packbits(v.numpy(), axis=1) if k == "visibility" else v.numpy().astype(np.int16)
     tmp = None
@@ -130,6 +171,14 @@ def store(file_name: str, tables: dict[str, torch.Tensor]) -> bool:
             except OSError:
                 pass
         return False
+
+
+def store_published(name: str, tables: dict[str, torch.Tensor], source: dict) -> pathlib.Path | None:
+    """Write world ``name``'s published ``next_hop`` and ``visibility`` with their ``source`` record (JSON); the
+    file written, or None when the cache directory is unsafe or not writable."""
+    file_name = published_entry_name(name)
+    ok = store(file_name, tables, extra={"source": np.array(json.dumps({**source, "world": name}))})
+    return cache_dir() / file_name if ok else None
 
 
 def _validate(raw: dict[str, np.ndarray], occluded: torch.Tensor) -> dict[str, torch.Tensor] | None:

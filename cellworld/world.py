@@ -1,17 +1,22 @@
 """Hexagonal cellworld worlds: cells, occlusions, navigation tables and visibility, loaded from package data.
 
 A world is the fixed 331-cell hexagonal grid (11 rings, doubled hex coordinates) plus a set of occluded cells.
-Its next-hop table and cell visibility graph come from one of three sources (``World.tables_source``, decided by
-:func:`tables_source`):
+Its next-hop table and cell visibility graph come from one of four sources (``World.tables_source``, decided by
+:func:`tables_source`; ``World.tables_provenance`` says more: files and checksums, or the rules):
 
-* ``"original"``: the lab's own tables, shipped packed (``data/<name>.npz``): 21_05 (the paper's world) and
-  clump01_05 (whose next hops follow no rule we could reproduce: near-ties between candidates are broken by
-  rounding in a way no tested formula matches);
-* ``"lab_rule"``: the numbered worlds (``NN_MM``), computed with the lab's rules (:mod:`cellworld.lab_tables`:
-  the next-hop rule of the numbered worlds' tables and the lab's cell visibility), which reproduce the lab's
-  tables of 00_00, 00_09, 05_05, 10_05 and 15_05 exactly;
-* ``"approximated"``: the other named worlds (oasis, tunnel, …): visibility by the lab's rule, next hops by the
-  rule of the lab's published source (exact on 21_05, 1.2 % of pairs off on clump01_05, all near-ties).
+* ``"original"``: the lab's published tables, shipped packed (``data/<name>.npz``, written from the lab's files by
+  ``scripts/pack_world_data.py``): 21_05 (the paper's world) and clump01_05;
+* ``"imported"``: the lab's published tables of any other world, imported once from a local copy of the lab's data
+  repository with ``python -m cellworld.import_tables`` (:mod:`cellworld.import_tables`: checked, then stored
+  in the on-disk cache with their files' checksums);
+* ``"computed_coordinates_rule"``: a numbered world (``NN_MM``) without published tables here: next hops computed
+  with ``coordinates_rule``, visibility with the lab's visibility rule (:mod:`cellworld.lab_tables`);
+* ``"computed_lab_current_rule"``: any other world without published tables here: next hops computed with
+  ``lab_current_rule`` (the lab's current ``get_astar``), visibility with the lab's visibility rule.
+
+Computed tables are not the lab's: how closely each rule reproduces the published tables we have is in
+:mod:`cellworld.lab_tables` and ``docs/ENVIRONMENT.md``. The earlier labels ``"lab_rule"`` and ``"approximated"``
+were renamed (to the two computed labels); comparing a source with them raises an error that says so.
 
 Derived tables, all computed once per world and process (``World.load`` is cached); the computed next hops,
 visibility, ``snap_free`` and LOS candidates are also cached on disk (:mod:`cellworld.table_cache`), so a world's
@@ -61,6 +66,26 @@ def list_worlds() -> list[str]:
 
 #: neighbour offsets in doubled coordinates (the original connection pattern)
 CONNECTION_PATTERN = ((-2, 0), (-1, 1), (1, 1), (2, 0), (1, -1), (-1, -1))
+#: where a world's tables can come from (see the module docstring)
+TABLE_SOURCES = ("original", "imported", "computed_coordinates_rule", "computed_lab_current_rule")
+#: labels of earlier versions and what they are called now
+RENAMED_SOURCES = {"lab_rule": "computed_coordinates_rule", "approximated": "computed_lab_current_rule"}
+
+
+class TablesSource(str):
+    """A table source label (one of :data:`TABLE_SOURCES`), a plain string except that comparing it with a label
+    of earlier versions (:data:`RENAMED_SOURCES`) raises, rather than silently being unequal."""
+
+    def __eq__(self, other):
+        if isinstance(other, str) and other in RENAMED_SOURCES:
+            raise ValueError(f"table source {other!r} was renamed {RENAMED_SOURCES[other]!r} (computed tables, not "
+                             f"the lab's); sources are {TABLE_SOURCES}")
+        return str.__eq__(self, other)
+
+    def __ne__(self, other):
+        return not self.__eq__(other)
+
+    __hash__ = str.__hash__
 
 
 @dataclass(frozen=True)
@@ -83,7 +108,10 @@ class World:
         snap_any: [1000, 1000] long, nearest cell (free or not) of the lookup grid.
         los_candidates: [331, 331, K] long, candidate blocking occluders (index into ``occluder_centres``), -1 pad.
         occluder_centres: [O, 2] float64, centres of the occluded cells.
-        tables_source: ``"original"``, ``"lab_rule"`` or ``"approximated"`` (see the module docstring).
+        tables_source: where ``next_hop`` and ``visibility`` come from, one of :data:`TABLE_SOURCES` (see the
+            module docstring).
+        tables_provenance: details of that source: for published tables their files and sha256 checksums, for
+            computed ones the rules.
     """
 
     name: str
@@ -101,7 +129,8 @@ class World:
     snap_any: torch.Tensor
     los_candidates: torch.Tensor
     occluder_centres: torch.Tensor
-    tables_source: str
+    tables_source: TablesSource
+    tables_provenance: dict
 
     @property
     def num_cells(self) -> int:
@@ -162,35 +191,30 @@ def _load_world(name: str) -> World:
     action_of_cell[free_ids] = torch.arange(free_ids.numel())
     occluder_centres = centres[occluded]
 
-    source = tables_source(name)
+    source, published, provenance = _table_source(name, occluded)
     with _data_path("lookup.npz").open("rb") as f:  # shipped: computing them takes seconds
         lookup = np.load(f)
         snap_any = torch.from_numpy(lookup["snap_any"].astype(np.int64))
         shipped_free = lookup.get(f"snap_free_{name}")
         snap_free = torch.from_numpy(shipped_free.astype(np.int64)) if shipped_free is not None else None
     # what has to be computed comes from the on-disk cache (cellworld.table_cache) when it holds a valid entry
-    keys = (() if source == "original" else ("next_hop", "visibility")) \
+    keys = (() if published is not None else ("next_hop", "visibility")) \
         + (() if snap_free is not None else ("snap_free",)) + ("los_candidates",)
     entry = table_cache.entry_name(name)
     tables = table_cache.load(entry, occluded, keys)
     if tables is None:
         tables = {}
-        if source != "original":
+        if published is None:
             locations = lab_cell_locations()
-            rule = "coordinates" if source == "lab_rule" else "locations"
-            tables["next_hop"] = lab_tables.next_hop_table(coords, locations, occluded, CONNECTION_PATTERN, rule)
+            tables["next_hop"] = lab_tables.next_hop_table(coords, locations, occluded, CONNECTION_PATTERN,
+                                                           provenance["next_hop_rule"])
             tables["visibility"] = lab_tables.cell_visibility(locations, occluded)
         if snap_free is None:
             tables["snap_free"] = _lookup_table(centres, free_ids, snap_any)
         tables["los_candidates"] = _los_candidates(centres, occluder_centres, snap_any)
         table_cache.store(entry, tables)
-    if source == "original":
-        with _data_path(f"{name}.npz").open("rb") as f:
-            data = np.load(f)
-            next_hop = torch.from_numpy(data["next_hop"].astype(np.int64))
-            visibility = torch.from_numpy(np.unpackbits(data["visibility"], axis=1, count=n).astype(bool))
-    else:
-        next_hop, visibility = tables["next_hop"], tables["visibility"]
+    hop_vis = published if published is not None else tables
+    next_hop, visibility = hop_vis["next_hop"], hop_vis["visibility"]
     snap_free = tables.get("snap_free", snap_free)
 
     spawn = index["spawn_locations"].get(name)
@@ -200,16 +224,43 @@ def _load_world(name: str) -> World:
                  action_of_cell=action_of_cell, spawn_ids=spawn_ids, next_hop=next_hop, visibility=visibility,
                  waypoints=waypoints, waypoint_count=count, snap_free=snap_free, snap_any=snap_any,
                  los_candidates=tables["los_candidates"], occluder_centres=occluder_centres,
-                 tables_source=source)
+                 tables_source=TablesSource(source), tables_provenance=provenance)
 
 
-def tables_source(name: str) -> str:
-    """Where world ``name``'s next-hop table and visibility graph come from: ``"original"`` (shipped lab tables),
-    ``"lab_rule"`` (a numbered world ``NN_MM``: the lab's rules, verified exact on the lab's reference tables) or
-    ``"approximated"`` (any other world)."""
+def tables_source(name: str) -> TablesSource:
+    """Where world ``name``'s next-hop table and visibility graph come from, one of :data:`TABLE_SOURCES`: the
+    lab's published tables shipped (``"original"``) or imported on this machine (``"imported"``), else computed
+    (``"computed_coordinates_rule"`` for a numbered world ``NN_MM``, ``"computed_lab_current_rule"`` otherwise)."""
+    occluded = torch.zeros(grid_coordinates().shape[0], dtype=torch.bool)
+    occluded[_world_index()["occlusions"][name]] = True
+    return TablesSource(_table_source(name, occluded)[0])
+
+
+def computed_rule(name: str) -> str:
+    """The next-hop rule (:data:`cellworld.lab_tables.RULES`) used for world ``name`` when its tables are computed."""
+    return "coordinates_rule" if re.fullmatch(r"\d\d_\d\d", name) else "lab_current_rule"
+
+
+def _table_source(name: str, occluded: torch.Tensor) -> tuple[str, dict | None, dict]:
+    """(source label, the published tables if shipped or imported else None, provenance) of world ``name``."""
     if _data_path(f"{name}.npz").is_file():
-        return "original"
-    return "lab_rule" if re.fullmatch(r"\d\d_\d\d", name) else "approximated"
+        with _data_path(f"{name}.npz").open("rb") as f:
+            data = np.load(f)
+            n = occluded.shape[0]
+            tables = {"next_hop": torch.from_numpy(data["next_hop"].astype(np.int64)),
+                      "visibility": torch.from_numpy(np.unpackbits(data["visibility"], axis=1, count=n).astype(bool))}
+        return "original", tables, {
+            "source": "original", "file": f"cellworld/data/{name}.npz",
+            "from": f"paths/hexagonal.{name}.astar, graph/hexagonal.{name}.cell_visibility of "
+                    "germanespinosa/cellworld_data (the lab's published files)"}
+    imported = table_cache.load_published(name, occluded)
+    if imported is not None:
+        tables, record = imported
+        return "imported", tables, {**record, "source": "imported",
+                                    "file": str(table_cache.cache_dir() / table_cache.published_entry_name(name))}
+    rule = computed_rule(name)
+    return f"computed_{rule}", None, {"source": f"computed_{rule}", "next_hop_rule": rule,
+                                      "visibility_rule": "lab visibility rule (cellworld.lab_tables.cell_visibility)"}
 
 
 def lab_cell_locations() -> torch.Tensor:
