@@ -270,7 +270,8 @@ def test_waypoints_random_pairs_other_worlds(other):
 # ---------------------------------------------------------------- other worlds
 
 def test_other_worlds_tables_source(other):
-    assert other.tables_source == ("original" if other.name == "clump01_05" else "lab_rule")
+    expected = {"clump01_05": "original", "oasis_14_02": "computed_lab_current_rule"}
+    assert other.tables_source == expected.get(other.name, "computed_coordinates_rule")
     assert other.num_cells == 331
     assert not bool(other.occluded[other.spawn_ids].any())
     assert len(set(other.spawn_ids.tolist())) == len(other.spawn_ids) > 0
