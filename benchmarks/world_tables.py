@@ -5,9 +5,9 @@ computed tables (a later process on the same machine) and a second load in the s
     python benchmarks/world_tables.py --worlds 18_10 oasis_14_02 --repeats 3
     python benchmarks/world_tables.py --all                  # every shipped world (minutes)
 
-Prints a markdown table: per world its table source, occluded cells, the time of the lab next-hop rule and the lab
-visibility rule alone, the cold build of the whole ``World`` (tables, waypoints, lookup, LOS candidates, plus
-writing the cache entry), the load from the on-disk cache (``cellworld.table_cache``) and the in-process second
+Prints a markdown table: per world its table source, occluded cells, the time of the computed next-hop rule it
+would use and of the lab visibility rule alone, the cold build of the whole ``World`` (tables, waypoints, lookup,
+LOS candidates, plus writing the cache entry), the load from the on-disk cache (``cellworld.table_cache``) and the in-process second
 ``World.load``; best of ``--repeats``. The on-disk cache used is a temporary directory, removed afterwards (the
 user's cache is neither read nor written).
 """
@@ -22,7 +22,8 @@ import time
 import torch
 
 from cellworld import World, lab_tables, list_worlds
-from cellworld.world import CONNECTION_PATTERN, _load_world, _world_index, grid_coordinates, lab_cell_locations
+from cellworld.world import (CONNECTION_PATTERN, _load_world, _world_index, computed_rule, grid_coordinates,
+                             lab_cell_locations)
 
 #: the reference worlds of each source plus the most occluded world (18_10, 253 cells)
 DEFAULT = ["21_05", "clump01_05", "00_00", "00_09", "10_05", "18_10", "oasis_14_02", "tunnel1"]
@@ -64,7 +65,7 @@ def measure(name: str, repeats: int) -> dict:
     occluded[_world_index()["occlusions"][name]] = True
     coords, locations = grid_coordinates(), lab_cell_locations()
     cold, cached, second, source = _loads(name, repeats)
-    rule = "locations" if source == "approximated" else "coordinates"
+    rule = computed_rule(name)
     return {"world": name, "source": source, "occluded": int(occluded.sum()),
             "next_hop_s": _best(lambda: lab_tables.next_hop_table(coords, locations, occluded, CONNECTION_PATTERN,
                                                                   rule), repeats),

@@ -6,7 +6,7 @@ The lab publishes, for some worlds, the tables its own environment loads (JSON, 
 ``paths/hexagonal.<world>.astar`` (``moves``: one ``{"x", "y"}`` move in doubled hex coordinates per cell pair,
 at index src·331 + dst; ``steps``: the hops along those moves, -1 where they do not reach dst) and
 ``graph/hexagonal.<world>.cell_visibility`` (for each cell, the ids of the cells visible from it). Without
-``--worlds`` every world with both files in the copy is imported.
+``--worlds`` every world with an ``.astar`` file in the copy is imported.
 
 Checks, against the world's occlusions as micebench ships them (a failure is an error naming the file and the
 first offending cell pair; nothing is stored for that world):
@@ -39,8 +39,7 @@ import numpy as np
 import torch
 
 from . import lab_tables, table_cache
-from .world import CONNECTION_PATTERN, _load_world, _world_index, grid_coordinates, lab_cell_locations, list_worlds
-from .world import _table_source
+from .world import CONNECTION_PATTERN, _load_world, _table_source, grid_coordinates, lab_cell_locations, occlusion_mask
 
 
 class PublishedTablesError(ValueError):
@@ -164,19 +163,18 @@ def import_world(root: str | pathlib.Path, world: str) -> str:
     """Check world ``world``'s published files under ``root`` and store them in the cache (see the module
     docstring); returns a one-line report. Raises :class:`PublishedTablesError`."""
     root = pathlib.Path(root)
-    index = _world_index()
-    if world not in index["occlusions"]:
-        raise PublishedTablesError(f"unknown world {world!r}: micebench knows {len(index['occlusions'])} worlds "
-                                   "(cellworld.list_worlds()), and checks published tables against their occlusions")
-    n = grid_coordinates().shape[0]
-    occluded = torch.zeros(n, dtype=torch.bool)
-    occluded[index["occlusions"][world]] = True
+    try:
+        occluded = occlusion_mask(world)  # published tables are checked against the shipped occlusions
+    except ValueError as e:
+        raise PublishedTablesError(str(e)) from None
+    n = occluded.shape[0]
+    shipped_occlusions = occluded.nonzero().flatten().tolist()
     astar = root / "paths" / f"hexagonal.{world}.astar"
     visibility = root / "graph" / f"hexagonal.{world}.cell_visibility"
     occlusions = root / "cell_group" / f"hexagonal.{world}.occlusions"
     if occlusions.is_file():
         theirs = _read_json(occlusions)
-        if not isinstance(theirs, list) or sorted(theirs) != index["occlusions"][world]:
+        if not isinstance(theirs, list) or sorted(theirs) != shipped_occlusions:
             raise PublishedTablesError(f"{occlusions}: not the occluded cells micebench ships for world {world!r}; "
                                        "the tables would belong to another layout")
     moves, steps = parse_astar(astar, n)
@@ -216,17 +214,14 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m cellworld.import_tables", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("root", type=pathlib.Path, help="a local copy of the lab's data repository (cellworld_data)")
-    ap.add_argument("--worlds", nargs="+", help="worlds to import (default: every world with both files)")
+    ap.add_argument("--worlds", nargs="+", help="worlds to import (default: every world with an .astar file)")
     args = ap.parse_args(argv)
-    worlds = args.worlds
-    if worlds is None:
-        found = sorted(p.name[len("hexagonal."):-len(".astar")] for p in (args.root / "paths").glob("hexagonal.*.astar"))
-        known = set(list_worlds())
-        worlds = [w for w in found if w in known and (args.root / "graph" / f"hexagonal.{w}.cell_visibility").is_file()]
-        if not worlds:
-            print(f"no published tables found under {args.root} (expected paths/hexagonal.<world>.astar and "
-                  "graph/hexagonal.<world>.cell_visibility)", file=sys.stderr)
-            return 1
+    worlds = args.worlds or sorted(p.name[len("hexagonal."):-len(".astar")]
+                                   for p in (args.root / "paths").glob("hexagonal.*.astar"))
+    if not worlds:
+        print(f"no published tables found under {args.root} (expected paths/hexagonal.<world>.astar and "
+              "graph/hexagonal.<world>.cell_visibility)", file=sys.stderr)
+        return 1
     failed = 0
     for world in worlds:
         try:

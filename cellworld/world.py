@@ -175,15 +175,10 @@ def _lookup_index(xy: torch.Tensor):
 @functools.lru_cache(maxsize=8)
 def _load_world(name: str) -> World:
     index = _world_index()
-    if name not in index["occlusions"]:
-        close = [w for w in index["occlusions"] if w.split("_")[0] == name.split("_")[0]][:10]
-        raise ValueError(f"unknown world {name!r}; {len(index['occlusions'])} worlds ship with micebench "
-                         f"(see cellworld.list_worlds()){', e.g. ' + ', '.join(close) if close else ''}")
+    occluded = occlusion_mask(name)
     coords = grid_coordinates()
     n = coords.shape[0]
     centres = geo.cell_centres(coords)
-    occluded = torch.zeros(n, dtype=torch.bool)
-    occluded[torch.tensor(index["occlusions"][name], dtype=torch.long)] = True
     free_ids = torch.nonzero(~occluded).squeeze(-1)
     if free_ids.numel() == 0:
         raise ValueError(f"world {name!r} has no free cell")
@@ -227,13 +222,23 @@ def _load_world(name: str) -> World:
                  tables_source=TablesSource(source), tables_provenance=provenance)
 
 
+def occlusion_mask(name: str) -> torch.Tensor:
+    """[331] bool: the occluded cells of world ``name`` (a clear error for an unknown name)."""
+    occlusions = _world_index()["occlusions"]
+    if name not in occlusions:
+        close = [w for w in occlusions if w.split("_")[0] == name.split("_")[0]][:10]
+        raise ValueError(f"unknown world {name!r}; {len(occlusions)} worlds ship with micebench "
+                         f"(see cellworld.list_worlds()){', e.g. ' + ', '.join(close) if close else ''}")
+    occluded = torch.zeros(grid_coordinates().shape[0], dtype=torch.bool)
+    occluded[torch.tensor(occlusions[name], dtype=torch.long)] = True
+    return occluded
+
+
 def tables_source(name: str) -> TablesSource:
     """Where world ``name``'s next-hop table and visibility graph come from, one of :data:`TABLE_SOURCES`: the
     lab's published tables shipped (``"original"``) or imported on this machine (``"imported"``), else computed
     (``"computed_coordinates_rule"`` for a numbered world ``NN_MM``, ``"computed_lab_current_rule"`` otherwise)."""
-    occluded = torch.zeros(grid_coordinates().shape[0], dtype=torch.bool)
-    occluded[_world_index()["occlusions"][name]] = True
-    return TablesSource(_table_source(name, occluded)[0])
+    return TablesSource(_table_source(name, occlusion_mask(name))[0])
 
 
 def computed_rule(name: str) -> str:

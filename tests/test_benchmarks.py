@@ -63,7 +63,8 @@ def test_world_tables_smoke():
     env = {**os.environ, "PYTHONPATH": str(ROOT)}  # the script imports this checkout's cellworld
     proc = subprocess.run([sys.executable, "benchmarks/world_tables.py", "--worlds", "00_00", "oasis_14_02"], cwd=ROOT,
                           env=env, check=True, capture_output=True, text=True)
-    assert "| 00_00 | lab_rule | 0 |" in proc.stdout and "| oasis_14_02 | approximated |" in proc.stdout
+    assert "| 00_00 | computed_coordinates_rule | 0 |" in proc.stdout
+    assert "| oasis_14_02 | computed_lab_current_rule |" in proc.stdout
     assert "cold [s] | cached [s] | second [s]" in proc.stdout and "slowest cached load" in proc.stdout
 
 

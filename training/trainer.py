@@ -316,6 +316,7 @@ class Trainer:
             self.save()
         summary = {"finished": True, "step": c["step"], "updates": c["updates"], "episodes": c["episodes"],
                    "offline": self.offline, "wall_s": round(c["wall_s"], 2),
+                   "tables_source": getattr(getattr(base_env(self.eval_env), "world", None), "tables_source", None),
                    **{f"eval_{k}": v for k, v in self.last_eval.items()}}
         write_json(self._summary_path(), summary)
         self.logger.close()
