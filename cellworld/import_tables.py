@@ -61,15 +61,12 @@ def _first(mask: torch.Tensor) -> str:
     return f"{int(mask.sum())} pair(s), the first src {s} -> dst {d}"
 
 
-def _integers(values, what: str, path: pathlib.Path, shape: tuple) -> np.ndarray:
-    try:
-        a = np.array(values)
-    except ValueError:
-        a = None  # ragged
-    if a is None or a.shape != shape or a.dtype.kind not in "iu":
-        got = "ragged" if a is None else f"shape {a.shape}, dtype {a.dtype}"
-        raise PublishedTablesError(f"{path}: {what} must be {shape} integers, got {got}")
-    return a.astype(np.int64)
+def _integers(values, what: str, path: pathlib.Path, count: int) -> np.ndarray:
+    """int64 array of a list of ``count`` JSON integers (booleans and numbers beyond int64 are refused)."""
+    if not (isinstance(values, list) and len(values) == count and all(type(v) is int for v in values)
+            and all(-2 ** 63 <= v < 2 ** 63 for v in values)):
+        raise PublishedTablesError(f"{path}: {what} must be {count} integers")
+    return np.array(values, dtype=np.int64)
 
 
 def parse_astar(path: pathlib.Path, n: int) -> tuple[torch.Tensor, torch.Tensor]:
@@ -86,8 +83,8 @@ def parse_astar(path: pathlib.Path, n: int) -> tuple[torch.Tensor, torch.Tensor]
     except (TypeError, KeyError):
         bad = next(i for i, m in enumerate(moves) if not (isinstance(m, dict) and {"x", "y"} <= set(m)))
         raise PublishedTablesError(f"{path}: moves[{bad}] is {moves[bad]!r}, not an object with 'x' and 'y'") from None
-    xy = _integers(xy, "'moves'", path, (n * n, 2))
-    steps = _integers(data["steps"], "'steps'", path, (n * n,))
+    xy = _integers([v for pair in xy for v in pair], "the x and y of 'moves'", path, 2 * n * n)
+    steps = _integers(data["steps"], "'steps'", path, n * n)
     return torch.from_numpy(xy).view(n, n, 2), torch.from_numpy(steps).view(n, n)
 
 

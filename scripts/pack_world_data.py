@@ -10,8 +10,12 @@ Writes
 * ``<world>.npz`` for the worlds whose original tables ship (``ORIGINAL``): the next-hop table
   (``next_hop[src, dst]`` = next cell id, int16) and the cell visibility graph (``visibility[a, b]``, bit-packed
   along b);
-* ``tests/data/lab_tables/<world>.npz`` for every world with lab tables in the source tree: the same next hops
-  and visibility, the fixtures that tests/test_lab_tables.py checks the lab rules against.
+* ``tests/data/lab_tables/<world>.npz`` for every world with published tables in the source tree: the same next
+  hops and visibility, the fixtures that tests/test_lab_tables.py checks the computed rules against and that
+  tests/test_import_tables.py writes back out in the lab's JSON formats to test the import.
+
+Users do not run this: to use the lab's published tables of further worlds, ``python -m cellworld.import_tables``
+checks them and stores them in the world-table cache (docs/ENVIRONMENT.md, "Other worlds").
 """
 import json
 import pathlib
@@ -39,7 +43,7 @@ locations = [[c["x"], c["y"]] for c in implementation["cell_locations"]]
 (out / "worlds.json").write_text(json.dumps({"occlusions": worlds, "spawn_locations": spawns,
                                              "cell_locations": locations}, separators=(",", ":")))
 
-#: worlds whose original tables ship in the package (21_05: the paper's; clump01_05: no rule reproduces it)
+#: worlds whose published tables ship in the package (21_05: the paper's; clump01_05: no computed rule reproduces it)
 ORIGINAL = ("21_05", "clump01_05")
 n = len(coords)
 

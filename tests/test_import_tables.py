@@ -5,14 +5,18 @@ import hashlib
 import json
 import pathlib
 import shutil
+from unittest import mock
 
 import numpy as np
 import pytest
 import torch
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
-from cellworld import World, table_cache
-from cellworld.import_tables import PublishedTablesError, import_world, main
-from cellworld.world import CONNECTION_PATTERN, _load_world, _world_index, grid_coordinates, tables_source
+from cellworld import World, import_tables, table_cache
+from cellworld.import_tables import PublishedTablesError, check_tables, import_world, main
+from cellworld.world import (CONNECTION_PATTERN, _load_world, _world_index, grid_coordinates, occlusion_mask,
+                             tables_source)
 
 FIXTURES = pathlib.Path(__file__).resolve().parent / "data" / "lab_tables"
 N = 331
@@ -186,6 +190,8 @@ def _mutate(root, kind):
         a["moves"][5] = [1, 1]
     elif kind == "move_not_integer":
         a["moves"][5] = {"x": 1.5, "y": 1}
+    elif kind == "steps_not_integer":
+        a["steps"][7] = True
     elif kind == "invalid_move":
         a["moves"][free * N + free + 1] = {"x": 3, "y": 1}
     elif kind == "off_shortest_path":
@@ -223,7 +229,8 @@ MALFORMED = {
     "not_an_object": "expected a JSON object with 'moves' and 'steps'",
     "moves_shape": "'moves' must be a list of 109561 moves",
     "move_not_xy": r"moves\[5\] is \[1, 1\], not an object with 'x' and 'y'",
-    "move_not_integer": r"'moves' must be \(109561, 2\) integers",
+    "move_not_integer": "the x and y of 'moves' must be 219122 integers",
+    "steps_not_integer": "'steps' must be 109561 integers",
     "invalid_move": r"invalid move \(3, 1\)",
     "off_shortest_path": "not one hop closer to dst",
     "zero_move_on_a_path": "a zero move where a path exists",
@@ -260,3 +267,66 @@ def test_command_line_errors(cache, lab_copy, tmp_path, capsys):
     assert "unknown world 'no_such_world'" in captured.err and "2 of 3 world(s) not imported" in captured.err
     assert main([str(tmp_path / "empty")]) == 1
     assert "no published tables found under" in capsys.readouterr().err
+
+
+# ---------------------------------------------------------------- properties
+
+@pytest.fixture(scope="module")
+def published_10_05():
+    """10_05's published moves, steps and occlusions, and an independent hop distance (the steps of its moves)."""
+    hop, _ = _fixture("10_05")
+    coords = grid_coordinates()
+    steps = _steps(hop)
+    return coords[hop] - coords.unsqueeze(1), steps, occlusion_mask("10_05")
+
+
+@settings(max_examples=25)
+@given(s=st.integers(0, N - 1), d=st.integers(0, N - 1), k=st.integers(0, 6))
+def test_one_changed_move_is_accepted_exactly_when_it_is_a_shortest_path_step(published_10_05, s, d, k):
+    moves, steps, occluded = published_10_05
+    move = (0, 0) if k == 6 else CONNECTION_PATTERN[k]
+    changed = moves.clone()
+    changed[s, d] = torch.tensor(move)
+    coords = grid_coordinates().tolist()
+    target = next((i for i, c in enumerate(coords) if c == [coords[s][0] + move[0], coords[s][1] + move[1]]), None)
+    if s == d or occluded[s] or occluded[d] or steps[s, d] < 0:
+        valid = move == (0, 0)
+    else:
+        valid = move != (0, 0) and target is not None and not occluded[target] and steps[target, d] == steps[s, d] - 1
+    if valid:
+        assert int(check_tables(changed, steps, occluded, pathlib.Path("x"))[s, d]) == (s if move == (0, 0) else target)
+    else:
+        with pytest.raises(PublishedTablesError):
+            check_tables(changed, steps, occluded, pathlib.Path("x"))
+
+
+JSON = st.recursive(st.none() | st.booleans() | st.integers() | st.floats(allow_nan=False) | st.text(max_size=5),
+                    lambda c: st.lists(c, max_size=4) | st.dictionaries(st.text(max_size=5), c, max_size=4),
+                    max_leaves=12)
+
+
+@settings(max_examples=30)
+@given(whole=JSON, entry=JSON, index=st.integers(0, N * N - 1))
+def test_parsers_refuse_any_malformed_json_with_their_error(whole, entry, index):
+    """Any JSON value as a whole file, or in place of one move, step or visibility row: the parser's own error
+    (never another exception), or a result only where the value is well formed."""
+    path = pathlib.Path("f")
+    base = {"moves": [{"x": 0, "y": 0}] * (N * N), "steps": [0] * (N * N)}
+
+    def integer(v):
+        return type(v) is int and -2 ** 63 <= v < 2 ** 63
+    move_ok = isinstance(entry, dict) and {"x", "y"} <= set(entry) and integer(entry["x"]) and integer(entry["y"])
+    row_ok = isinstance(entry, list) and all(type(i) is int and 0 <= i < N for i in entry)
+    cases = [(import_tables.parse_astar, whole, False), (import_tables.parse_visibility, whole, False),
+             (import_tables.parse_astar, {**base, "moves": base["moves"][:index] + [entry] + base["moves"][index + 1:]},
+              move_ok),
+             (import_tables.parse_astar, {**base, "steps": base["steps"][:index] + [entry] + base["steps"][index + 1:]},
+              integer(entry)),
+             (import_tables.parse_visibility, [[]] * (index % N) + [entry] + [[]] * (N - 1 - index % N), row_ok)]
+    for parse, data, ok in cases:
+        with mock.patch.object(import_tables, "_read_json", return_value=data):
+            if ok:
+                parse(path, N)
+            else:
+                with pytest.raises(PublishedTablesError, match="^f: "):
+                    parse(path, N)
