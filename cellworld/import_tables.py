@@ -21,10 +21,10 @@ first offending cell pair; nothing is stored for that world):
 
 Stored: the tables, packed (int16 next hops, bit-packed visibility), in the world-table cache
 (:mod:`cellworld.table_cache`), with a record of their source: the files' paths and sha256 checksums, the import
-time and, for information, the share of pairs on which the computed rules agree with them. From then on
-``World.load`` uses them (``tables_source == "imported"``) in preference to computed tables. The worlds whose
-published tables ship with micebench (21_05, clump01_05) keep the shipped ones: importing them only checks the
-files and reports whether they equal the shipped tables.
+time and, for information, the share of the pairs of distinct free cells on which the computed rules agree with
+them. From then on ``World.load`` uses them (``tables_source == "imported"``) in preference to computed tables.
+The worlds whose published tables ship with micebench (21_05, clump01_05) keep the shipped ones: importing them
+only checks the files and reports whether they equal the shipped tables.
 """
 from __future__ import annotations
 
@@ -171,7 +171,8 @@ def import_world(root: str | pathlib.Path, world: str) -> str:
     occlusions = root / "cell_group" / f"hexagonal.{world}.occlusions"
     if occlusions.is_file():
         theirs = _read_json(occlusions)
-        if not isinstance(theirs, list) or sorted(theirs) != shipped_occlusions:
+        if not (isinstance(theirs, list) and all(type(i) is int for i in theirs)
+                and sorted(theirs) == shipped_occlusions):
             raise PublishedTablesError(f"{occlusions}: not the occluded cells micebench ships for world {world!r}; "
                                        "the tables would belong to another layout")
     moves, steps = parse_astar(astar, n)
@@ -191,7 +192,7 @@ def import_world(root: str | pathlib.Path, world: str) -> str:
     agreement = {rule: round(100 * (lab_tables.next_hop_table(grid_coordinates(), locations, occluded,
                                                                CONNECTION_PATTERN, rule) == next_hop)[free_pairs]
                              .double().mean().item(), 2) for rule in lab_tables.RULES}
-    agreement["visibility_rule"] = round(100 * (lab_tables.cell_visibility(locations, occluded) == vis)
+    agreement["visibility_rule"] = round(100 * (lab_tables.cell_visibility(locations, occluded) == vis)[free_pairs]
                                          .double().mean().item(), 2)
     record = {"astar": str(astar.resolve()), "astar_sha256": _sha256(astar),
               "cell_visibility": str(visibility.resolve()), "cell_visibility_sha256": _sha256(visibility),

@@ -15,7 +15,7 @@ Writes
   tests/test_import_tables.py writes back out in the lab's JSON formats to test the import.
 
 Users do not run this: to use the lab's published tables of further worlds, ``python -m cellworld.import_tables``
-checks them and stores them in the world-table cache (docs/ENVIRONMENT.md, "Other worlds").
+checks them and stores them in the world-table cache (docs/ENVIRONMENT.md §Other worlds).
 """
 import json
 import pathlib
