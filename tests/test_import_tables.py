@@ -1,6 +1,7 @@
 """The import of the lab's published tables (cellworld/import_tables.py) from a local copy of the lab's data
 repository: a miniature copy is written from the shipped fixtures (tests/data/lab_tables/<world>.npz) in the lab's
-layout and JSON formats, imported into a private cache, and loaded back; malformed files give clear errors."""
+layout and JSON formats (for 00_09, 10_05 and 21_05 the files written were checked once to equal, as JSON, the
+lab's own files), imported into a private cache, and loaded back; malformed files give clear errors."""
 import hashlib
 import json
 import pathlib
@@ -44,13 +45,11 @@ def _steps(hop):
     return torch.where(cur == dst, steps, -1)
 
 
-def write_lab_copy(root, world, hop=None, vis=None, steps=None):
-    """Write world ``world``'s tables under ``root`` in the lab's layout and formats (the fixture's, or the ones
-    given): paths/hexagonal.<world>.astar, graph/hexagonal.<world>.cell_visibility, cell_group/....occlusions."""
-    fixture_hop, fixture_vis = _fixture(world)
-    hop = fixture_hop if hop is None else hop
-    vis = fixture_vis if vis is None else vis
-    steps = _steps(hop) if steps is None else steps
+def write_lab_copy(root, world):
+    """Write world ``world``'s fixture tables under ``root`` in the lab's layout and formats:
+    paths/hexagonal.<world>.astar, graph/hexagonal.<world>.cell_visibility, cell_group/hexagonal.<world>.occlusions."""
+    hop, vis = _fixture(world)
+    steps = _steps(hop)
     coords = grid_coordinates()
     moves = (coords[hop] - coords.unsqueeze(1)).reshape(-1, 2).tolist()
     for folder in ("paths", "graph", "cell_group"):
