@@ -4,7 +4,7 @@ from .ensemble import QEnsemble
 from .layers import MishComposed, NormedLinear, SimNorm, mlp
 from .planner import MPPIPlanner
 from .policy import PolicyPrior
-from .precision import PRECISIONS, autocast
+from .precision import PRECISIONS, autocast, resolve_precision
 from .twohot import TwoHot, symexp, symlog
 from .world_model import ModelConfig, WorldModel
 

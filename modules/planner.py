@@ -30,7 +30,7 @@ import torch
 from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 
-from .precision import autocast, check_precision
+from .precision import autocast, resolve_precision
 from .world_model import ACTION, ENV_ACTION, LATENT, OBSERVATION, WorldModel
 
 
@@ -71,7 +71,7 @@ class MPPIPlanner(TensorDictModuleBase):
         self.exploration = True  # noise and stochastic policy-prior actions; switch off for evaluation
         self.observation_key, self.action_key, self.is_init_key = observation_key, action_key, is_init_key
         self.active_key = active_key
-        self.precision = check_precision(precision)
+        self.precision, _ = resolve_precision(precision, world_model.action_low.device)
         self.in_keys = [observation_key, is_init_key]
         self.out_keys = [action_key]
         self.generator = torch.Generator(device=world_model.action_low.device).manual_seed(int(seed))

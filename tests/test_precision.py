@@ -96,3 +96,54 @@ def test_agent_precision_option_reaches_planner_and_update():
     td = env.reset().set("is_init", torch.ones(2, 1, dtype=torch.bool))
     action = agent.act(td, explore=True)["action"]
     assert action.dtype == torch.float32 and bool(((action >= 0) & (action <= 1)).all())
+
+
+def test_auto_precision_follows_the_hardware(monkeypatch):
+    from modules.precision import resolve_precision
+
+    assert resolve_precision("fp32", "cpu") == ("fp32", "as configured")
+    assert resolve_precision("bf16", "cpu") == ("bf16", "as configured")
+    assert resolve_precision("auto", "cuda")[0] == "bf16"               # no CUDA needed: only the device type is read
+    monkeypatch.setattr(torch.cpu, "_is_avx512_bf16_supported", lambda: False, raising=False)
+    monkeypatch.setattr(torch.cpu, "_is_amx_tile_supported", lambda: False, raising=False)
+    precision, why = resolve_precision("auto", "cpu")
+    assert precision == "fp32" and "without bf16 units" in why
+    monkeypatch.setattr(torch.cpu, "_is_amx_tile_supported", lambda: True, raising=False)
+    precision, why = resolve_precision("auto", "cpu")
+    assert precision == "bf16" and "amx" in why
+    with pytest.raises(ValueError, match="resolved precision"):
+        autocast("cpu", "auto")
+    assert MPPIPlanner(_model(), precision="auto").precision in ("fp32", "bf16")
+
+
+def test_auto_precision_is_recorded_in_the_run_summary(tmp_path):
+    import json
+
+    from hydra import compose, initialize_config_dir
+    from omegaconf import OmegaConf
+
+    from modules.precision import resolve_precision
+    from training.trainer import Trainer
+
+    conf = str(pathlib.Path(__file__).resolve().parents[1] / "conf")
+    with initialize_config_dir(config_dir=conf, version_base="1.3"):
+        cfg = OmegaConf.to_container(compose(config_name="train", overrides=["debug=tiny", "agent.precision=auto",
+                                                                             "total_steps=24", "eval.episodes=1"]),
+                                     resolve=True)
+    Trainer(cfg, tmp_path).run()
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert (summary["precision"], summary["precision_reason"]) == resolve_precision("auto", "cpu")
+
+
+def test_the_bf16_check_study_composes():
+    from hydra import compose, initialize_config_dir
+
+    from training.reproduce import condition_overrides, load_study
+
+    conf = str(pathlib.Path(__file__).resolve().parents[1] / "conf")
+    study = load_study("precision")
+    conditions = condition_overrides(study, "cpu", [])
+    assert set(conditions) == {"fp32", "bf16"} and len(study["seeds"]) >= 3
+    with initialize_config_dir(config_dir=conf, version_base="1.3"):
+        for name, overrides in conditions.items():
+            assert compose(config_name="train", overrides=list(overrides)).agent.precision == name

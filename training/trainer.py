@@ -316,6 +316,8 @@ class Trainer:
             self.save()
         summary = {"finished": True, "step": c["step"], "updates": c["updates"], "episodes": c["episodes"],
                    "offline": self.offline, "wall_s": round(c["wall_s"], 2),
+                   **({"precision": self.agent.precision, "precision_reason": self.agent.precision_reason}
+                      if hasattr(self.agent, "precision_reason") else {}),
                    **{f"eval_{k}": v for k, v in self.last_eval.items()}}
         write_json(self._summary_path(), summary)
         self.logger.close()

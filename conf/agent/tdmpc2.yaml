@@ -9,8 +9,8 @@ lr: 3.0e-4
 enc_lr_scale: 0.3
 grad_clip_norm: 20.0
 tau: 0.01                 # Polyak rate of the target Q heads
-precision: fp32           # fp32 | bf16: autocast of the update's forward and the planner (modules/precision.py;
-                          # pays only with bf16 matrix units: docs/BENCHMARKS.md §Training throughput)
+precision: fp32           # fp32 | bf16 | auto: autocast of the update's forward and the planner (modules/precision.py;
+                          # pays only with bf16 matrix units; auto: bf16 on CUDA or such a CPU, recorded in summary.json)
 train_mpc: true           # plan while collecting (false: act with the policy prior; eval follows eval.mpc)
 loss:                     # losses.TDMPC2Loss's options
   _target_: losses.TDMPC2Loss

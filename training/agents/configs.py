@@ -58,7 +58,7 @@ class TDMPC2Config:
     grad_clip_norm: float = MISSING
     tau: float = MISSING
     train_mpc: bool = MISSING
-    precision: str = MISSING   # fp32 | bf16 (modules.precision)
+    precision: str = MISSING   # fp32 | bf16 | auto (modules.precision)
     loss: TDMPC2LossConfig = field(default_factory=TDMPC2LossConfig)
     planner: PlannerConfig = field(default_factory=PlannerConfig)
 

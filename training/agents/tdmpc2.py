@@ -13,7 +13,7 @@ from tensordict import TensorDict, TensorDictBase
 
 from losses import TDMPC2Loss
 from modules import MPPIPlanner, WorldModel, autocast
-from modules.precision import check_precision
+from modules.precision import resolve_precision
 from modules.world_model import ENV_ACTION, LATENT, OBSERVATION
 
 from .base import RunContext
@@ -55,7 +55,7 @@ class TDMPC2Agent:
             torch.manual_seed(seed)
             self.world_model = WorldModel(run.model(obs_dim=env.observation_spec["observation"].shape[-1]),
                                           *_box(spec), device=self.device)
-        self.precision = check_precision(precision)
+        self.precision, self.precision_reason = resolve_precision(precision, self.device)  # auto → fp32|bf16
         self.planner: MPPIPlanner = planner(self.world_model, discount=discount, horizon=self.horizon, seed=seed + 1,
                                             precision=self.precision)
         self.train_mpc = bool(self.planner.mpc) and bool(train_mpc)
