@@ -47,7 +47,7 @@ checkpoint:
 
 hydra:
   run:
-    dir: outputs/train/${experiment_name}/seed${seed}/${now:%Y-%m-%d_%H-%M-%S}
+    dir: outputs/train/${experiment_name}/seed${seed}/${now:%Y-%m-%d_%H-%M-%S}-${launch_id:}
   sweep:
     dir: multirun/train/${now:%Y-%m-%d_%H-%M-%S}
     subdir: ${run_id:${hydra.job.override_dirname}}   # one directory per job, named by its overrides

@@ -13,7 +13,7 @@ from omegaconf import OmegaConf
 import training.run_dir  # noqa: F401  (the launch_id resolver)
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
-APPS = {"evaluate": ["run_dir=some/run"], "policy_kl": ["reference=some/run"], "analyze": [],
+APPS = {"train": [], "evaluate": ["run_dir=some/run"], "policy_kl": ["reference=some/run"], "analyze": [],
         "llm_agent": ["backend=fake"]}
 
 

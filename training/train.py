@@ -27,6 +27,8 @@ import hydra
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 
+from . import run_dir as _run_dir  # noqa: F401  (registers the launch_id resolver of the run directory)
+
 os.environ.setdefault("RL_WARNINGS", "0")  # torchrl's C++ extension does not load on torch 2.13
 
 
