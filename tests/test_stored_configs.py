@@ -176,3 +176,15 @@ def test_checkpoint_mismatch_names_the_file_and_the_first_differing_key(tmp_path
     torch.save(state, tmp_path / "checkpoint.pt")
     with pytest.raises(CheckpointError, match=r"state\['agent'\]\['loss'\]: missing \["):
         load_agent(tmp_path)
+
+
+def test_a_checkpoint_config_of_shared_references_is_refused_quickly(tmp_path, tiny_cfg):
+    """The pickled form of an alias bomb (shared lists survive ``torch.save``/``load``) in a checkpoint's config."""
+    from training.checkpoint import CheckpointError
+    from training.evaluate import load_agent
+
+    torch.save({"config": {**tiny_cfg, "notes": yaml.safe_load(BOMB)}, "agent": {}}, tmp_path / "checkpoint.pt")
+    t0 = time.perf_counter()
+    with pytest.raises(CheckpointError, match=r"checkpoint\.pt \(its stored config\): more than 100000 nodes"):
+        load_agent(tmp_path)
+    assert time.perf_counter() - t0 < 2

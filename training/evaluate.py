@@ -59,8 +59,11 @@ def load_agent(run_dir, device="cpu"):
     if not isinstance(cfg, dict) or not {"env", "intrinsic", "agent"} <= cfg.keys() or "agent" not in state:
         raise CheckpointError(f"{path}: not a training checkpoint (needs 'agent' and a 'config' with env, intrinsic "
                               "and agent)")
-    for _ in walk(cfg, where=f"{path} (its stored config)"):  # bounded before any other walk
-        pass
+    try:
+        for _ in walk(cfg, where=f"{path} (its stored config)"):  # bounded before any other walk
+            pass
+    except ValueError as e:
+        raise CheckpointError(str(e)) from None
     cfg = with_targets(cfg, lambda: _recompose(run_dir))
     check_targets(cfg, source=f"{path} (its stored config)")   # it names no code but the project's own classes
     try:
@@ -122,7 +125,14 @@ def _replay_frames(world, traj, index: int):
 
 @hydra.main(version_base="1.3", config_path="../conf", config_name="evaluate")
 def main(cfg: DictConfig) -> None:
-    metrics = run(cfg, HydraConfig.get().runtime.output_dir)
+    from .checkpoint import CheckpointError
+    from .targets import TargetError
+
+    try:
+        metrics = run(cfg, HydraConfig.get().runtime.output_dir)
+    except (CheckpointError, TargetError) as e:  # a run directory that cannot be evaluated: one line, exit 2
+        print(f"error: {e}", file=sys.stderr, flush=True)
+        sys.exit(2)
     print(json.dumps(json_safe(metrics), indent=2))
 
 

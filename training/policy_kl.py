@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import os
 import pathlib
+import sys
 
 import hydra
 import torch
@@ -24,7 +25,9 @@ from cellworld.world import World
 from replay.offline import build_offline_dataset
 
 from . import run_dir as _run_dir  # noqa: F401  (registers the launch_id resolver of the output directory)
+from .checkpoint import CheckpointError
 from .evaluate import load_agent
+from .targets import TargetError
 
 os.environ.setdefault("RL_WARNINGS", "0")
 
@@ -138,8 +141,12 @@ def main() -> None:
         states = OmegaConf.to_container(cfg.states) if cfg.states is not None else None
         sens = [float(e) for e in cfg.sensitivity]
         grid = mix_grid(float(cfg.mix.lo), float(cfg.mix.hi), int(cfg.mix.n))
-        rows, meta = kl_table(cfg.reference, agents, states, int(cfg.samples), float(cfg.smoothing), int(cfg.seed),
-                              cfg.device, str(cfg.definition), sens, int(cfg.folds), grid)
+        try:
+            rows, meta = kl_table(cfg.reference, agents, states, int(cfg.samples), float(cfg.smoothing),
+                                  int(cfg.seed), cfg.device, str(cfg.definition), sens, int(cfg.folds), grid)
+        except (CheckpointError, TargetError) as e:  # a run directory that cannot be loaded: one line, exit 2
+            print(f"error: {e}", file=sys.stderr, flush=True)
+            sys.exit(2)
         out = pathlib.Path(HydraConfig.get().runtime.output_dir)
         write_json(out / "kl.json", {"reference": cfg.reference, "samples": cfg.samples, **meta, "rows": rows})
         table = format_table(rows, cfg.reference, meta)
