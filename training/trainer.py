@@ -314,7 +314,7 @@ class Trainer:
         os._exit(128 + signum)
 
     def _check_stop(self, during: str) -> None:
-        if self._stop is not None:
+        if self._stop in STOP_SIGNALS:  # submitit's SIGUSR2 waits for the step boundary: checkpoint, then requeue
             raise _Abandoned(during)
 
     def _install_signal_handlers(self) -> dict:
