@@ -47,6 +47,19 @@ def test_time_stamps_beyond_the_tick_resolution_are_refused(t0):
     assert time.perf_counter() - t < SECONDS
 
 
+def test_the_offline_dataset_path_refuses_them_too(tmp_path):
+    """``agent=iql data.paths=[...]`` reads mouse files through the same loader."""
+    from replay.offline import build_offline_dataset
+
+    _, path = _load(_episode(1e9, 40))
+    bad = path.with_name("bad.json")
+    bad.write_text(json.dumps(_episode(1e16, 40)))
+    t = time.perf_counter()
+    with pytest.raises(MouseDataError, match="bad.json: prey time stamps reach 1e\\+16 s"):
+        build_offline_dataset([path, bad])
+    assert time.perf_counter() - t < SECONDS
+
+
 def test_large_stamps_within_resolution_still_load():
     tr, _ = _load(_episode(1e9, 40))
     assert len(tr) == 1 and int(tr.length[0]) >= 10
