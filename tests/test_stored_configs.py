@@ -95,9 +95,12 @@ def test_command_line_targets_and_new_keys_are_refused(tmp_path):
     with pytest.raises(LaunchError, match="value._target_='builtins.print'"):
         run(cfg, str(tmp_path / "a"), ["value._target_=builtins.print"])
     cfg = _compose("debug=tiny", "+value.a=1")
-    with pytest.raises(LaunchError, match=r"\+value\.a: adds a key to the typed node 'value'"):
+    with pytest.raises(LaunchError, match=r"\+value\.a: value is typed by TDConfig, which has no option 'a'"):
         run(cfg, str(tmp_path / "b"), ["+value.a=1"])
-    check_new_keys(["+new_top_key=1", "seed=2", "hydra.run.dir=x"], {"value": {"_target_": "x"}})
+    new = ["++agent.lr=0.1", "+new_top_key=1", "seed=2"]              # an existing option; an untyped node
+    check_new_keys(new, _compose("debug=tiny", *new))
+    with pytest.raises(TargetError, match=r"agent\.loss is typed by .*, which has no option 'x'"):
+        check_new_keys(["++agent.loss.x=1"], _compose("debug=tiny", "++agent.loss.x=1"))
     assert not (tmp_path / "a").exists() and not (tmp_path / "b").exists()
 
 

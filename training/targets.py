@@ -145,23 +145,25 @@ def check_targets(node, where: str = "", source: str = "config") -> None:
                               f"{choices}); a stored or given config never names code to run")
 
 
-def check_new_keys(overrides, cfg: dict) -> None:
-    """Refuse ``+group.key=...`` / ``++group.key=...`` overrides that add a key inside a typed component node
-    (a node with a ``_target_``, whose options its schema fixes): a misspelt or smuggled option fails here
-    instead of reaching the component."""
+def check_new_keys(overrides, cfg) -> None:
+    """Refuse ``+group.key=...`` / ``++group.key=...`` overrides that add a key its schema does not have to a typed
+    node (a node composed from a schema dataclass, ``cfg`` being the composed DictConfig): a misspelt or smuggled
+    option fails here, naming it, instead of reaching the component. ``++`` on an existing option is allowed."""
+    import dataclasses
+
+    from omegaconf import DictConfig, OmegaConf
+
     for o in overrides:
         if not o.startswith("+") or "=" not in o:
             continue
         key = o.split("=", 1)[0].lstrip("+")
-        parts = key.split(".")
-        if len(parts) < 2 or parts[0] == "hydra":
-            continue
-        node = cfg
-        for p in parts[:-1]:
-            if isinstance(node, dict) and "_target_" in node:
+        parts, node = key.split("."), cfg
+        for i, part in enumerate(parts):
+            if not isinstance(node, DictConfig):
                 break
-            node = node.get(p) if isinstance(node, dict) else None
-        if isinstance(node, dict) and "_target_" in node:
-            raise TargetError(f"{o.split('=', 1)[0]}: adds a key to the typed node {'.'.join(parts[:-1])!r}, whose "
-                              "options its schema fixes; set an existing option without '+' (see its "
-                              "conf/<group>/*.yaml)")
+            schema = OmegaConf.get_type(node)
+            if dataclasses.is_dataclass(schema) and part not in {f.name for f in dataclasses.fields(schema)}:
+                where = ".".join(parts[:i]) or "the config"
+                raise TargetError(f"{o.split('=', 1)[0]}: {where} is typed by {schema.__name__}, which has no option "
+                                  f"{part!r}; set one of its options (see conf/<group>/*.yaml) instead of adding a key")
+            node = node._get_node(part) if part in node else None

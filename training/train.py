@@ -68,7 +68,7 @@ def run(cfg: DictConfig, run_dir: str, overrides: list[str] = ()) -> dict:
     resolved = OmegaConf.to_container(cfg, resolve=True)
     if stored_config(run_dir) is None:
         try:
-            check_new_keys(overrides, resolved)
+            check_new_keys(overrides, cfg)
             check_targets(resolved, source="this launch's config")
             validate(resolved)
         except ValueError as e:
