@@ -45,7 +45,7 @@ def _overrides_name(path: pathlib.Path) -> str | None:
     for parent in list(path.parents)[:4]:
         f = parent / ".hydra" / "overrides.yaml"
         if f.is_file():
-            items = [str(x) for x in (_run_dir.stored_overrides(parent) or [])]  # plain strings, never resolved
+            items = _run_dir.stored_overrides(parent)  # plain strings, never resolved
             items = [x for x in items if x.split("=")[0].lstrip("+~") not in _SEED_KEYS]
             return ",".join(items) or parent.name
     return None

@@ -12,6 +12,8 @@ import inspect
 
 from hydra.utils import get_class, instantiate
 
+from training.targets import check_targets
+
 from .backends import ChatBackend, FakeBackendConfig
 from .local import LocalBackendConfig
 from .openai_client import OpenAIBackendConfig
@@ -35,9 +37,7 @@ def make_backend(cfg: dict, device="cpu") -> ChatBackend:
     if not target:
         raise ValueError(f"an LLM backend config needs a _target_ (a ChatBackend class, see conf/backend/*.yaml), "
                          f"got keys {sorted(options)}")
-    from training.targets import check_targets
-
-    check_targets(options, "backend", "the backend config")
+    check_targets(options, "backend", "the backend config")  # a class this project declares, before any import
     try:
         cls = get_class(target)
     except (ImportError, ValueError) as e:

@@ -11,8 +11,11 @@ A run directory is the identity of a run. :func:`open_run` is called once at sta
   ``resume=false`` refuses any existing run (start fresh in a new directory). A run stored before the configs had
   ``_target_`` keys gets them from its overrides recomposed (:func:`with_targets`); its values stay the stored ones.
 
+The stored files are data: they are read with a bound on their alias-expanded size, and the config that runs
+names no ``_target_`` the project's config tree does not declare (:mod:`training.targets`).
+
 :class:`RunLock` keeps two processes from training in one directory (a sweep whose jobs share a folder fails
-loudly instead of corrupting both runs).
+loudly instead of corrupting both runs). :func:`launch_id` names the per-launch output directories of the apps.
 """
 from __future__ import annotations
 

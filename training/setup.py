@@ -21,7 +21,8 @@ LABELS = ("name", "kind", "amplify_targets")  # config keys that describe a comp
 
 def bind(node: dict):
     """A component node's ``_target_`` with its options bound (``instantiate(..., _partial_=True)``; its
-    :data:`LABELS` left out, nested nodes as plain containers; its targets checked first by :func:`~training.targets.check_targets`)."""
+    :data:`LABELS` left out, nested nodes as plain containers), once :func:`~training.targets.check_targets` has
+    found every ``_target_`` in it declared by the project's config tree."""
     check_targets(node)
     return instantiate({k: v for k, v in node.items() if k not in LABELS}, _convert_="all", _partial_=True)
 
