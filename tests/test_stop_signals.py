@@ -26,9 +26,9 @@ def _wait_for(path, proc, timeout=120):
 def test_sigint_during_pretraining_stops_within_seconds(tmp_path):
     run = tmp_path / "run"
     proc = subprocess.Popen([sys.executable, "-m", "training.train", f"hydra.run.dir={run}", "debug=tiny",
-                             "seed_steps=240", "pretrain_updates=10000000", "total_steps=480"], cwd=ROOT, env=ENV,
+                             "seed_steps=122", "pretrain_updates=10000000", "total_steps=480"], cwd=ROOT, env=ENV,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    _wait_for(run / "checkpoint.pt", proc)          # step 120; pretraining starts at step 240, moments later
+    _wait_for(run / "checkpoint.pt", proc)          # step 120; pretraining starts at the next step (122)
     time.sleep(2.0)
     t0 = time.time()
     proc.send_signal(signal.SIGINT)
