@@ -13,8 +13,9 @@ retried ``max_retries`` times with exponential back-off; other HTTP errors (401,
 
 The key goes to the configured endpoint only: redirects are never followed (a 3xx is an error), environment
 proxies are not used, and the key is scrubbed (:class:`~llm_agent.scrub.Scrubber`) from every error message and
-every reply (an endpoint that echoes the ``Authorization`` header gets ``***`` back into the run's outputs). ``timeout_s`` is a deadline for the
-whole request (connect, send, headers and body), not per read: a server that trickles bytes is cut off.
+every reply (an endpoint that echoes the ``Authorization`` header gets ``***`` back into the run's outputs).
+``timeout_s`` is a deadline for the whole request (connect, send, headers and body), not per read: a server that
+trickles bytes is cut off.
 Bodies over :data:`MAX_BODY_BYTES` are refused.
 """
 from __future__ import annotations

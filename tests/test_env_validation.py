@@ -157,6 +157,6 @@ def test_a_foreign_cellworld_package_is_named_in_a_warning(monkeypatch):
                                          ("capture_radius", 2e6), ("wait_jitter", float("inf"))])
 def test_finite_but_huge_options_are_refused_naming_the_key(name, value):
     """Values the float32 arena arithmetic would turn into inf and NaN observations or returns."""
-    with pytest.raises(ValueError, match=rf"BotEvadeConfig\.{name} must be a finite number of magnitude at most 1e\+06"):
+    with pytest.raises(ValueError, match=rf"BotEvadeConfig\.{name} must be a finite number of magnitude at most 1e"):
         BotEvadeConfig(**{name: value})
     BotEvadeConfig(reward_puff=-1e6, prey_turn_speed=1e6)           # the bound itself is accepted

@@ -74,7 +74,8 @@ def test_huge_json_integers_are_the_loaders_error(digits, field):
         sample["location"]["x"] = BIG.format(0)
     else:
         sample[field] = BIG.format(0)
-    with pytest.raises(MouseDataError, match=rf"ep\.json: sample 3 is malformed .*{field.split('_')[0]}.* must be finite"):
+    name = field.split("_")[0]
+    with pytest.raises(MouseDataError, match=rf"ep\.json: sample 3 is malformed .*{name}.* must be finite"):
         _load(ep, big=[digits])
 
 
