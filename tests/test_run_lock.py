@@ -58,6 +58,8 @@ def race(root: str, rounds: int) -> int:
         for _ in range(2):
             pid = os.fork()
             if pid == 0:
+                for fd in (go_w, res_r, rel_w):                # so that a dead harness means EOF, not a hang
+                    os.close(fd)
                 _contender(run_dir, go_r, res_w, rel_r)
             pids.append(pid)
         os.write(go_w, b"gg")
