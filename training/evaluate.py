@@ -21,6 +21,8 @@ from omegaconf import DictConfig
 
 from analysis.jsonio import json_safe, write_json
 
+from . import run_dir as _run_dir  # noqa: F401  (registers the launch_id resolver of the output directory)
+
 os.environ.setdefault("RL_WARNINGS", "0")
 
 
@@ -33,14 +35,12 @@ def _checkpoint_of(run_dir) -> pathlib.Path:
 
 def _recompose(run_dir) -> dict:
     """The config of a run's stored overrides, composed from today's ``conf/``."""
-    import yaml
     from hydra import compose, initialize_config_dir
     from omegaconf import OmegaConf
 
-    from .run_dir import OVERRIDES
+    from .run_dir import stored_overrides
 
-    path = pathlib.Path(run_dir) / OVERRIDES
-    overrides = (yaml.safe_load(path.read_text()) or []) if path.exists() else []
+    overrides = stored_overrides(run_dir)
     conf = pathlib.Path(__file__).resolve().parents[1] / "conf"
     with initialize_config_dir(config_dir=str(conf), version_base="1.3"):
         return OmegaConf.to_container(compose(config_name="train", overrides=list(overrides)), resolve=True)
@@ -48,9 +48,10 @@ def _recompose(run_dir) -> dict:
 
 def load_agent(run_dir, device="cpu"):
     """(training config, agent with the checkpoint's weights) of a training run directory."""
-    from .checkpoint import CheckpointError, load_checkpoint
+    from .checkpoint import CheckpointError, check_fits, load_checkpoint, mismatch
     from .run_dir import with_targets
     from .setup import make_agent, make_env
+    from .targets import check_targets, walk
 
     path = _checkpoint_of(run_dir)
     state = load_checkpoint(path, map_location=device)
@@ -58,10 +59,23 @@ def load_agent(run_dir, device="cpu"):
     if not isinstance(cfg, dict) or not {"env", "intrinsic", "agent"} <= cfg.keys() or "agent" not in state:
         raise CheckpointError(f"{path}: not a training checkpoint (needs 'agent' and a 'config' with env, intrinsic "
                               "and agent)")
+    try:
+        for _ in walk(cfg, where=f"{path} (its stored config)"):  # bounded before any other walk
+            pass
+    except ValueError as e:
+        raise CheckpointError(str(e)) from None
     cfg = with_targets(cfg, lambda: _recompose(run_dir))
-    env = make_env(cfg["env"], 1, device, cfg["intrinsic"])
-    agent = make_agent(cfg, env, device)
-    agent.load_state_dict(state["agent"])
+    check_targets(cfg, source=f"{path} (its stored config)")   # it names no code but the project's own classes
+    try:
+        env = make_env(cfg["env"], 1, device, cfg["intrinsic"])
+        agent = make_agent(cfg, env, device)
+    except (KeyError, TypeError) as e:
+        raise CheckpointError(f"{path}: its stored config cannot build the agent ({type(e).__name__}: {e})") from None
+    check_fits(path, {"agent": agent.state_dict()}, state)
+    try:
+        agent.load_state_dict(state["agent"])
+    except (RuntimeError, KeyError, ValueError, TypeError, IndexError) as e:
+        raise mismatch(path, e) from None
     return cfg, agent
 
 
@@ -111,16 +125,25 @@ def _replay_frames(world, traj, index: int):
 
 @hydra.main(version_base="1.3", config_path="../conf", config_name="evaluate")
 def main(cfg: DictConfig) -> None:
-    metrics = run(cfg, HydraConfig.get().runtime.output_dir)
+    from .checkpoint import CheckpointError
+    from .targets import TargetError
+
+    try:
+        metrics = run(cfg, HydraConfig.get().runtime.output_dir)
+    except (CheckpointError, TargetError) as e:  # a run directory that cannot be evaluated: one line, exit 2
+        print(f"error: {e}", file=sys.stderr, flush=True)
+        sys.exit(2)
     print(json.dumps(json_safe(metrics), indent=2))
 
 
 if __name__ == "__main__":
     # check run_dir before Hydra creates <run_dir>/evaluate/<time> (a typo must not leave a directory behind)
-    for arg in sys.argv[1:]:
-        if arg.startswith("run_dir="):
-            try:
-                _checkpoint_of(arg.split("=", 1)[1])
-            except FileNotFoundError as err:
-                sys.exit(f"error: {err}")
+    given = [a.split("=", 1)[1] for a in sys.argv[1:] if a.startswith("run_dir=")]
+    if not given and not {"--help", "-h", "--cfg", "-c", "--info", "--hydra-help"} & set(sys.argv[1:]):
+        sys.exit("error: pass run_dir=<a training run directory> (the folder holding checkpoint.pt)")
+    for run_dir in given:
+        try:
+            _checkpoint_of(run_dir)
+        except FileNotFoundError as err:
+            sys.exit(f"error: {err}")
     main()
