@@ -2,7 +2,7 @@
 
 Inputs are rollout files written by :meth:`cellworld.trajectory.Trajectories.save` (``*.traj.pt``) or folders,
 searched recursively (a Hydra multirun folder works as is); files are grouped into conditions (``group_by``) and
-the episodes of a condition's files are pooled, each file's seed being its bootstrap unit. With no inputs the
+the episodes of a condition's files are pooled, each file's seed being its statistical unit. With no inputs the
 scripted policies of :mod:`cellworld.demo` (random, straight, cautious) are rolled out first (saved under
 ``<out>/rollouts/``). The mouse episodes (the shipped fixture by default) are added as the reference condition.
 Writes ``metrics.json``, ``metrics.csv``, ``figures/`` and ``report.html`` (see :mod:`analysis.report`).
@@ -64,7 +64,7 @@ def condition_name(path: pathlib.Path, traj: Trajectories, group_by: str) -> str
 
 
 def load_conditions(files, group_by: str = "condition", progress: bool = False) -> OrderedDict[str, Trajectories]:
-    """Load rollout files and pool them per condition. Bootstrap unit of a file's episodes: its ``meta["seed"]``
+    """Load rollout files and pool them per condition. Statistical unit of a file's episodes: its ``meta["seed"]``
     when that is one non-negative int (the run's seed, e.g. the training seed that ``training.evaluate`` stores),
     else each episode's own unit, else (unknown seed) the file itself."""
     groups: OrderedDict[str, list[Trajectories]] = OrderedDict()
@@ -156,7 +156,7 @@ def run(cfg: DictConfig, out_dir) -> dict:
     if not conditions:
         raise ValueError("nothing to analyse: no inputs and mouse.enabled=false")
     return write_report(conditions, out_dir, reference=str(cfg.reference) if cfg.reference else None,
-                        n_resamples=int(cfg.bootstrap.n_resamples), seed=int(cfg.bootstrap.seed), inputs=described,
+                        seed=int(cfg.seed), inputs=described,
                         title=str(cfg.title), progress=progress)
 
 

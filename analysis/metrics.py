@@ -1,5 +1,5 @@
-"""The paper's behaviour metrics as pure functions over :class:`cellworld.trajectory.Trajectories`, with bootstrap
-confidence intervals.
+"""The paper's behaviour metrics as pure functions over :class:`cellworld.trajectory.Trajectories`, and the one set
+of them that every table reads (:func:`population_metrics`).
 
 Common rules (docs/ANALYSIS.md §3): positions are the prey centre ``prey_pose[..., :2]`` (arena units) of each
 valid state, from t = 0 up to and including the **first** state with ``goal_reached`` (a frozen tail after the
@@ -8,15 +8,11 @@ nearest free cell centre (index 0…F−1 into ``World.free_ids``, F = 295 for 2
 (0.25 s for mouse data; ``meta["dt_s"]`` for rollouts). Per-episode functions return a tensor [E] (NaN where
 undefined); pooled functions return a float.
 
-Bootstrap (:func:`bootstrap`): resamples are weight matrices W [R, E] (how often each episode is drawn).
-``level="episode"``: episodes are resampled with replacement (units ignored). ``level="unit"``: units (seeds for agents, mice for data) are resampled with
-replacement, then episodes within each drawn unit (two-stage). CIs are percentile intervals.
+Statistics across seeds (intervals, tests) live in :mod:`analysis.study`.
 """
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Sequence
-
 import torch
 
 from cellworld import geometry as geo
@@ -59,9 +55,9 @@ def cells(traj: Trajectories, world: World | None = None) -> torch.Tensor:
 
 
 # ---------------------------------------------------------------------------------------------- outcome
-def success(traj: Trajectories) -> torch.Tensor:
-    """[E] bool — **success**: the episode reaches the goal (prey within 0.1 of (1, 0.5)) within its valid steps
-    (≤ 300 for the env), puffs allowed. The success rate is its mean."""
+def reached_goal(traj: Trajectories) -> torch.Tensor:
+    """[E] bool: the episode reaches the goal (prey within 0.1 of (1, 0.5)) within its valid steps (≤ 300 for the
+    env), puffs allowed. Its mean is the **goal rate** (not the paper's success)."""
     return goal_step(traj) >= 0
 
 
@@ -71,17 +67,29 @@ def puff_count(traj: Trajectories) -> torch.Tensor:
     return (traj["puffed"] & analysed_mask(traj)).sum(1).to(torch.float64)
 
 
-def survival(traj: Trajectories) -> torch.Tensor:
-    """[E] bool — **survival**: goal reached with zero puffs (the env's ``is_success``)."""
-    return success(traj) & (puff_count(traj) == 0)
+def success(traj: Trajectories) -> torch.Tensor:
+    """[E] bool — **success** as the paper defines it: "reached the goal without being captured" (a capture is a
+    puff), i.e. :func:`reached_goal` with zero puffs (the env's ``is_success``)."""
+    return reached_goal(traj) & (puff_count(traj) == 0)
 
 
-def episode_length(traj: Trajectories, failures: float | None = None) -> torch.Tensor:
-    """[E] float — **episode length** in steps: the first goal step for successful episodes. Failures are NaN
-    (excluded) by default, or count as ``failures`` steps (e.g. 300). Seconds = steps × ``traj.dt_s``."""
+#: the paper's episode-length filter (steps): "episodes with length between 5 and 50"
+LENGTH_FILTER = (5, 50)
+
+
+def episode_length(traj: Trajectories, failures: float | None = None,
+                   between: tuple[int, int] | None = None) -> torch.Tensor:
+    """[E] float — **episode length** in steps: the first goal step of episodes that reach the goal. Failures are
+    NaN (excluded) by default, or count as ``failures`` steps (e.g. 300). ``between=(lo, hi)`` keeps only the
+    successful episodes with lo ≤ length ≤ hi (the paper's filter :data:`LENGTH_FILTER`; the others are NaN).
+    Seconds = steps × ``traj.dt_s``."""
     g = goal_step(traj).to(torch.float64)
     fill = math.nan if failures is None else float(failures)
-    return torch.where(g >= 0, g, torch.full_like(g, fill))
+    out = torch.where(g >= 0, g, torch.full_like(g, fill))
+    if between is not None:
+        lo, hi = between
+        out = torch.where((g >= lo) & (g <= hi), out, torch.full_like(out, math.nan))
+    return out
 
 
 # ---------------------------------------------------------------------------------------------- space use
@@ -97,13 +105,15 @@ def visit_counts(traj: Trajectories, world: World | None = None) -> torch.Tensor
 
 
 def space_explored(counts: torch.Tensor) -> float:
-    """**Space explored** (pooled) = |union over the episodes of the free cells visited| / F, from
-    :func:`visit_counts` [E, F]. Pooled over the episodes given (report their number N)."""
+    """Space explored, **pooled** = |union over the episodes of the free cells visited| / F, from
+    :func:`visit_counts` [E, F]. Grows with the number of episodes: compare at a matched N
+    (:func:`space_explored_matched`)."""
     return float((counts.sum(0) > 0).to(torch.float64).mean())
 
 
 def space_explored_per_episode(counts: torch.Tensor) -> torch.Tensor:
-    """[E] float: share of the F free cells visited by each episode alone."""
+    """[E] float — **space explored** as the paper reports it ("on average"): share of the F free cells visited
+    by each episode alone; its mean over episodes is the figure."""
     return (counts > 0).to(torch.float64).mean(1)
 
 
@@ -111,14 +121,8 @@ def space_explored_matched(counts: torch.Tensor, n: int, draws: int = 200,
                            generator: torch.Generator | None = None) -> float:
     """Pooled space explored of ``n`` episodes drawn without replacement, averaged over ``draws`` subsets (to
     compare conditions at equal episode counts); equals :func:`space_explored` if n ≥ E."""
-    e = counts.shape[0]
-    if n >= e:
-        return space_explored(counts)
-    g = generator or torch.Generator().manual_seed(0)
-    visited = (counts > 0).to(torch.float64)
-    keys = torch.rand(draws, e, generator=g).argsort(1)[:, :n]
-    w = torch.zeros(draws, e, dtype=torch.float64).scatter_(1, keys, 1.0)
-    return float(((w @ visited) > 0).to(torch.float64).mean())
+    w = _subsets(counts.shape[0], n, draws, generator or torch.Generator().manual_seed(0))
+    return float(((w @ visited(counts).to(torch.float64)) > 0).to(torch.float64).mean())
 
 
 def occupancy(counts: torch.Tensor) -> torch.Tensor:
@@ -128,9 +132,9 @@ def occupancy(counts: torch.Tensor) -> torch.Tensor:
 
 
 def histogram_intersection(p: torch.Tensor, q: torch.Tensor) -> torch.Tensor:
-    """**Visitation overlap** (the paper's coverage overlap, docs/ANALYSIS.md §3) = Σ_c min(p_c, q_c) of two
-    occupancy distributions over the free cells (each summing to 1); symmetric, in [0, 1] (× 100 for %).
-    Broadcasts over leading dims."""
+    """**Time-weighted occupancy intersection** (secondary; *not* the paper's coverage overlap, which ignores how
+    often a cell is visited: :func:`set_overlap`) = Σ_c min(p_c, q_c) of two occupancy distributions over the free
+    cells (each summing to 1); symmetric, in [0, 1] (× 100 for %). Broadcasts over leading dims."""
     return torch.minimum(p, q).sum(-1)
 
 
@@ -145,12 +149,76 @@ def js_divergence(p: torch.Tensor, q: torch.Tensor) -> torch.Tensor:
     return 0.5 * kl(p, m) + 0.5 * kl(q, m)
 
 
-def coverage_jaccard(counts_a: torch.Tensor, counts_b: torch.Tensor) -> float:
-    """Set overlap of visited cells (secondary): |A ∩ B| / |A ∪ B|, A and B the free cells visited by the pooled
-    episodes of each population."""
-    a, b = counts_a.sum(0) > 0, counts_b.sum(0) > 0
-    union = (a | b).sum()
-    return float((a & b).sum() / union) if int(union) else math.nan
+def visited(counts: torch.Tensor) -> torch.Tensor:
+    """[E, F] bool: the free cells of counts [E, F] > 0 (:func:`visit_counts` or :func:`path_cells`)."""
+    return counts > 0
+
+
+def path_cells(traj: Trajectories, world: World | None = None, substeps: int = 16,
+               chunk: int = 64) -> torch.Tensor:
+    """[E, F] bool: the free cells the prey's path **passes through**: every analysed state's cell and the cells
+    of ``substeps`` evenly spaced points on each segment p_t → p_{t+1} (0.15 / 16 ≈ 0.01 arena units apart at
+    the prey's top speed, a fifth of a cell). The set measures (space explored, coverage overlap) use it, so that
+    "been to a cell" does not depend on the sampling rate: a mouse sampled every 0.25 s moves a few hundredths
+    per sample, an agent up to 0.15, skipping cells between samples."""
+    world = world or World.load(traj.meta.get("world", "21_05"))
+    centres = world.centres[world.free_ids].to(torch.float64)
+    xy, m = positions(traj), analysed_mask(traj)
+    frac = torch.arange(substeps, dtype=torch.float64) / substeps                     # [K]
+    out = torch.zeros(len(traj), world.num_free, dtype=torch.bool)
+    for i in range(0, len(traj), chunk):
+        p, mm = xy[i:i + chunk], m[i:i + chunk]
+        a, b = p[:, :-1], p[:, 1:]
+        seg = mm[:, 1:] & mm[:, :-1]                                                  # [e, T-1]
+        pts = a.unsqueeze(2) + (b - a).unsqueeze(2) * frac.view(1, 1, -1, 1)         # [e, T-1, K, 2]
+        c = torch.cat([geo.nearest_centre(pts, centres).flatten(1), geo.nearest_centre(p, centres)], 1)
+        ok = torch.cat([seg.unsqueeze(-1).expand(-1, -1, substeps).flatten(1), mm], 1)
+        hit = torch.zeros(p.shape[0], world.num_free, dtype=torch.float64).scatter_add_(1, c, ok.to(torch.float64))
+        out[i:i + chunk] = hit > 0
+    return out
+
+
+def set_overlap(cells_a: torch.Tensor, cells_m: torch.Tensor) -> dict[str, torch.Tensor]:
+    """**Coverage overlap** of visited-cell sets (the paper's overlap is about "whether both agents have been to
+    the same states", not how often): A, M [..., F] bool (agent, mice). Returns, broadcast over leading dims:
+
+    * ``jaccard`` = |A ∩ M| / |A ∪ M| (primary: symmetric, so neither staying put nor visiting everything scores);
+    * ``mice_cells`` = |A ∩ M| / |M| (share of the mice's cells the agent visits; a random walker maximises it);
+    * ``agent_cells`` = |A ∩ M| / |A| (share of the agent's cells the mice visit; staying in the start cell
+      scores 100 %).
+    NaN where a denominator is 0."""
+    a, m = cells_a.to(torch.float64), cells_m.to(torch.float64)
+    inter = (a * m).sum(-1)
+    union = ((a + m) > 0).to(torch.float64).sum(-1)
+    div = lambda x, y: torch.where(y > 0, x / y.clamp_min(1), torch.full_like(x, math.nan))  # noqa: E731
+    return {"jaccard": div(inter, union), "mice_cells": div(inter, m.sum(-1)), "agent_cells": div(inter, a.sum(-1))}
+
+
+def _subsets(e: int, n: int, draws: int, generator: torch.Generator) -> torch.Tensor:
+    """[D, E] float64 0/1: ``draws`` random subsets of n of E episodes (one subset, all of them, if n ≥ E)."""
+    if n >= e:
+        return torch.ones(1, e, dtype=torch.float64)
+    keys = torch.rand(draws, e, generator=generator).argsort(1)[:, :n]
+    return torch.zeros(draws, e, dtype=torch.float64).scatter_(1, keys, 1.0)
+
+
+def matched_set_overlap(counts_a: torch.Tensor, counts_m: torch.Tensor, n: int | None = None, draws: int = 200,
+                        generator: torch.Generator | None = None) -> dict[str, float]:
+    """:func:`set_overlap` of the cells visited by n agent episodes and n mouse episodes (``counts`` [E, F] of
+    :func:`path_cells` or :func:`visit_counts`),
+    averaged over ``draws`` random subsets of each (n defaults to the smaller episode count), so that a condition
+    with more episodes does not cover more cells by number alone."""
+    ea, em = counts_a.shape[0], counts_m.shape[0]
+    n = min(ea, em) if n is None else min(int(n), ea, em)
+    if n == 0:
+        return {k: math.nan for k in ("jaccard", "mice_cells", "agent_cells")}
+    g = generator or torch.Generator().manual_seed(0)
+    wa, wm = _subsets(ea, n, draws, g), _subsets(em, n, draws, g)
+    a = (wa @ visited(counts_a).to(torch.float64)) > 0          # [Da, F]
+    m = (wm @ visited(counts_m).to(torch.float64)) > 0          # [Dm, F]
+    d = max(a.shape[0], m.shape[0])
+    a, m = a.expand(d, -1) if a.shape[0] == 1 else a, m.expand(d, -1) if m.shape[0] == 1 else m
+    return {k: float(torch.nanmean(v)) for k, v in set_overlap(a, m).items()}
 
 
 # ---------------------------------------------------------------------------------------------- wall use
@@ -317,114 +385,41 @@ def first_step_spread(traj: Trajectories, k: int = 3) -> torch.Tensor:
     return torch.nanmean((fs - mean).norm(dim=-1), 0)
 
 
-# ---------------------------------------------------------------------------------------------- bootstrap
-def _unit_groups(units: Sequence) -> list[torch.Tensor]:
-    order: dict = {}
-    for i, u in enumerate(units):
-        order.setdefault(u, []).append(i)
-    return [torch.tensor(v) for v in order.values()]
+# ---------------------------------------------------------------------------------------------- one population
+def reference(traj: Trajectories, world: World) -> dict[str, torch.Tensor]:
+    """What the overlap metrics need of the mouse reference: {"counts": :func:`visit_counts`, "cells":
+    :func:`path_cells`} (each [Em, F])."""
+    return {"counts": visit_counts(traj, world), "cells": path_cells(traj, world)}
 
 
-def resample_weights(units: Sequence, n_resamples: int, generator: torch.Generator,
-                     level: str = "episode") -> torch.Tensor:
-    """[R, E] float64 bootstrap weights (draw counts). ``level="episode"``: episodes resampled with replacement
-    (units ignored); ``"unit"``: units resampled with replacement, then episodes within each drawn
-    unit (two-stage)."""
-    e, r = len(units), int(n_resamples)
-    groups = _unit_groups(units) if level == "unit" else [torch.arange(e)]
-    w = torch.zeros(r, e, dtype=torch.float64)
-    if level == "episode":
-        for idx in groups:
-            n = idx.numel()
-            draw = torch.randint(n, (r, n), generator=generator)
-            local = torch.zeros(r, n, dtype=torch.float64).scatter_add_(1, draw, torch.ones(r, n, dtype=torch.float64))
-            w[:, idx] = local
-        return w
-    if level != "unit":
-        raise ValueError(f"level must be 'episode' or 'unit', got {level!r}")
-    u = len(groups)
-    picks = torch.randint(u, (r, u), generator=generator)
-    mult = torch.zeros(r, u, dtype=torch.long).scatter_add_(1, picks, torch.ones(r, u, dtype=torch.long))
-    for j, idx in enumerate(groups):
-        n = idx.numel()
-        draw = torch.randint(n, (r, u * n), generator=generator)
-        keep = (torch.arange(u * n).unsqueeze(0) < (mult[:, j:j + 1] * n)).to(torch.float64)
-        w[:, idx] = torch.zeros(r, n, dtype=torch.float64).scatter_add_(1, draw, keep)
-    return w
-
-
-def weighted_nanmean(values: torch.Tensor, w: torch.Tensor) -> torch.Tensor:
-    """[R]: Σ_e w_e v_e / Σ_e w_e over the episodes with finite v (NaN if none)."""
-    v = values.to(torch.float64)
-    ok = torch.isfinite(v)
-    num = w @ torch.where(ok, v, torch.zeros_like(v))
-    den = w @ ok.to(torch.float64)
-    return torch.where(den > 0, num / den.clamp_min(1e-300), torch.full_like(num, math.nan))
-
-
-def bootstrap(stat: Callable[[torch.Tensor], torch.Tensor], units: Sequence, n_resamples: int = 10_000,
-              ci: float = 0.95, seed: int = 0, level: str = "episode") -> dict:
-    """Percentile bootstrap of a statistic of weighted episodes.
-
-    Args:
-        stat: maps weights [R, E] to values [R] (e.g. ``lambda w: weighted_nanmean(v, w)``); it is also called
-            with all-ones weights [1, E] for the point estimate.
-        units: bootstrap unit of each episode (seed or mouse), length E.
-        level: ``"episode"`` (episodes i.i.d.) or ``"unit"`` (two-stage: units, then episodes within); ``"unit"`` with fewer than 2 units
-            returns ``None`` bounds.
-    Returns:
-        {"value", "low", "high", "level", "n_resamples", "ci"} (floats; NaN if undefined).
-    """
-    e = len(units)
-    point = float(stat(torch.ones(1, e, dtype=torch.float64))[0])
-    out = {"value": point, "low": None, "high": None, "level": level, "n_resamples": int(n_resamples), "ci": ci}
-    if e == 0 or (level == "unit" and len(set(units)) < 2):
-        return out
-    w = resample_weights(units, n_resamples, torch.Generator().manual_seed(int(seed)), level)
-    vals = stat(w)
-    vals = vals[torch.isfinite(vals)]
-    if vals.numel() == 0:
-        return out
-    a = (1 - ci) / 2
-    q = torch.quantile(vals, torch.tensor([a, 1 - a], dtype=vals.dtype))
-    out.update(low=float(q[0]), high=float(q[1]))
-    return out
-
-
-def bootstrap_mean(values: torch.Tensor, units: Sequence, **kw) -> dict:
-    """:func:`bootstrap` of the NaN-ignoring mean of per-episode values [E]."""
-    v = values.to(torch.float64)
-    return bootstrap(lambda w: weighted_nanmean(v, w), units, **kw)
-
-
-def bootstrap_two(stat: Callable[[torch.Tensor, torch.Tensor], torch.Tensor], units_a: Sequence,
-                  units_b: Sequence, n_resamples: int = 10_000, ci: float = 0.95, seed: int = 0,
-                  level: str = "episode") -> dict:
-    """Bootstrap of a two-population statistic (e.g. visitation overlap), both populations resampled
-    independently; ``stat(w_a [R, Ea], w_b [R, Eb]) -> [R]``."""
-    ea, eb = len(units_a), len(units_b)
-    point = float(stat(torch.ones(1, ea, dtype=torch.float64), torch.ones(1, eb, dtype=torch.float64))[0])
-    out = {"value": point, "low": None, "high": None, "level": level, "n_resamples": int(n_resamples), "ci": ci}
-    if level == "unit" and (len(set(units_a)) < 2 or len(set(units_b)) < 2):
-        return out
+def population_metrics(traj: Trajectories, mice: dict | None, world: World, matched_n: int,
+                       draws: int = 200, seed: int = 0) -> dict[str, float]:
+    """Every metric of one population of episodes (one seed of an agent, or all mouse episodes) as a float; the
+    statistics across seeds (:mod:`analysis.study`) and the report both read this one dict, so the same cell is
+    the same statistic everywhere. ``mice``: the mouse reference (:func:`reference`; None: no overlap keys);
+    ``matched_n``: episodes per side for the pooled space explored and the set overlaps."""
+    counts, cells_ = visit_counts(traj, world), path_cells(traj, world)
+    det = detection_response(traj)
+    mean = lambda v: float(torch.nanmean(v.to(torch.float64))) if len(v) else math.nan  # noqa: E731
     g = torch.Generator().manual_seed(int(seed))
-    wa = resample_weights(units_a, n_resamples, g, level)
-    wb = resample_weights(units_b, n_resamples, g, level)
-    vals = stat(wa, wb)
-    vals = vals[torch.isfinite(vals)]
-    if vals.numel():
-        a = (1 - ci) / 2
-        q = torch.quantile(vals, torch.tensor([a, 1 - a], dtype=vals.dtype))
-        out.update(low=float(q[0]), high=float(q[1]))
-    return out
-
-
-def weighted_occupancy(counts: torch.Tensor, w: torch.Tensor) -> torch.Tensor:
-    """[R, F]: occupancy distributions of bootstrap-weighted episodes (``w`` [R, E], ``counts`` [E, F])."""
-    tot = w @ counts
-    return tot / tot.sum(-1, keepdim=True).clamp_min(1e-300)
-
-
-def weighted_space_explored(counts: torch.Tensor, w: torch.Tensor) -> torch.Tensor:
-    """[R]: pooled space explored of bootstrap-weighted episodes."""
-    return ((w @ (counts > 0).to(torch.float64)) > 0).to(torch.float64).mean(-1)
+    length = episode_length(traj, between=LENGTH_FILTER)
+    out = {"n_episodes": float(len(traj)),
+           "success": mean(success(traj)), "goal_rate": mean(reached_goal(traj)), "puffs": mean(puff_count(traj)),
+           "episode_length": mean(length),
+           "n_length": float(torch.isfinite(length).sum()),
+           "episode_length_all": mean(episode_length(traj)),
+           "episode_length_failures_300": mean(episode_length(traj, failures=traj.meta.get("max_steps") or 300)),
+           "space_explored": mean(space_explored_per_episode(cells_)),
+           "space_explored_pooled": space_explored_matched(cells_, matched_n, draws, g)}
+    if mice is not None:
+        so = matched_set_overlap(cells_, mice["cells"], matched_n, draws, g)
+        p, q = occupancy(mice["counts"]), occupancy(counts)
+        out |= {"overlap_jaccard": so["jaccard"], "overlap_mice_cells": so["mice_cells"],
+                "overlap_agent_cells": so["agent_cells"],
+                "occupancy_intersection": float(histogram_intersection(p, q)), "js_divergence": float(js_divergence(p, q))}
+    return out | {"wall_following": mean(wall_following(traj)), "wall_fraction": mean(wall_fraction(traj)),
+                  "occlusion_mean_distance": mean(occlusion_mean_distance(traj, world)),
+                  "waiting": mean(waiting(traj)), "leave_latency": mean(leave_latency(traj)),
+                  "slow_steps": mean(slow_steps(traj)), "detected": mean(det["detected"]),
+                  "delta_before": mean(det["delta_before"]), "delta_after": mean(det["delta_after"]),
+                  "retreat": mean(det["retreat"])}

@@ -1,4 +1,4 @@
-"""The comparison report: metrics of every condition (with bootstrap CIs) as JSON and CSV, all figures (PNG + SVG)
+"""The comparison report: metrics of every condition (mean over units with t-intervals) as JSON and CSV, all figures (PNG + SVG)
 and one self-contained HTML page (figures embedded) that lays the conditions side by side in the paper's order,
 with the paper's reported values next to ours where they exist.
 
@@ -26,56 +26,58 @@ from cellworld.world import World
 from . import figures as F
 from . import metrics as M
 
-#: the paper's reported values (docs/PAPER.md §Reported numbers); columns: mice, RL / TD-MPC2, VP-TD-MPC2
+#: the paper's reported values (docs/PAPER.md §Reported numbers), each under the metric of the same definition;
+#: columns: mice (the paper's published mice), RL / TD-MPC2, VP-TD-MPC2
 PAPER_VALUES = {
-    "success_rate": {"mice": 0.86, "rl": 0.80},
+    "success": {"mice": 0.86, "rl": 0.80},
     "space_explored": {"mice": 0.77, "rl": 0.213},
-    "visitation_overlap": {"rl": 0.209, "vp": 0.861},
+    "overlap_jaccard": {"rl": 0.209, "vp": 0.861},
     "wall_following": {"mice": 0.70, "rl": 0.0},
     "waiting": {"mice": 0.277, "rl": 0.0, "vp": 0.324},
-    "episode_length_steps": {"mice": 14.04, "rl": 7.09, "vp": "13.89–14.25"},
-    "episode_length_s": {"mice": 14.04, "rl": 7.09, "vp": "13.89–14.25"},
+    "episode_length": {"mice": 14.04, "rl": 7.09, "vp": "13.89–14.25"},
 }
-PAPER_COLUMNS = {"mice": "mice", "rl": "TD-MPC2 / RL", "vp": "VP-TD-MPC2"}
-PAPER_NOTES = ("Paper values: Han et al., “Of Mice and Machines”, ICML 2025 (see docs/PAPER.md §Reported numbers "
-               "in the micebench repository). The RL success rate is given as ≈ 80 %. "
-               "The paper's episode length (mice 14.04) does not say whether it is in seconds or 0.25-s steps, so it "
-               "is shown next to both of ours.")
+PAPER_COLUMNS = {"mice": "mice (published)", "rl": "TD-MPC2 / RL", "vp": "VP-TD-MPC2"}
+PAPER_NOTES = ("Paper values: Han et al., “Of Mice and Machines”, ICML 2025 (docs/PAPER.md §Reported numbers in the "
+               "micebench repository), each only beside the metric of its definition; the mice column's paper values "
+               "are the paper's published mice (8 mice, about 1 000 trajectories), not these episodes. The paper's "
+               "coverage overlap has no formula: our reading is the Jaccard of visited cells. Its episode length "
+               "(mice 14.04) does not say whether it is in seconds or 0.25-s steps.")
 
 #: (pattern, rank) checked in this order: specific names first; conditions matching none come after, by name
 _ORDER = [(r"mouse|mice", 0), (r"vp", 2), (r"tisb|ptsd", 3), (r"smirl", 4), (r"(^|_)per($|_)", 5), (r"tdmpc", 1),
           (r"sac", 6), (r"dqn", 7), (r"ppo", 8), (r"dreamer", 9), (r"llm|gpt", 10), (r"iql", 11), (r"(^|_)bc($|_)", 12),
-          (r"cql", 13), (r"random", 20), (r"straight", 21), (r"cautious", 22)]
+          (r"cql", 13), (r"still", 19), (r"random", 20), (r"straight", 21), (r"cautious", 22)]
 
 #: metric rows of the table: key, label, unit, format ("pct" share shown in %, "f2" / "f3" decimals)
 ROWS = [
     ("n_episodes", "episodes (N)", "", "int"),
     ("n_units", "units (seeds / mice)", "", "int"),
-    ("success_rate", "success rate (goal, puffs allowed)", "%", "pct"),
-    ("survival_rate", "survival (goal, no puff)", "%", "pct"),
-    ("puffs_per_episode", "puffs per episode", "", "f2"),
-    ("episode_length_steps", "episode length, successful", "steps", "f2"),
-    ("episode_length_s", "episode length, successful", "s", "f2"),
-    ("episode_length_with_failures", "episode length, failures = 300", "steps", "f1"),
-    ("space_explored", "space explored, pooled over N", "%", "pct"),
-    ("space_explored_matched", "space explored, pooled over matched N", "%", "pct"),
-    ("space_explored_per_episode", "space explored per episode", "%", "pct"),
-    ("visitation_overlap", "visitation overlap with the reference (Σ min)", "%", "pct"),
-    ("js_divergence", "Jensen–Shannon divergence to the reference (bits)", "bits", "f3"),
-    ("coverage_jaccard", "visited-cell Jaccard with the reference", "%", "pct"),
+    ("success", "success (goal without a puff; the paper's)", "%", "pct"),
+    ("goal_rate", "goal rate (puffs allowed)", "%", "pct"),
+    ("puffs", "puffs per episode", "", "f2"),
+    ("episode_length", "episode length, successful, 5–50 steps (the paper's)", "steps", "f2"),
+    ("n_length", "episodes in the 5–50 filter", "", "f1"),
+    ("episode_length_all", "episode length, successful, unfiltered", "steps", "f2"),
+    ("episode_length_failures_300", "episode length, failures = 300", "steps", "f1"),
+    ("space_explored", "space explored per episode, averaged (the paper's)", "%", "pct"),
+    ("space_explored_pooled", "space explored, pooled over matched N", "%", "pct"),
+    ("overlap_jaccard", "coverage overlap: Jaccard of visited cells (primary)", "%", "pct"),
+    ("overlap_mice_cells", "share of the reference's cells visited", "%", "pct"),
+    ("overlap_agent_cells", "share of the visited cells the reference visits", "%", "pct"),
+    ("occupancy_intersection", "time-weighted occupancy intersection Σ min (secondary)", "%", "pct"),
+    ("js_divergence", "Jensen–Shannon divergence of occupancies (bits)", "bits", "f3"),
     ("wall_following", "wall-following trajectories (> 70 % within 0.1)", "%", "pct"),
     ("wall_fraction", "share of states within 0.1 of the wall", "%", "pct"),
-    ("occlusion_fraction", "share of states within 0.1 of an obstacle", "%", "pct"),
     ("occlusion_mean_distance", "mean distance to the nearest obstacle", "units", "f3"),
     ("waiting", "waiting (within 0.1 of the start for steps 1–6)", "%", "pct"),
-    ("slow_steps_first6", "steps with displacement < 0.1 among steps 1–6", "steps", "f2"),
+    ("slow_steps", "steps with displacement < 0.1 among steps 1–6", "steps", "f2"),
     ("leave_latency", "latency to leave the 0.1 disc around the start", "steps", "f2"),
-    ("detected_share", "episodes with a predator detection", "%", "pct"),
+    ("detected", "episodes with a predator detection", "%", "pct"),
     ("delta_before", "Δ goal distance, 1 s before detection", "units", "f3"),
     ("delta_after", "Δ goal distance, 1 s after detection", "units", "f3"),
-    ("retreat_probability", "P(retreat: Δ after > 0)", "%", "pct"),
-    ("first_steps_mean", "mean position of steps 1, 2, 3 (x, y)", "units", "xy"),
+    ("retreat", "P(retreat: Δ after > 0)", "%", "pct"),
 ]
+SHARES = {k for k, _, _, kind in ROWS if kind == "pct"}
 SECTIONS = ["Summary", "Metrics", "Visitation density", "Trajectories", "Episode length", "Before and after detection",
             "First three steps", "Definitions", "Inputs"]
 
@@ -108,96 +110,59 @@ def paper_column(name: str, source: str | None) -> str | None:
     return None
 
 
-def _ci(stat_fn, units, n_resamples, seed, levels=("episode", "unit")) -> dict:
-    out = {}
-    for lv in levels:
-        out[lv] = M.bootstrap(stat_fn, units, n_resamples=n_resamples, seed=seed, level=lv)
-    return _pick(out)
-
-
-def _pick(cis: dict) -> dict:
-    """Headline CI: the unit (seed / mouse) level where it exists, else the episode level."""
-    u = cis.get("unit")
-    head = u if u is not None and u["low"] is not None else cis["episode"]
-    return {"value": head["value"], "low": head["low"], "high": head["high"], "ci_level": head["level"],
-            "ci_episode": [cis["episode"]["low"], cis["episode"]["high"]],
-            "ci_unit": [u["low"], u["high"]] if u is not None and u["low"] is not None else None}
-
-
-def _plain(value) -> dict:
-    return {"value": value, "low": None, "high": None, "ci_level": None, "ci_episode": None, "ci_unit": None}
-
-
 def compute_metrics(conditions: Mapping[str, Trajectories], reference: str | None = "mice",
-                    n_resamples: int = 10_000, seed: int = 0, matched_n: int | None = None,
-                    progress: bool = False) -> dict:
-    """All metrics of every condition: {condition: {metric: {"value", "low", "high", "ci_level", "ci_episode",
-    "ci_unit"}}} plus ``"_meta"``. ``reference`` names the condition the overlap metrics compare against (None
-    or absent: overlap rows are omitted). ``matched_n`` defaults to the smallest condition's N."""
+                    matched_n: int | None = None, seed: int = 0, progress: bool = False) -> dict:
+    """All metrics of every condition: {condition: {metric: {"value", "low", "high", "ci_level", "per_unit"}}}
+    plus ``"_meta"``. Each unit (seed for agents) is one population (:func:`analysis.metrics.population_metrics`);
+    a condition's value is the mean over its units with a 95 % t-interval over them (none for one unit), the
+    statistic of the study reports. The reference (the mice) is one population: its episodes pooled, no interval.
+    ``reference`` names the condition the overlap metrics compare against (None or absent: no overlap rows);
+    ``matched_n`` (episodes per side of the pooled and set measures) defaults to the smallest population."""
+    from .study import t_interval
+
     names = list(conditions)
     worlds = {conditions[n].meta.get("world", "21_05") for n in names}
     if len(worlds) != 1:
         raise ValueError(f"all conditions must share one world, got {sorted(worlds)}")
     world = World.load(worlds.pop())
-    counts = {n: M.visit_counts(conditions[n], world) for n in names}
-    matched = matched_n or min(len(conditions[n]) for n in names)
     ref = reference if reference in conditions else None
+    pops = {}
+    for n in names:
+        tr, units = conditions[n], conditions[n].units()
+        if n == ref:
+            pops[n] = {"all": tr}
+        else:
+            pops[n] = {u: tr.select(torch.tensor([i for i, x in enumerate(units) if x == u])) for u in dict.fromkeys(units)}
+    matched = matched_n or min(len(t) for p in pops.values() for t in p.values())
+    mice = M.reference(conditions[ref], world) if ref is not None else None
     result: dict = {}
     it = names
     if progress:
         from tqdm import tqdm
         it = tqdm(names, desc="metrics", unit="condition")
     for ci, n in enumerate(it):
-        tr = conditions[n]
-        units = tr.units()
-        s = seed + 1000 * ci
-
-        def boot(v, units=units, s=s):
-            v = v.to(torch.float64)
-            return _ci(lambda w: M.weighted_nanmean(v, w), units, n_resamples, s)
-        r: dict = {"n_episodes": _plain(len(tr)), "n_units": _plain(len(set(units)))}
-        r["success_rate"] = boot(M.success(tr).double())
-        r["survival_rate"] = boot(M.survival(tr).double())
-        r["puffs_per_episode"] = boot(M.puff_count(tr))
-        length = M.episode_length(tr)
-        r["episode_length_steps"] = boot(length)
-        r["episode_length_s"] = boot(length * tr.dt_s)
-        r["episode_length_with_failures"] = boot(M.episode_length(tr, failures=tr.meta.get("max_steps") or 300))
-        c = counts[n]
-        r["space_explored"] = _ci(lambda w, c=c: M.weighted_space_explored(c, w), units, n_resamples, s + 1)
-        r["space_explored_matched"] = _plain(M.space_explored_matched(c, matched, generator=torch.Generator()
-                                                                      .manual_seed(seed + 7)))
-        r["space_explored_per_episode"] = boot(M.space_explored_per_episode(c))
-        if ref is not None and n != ref:
-            rc, ru = counts[ref], conditions[ref].units()
-            for key, fn in (("visitation_overlap", M.histogram_intersection), ("js_divergence", M.js_divergence)):
-                cis = {lv: M.bootstrap_two(lambda wa, wb, fn=fn, rc=rc, c=c: fn(M.weighted_occupancy(rc, wa),
-                                                                               M.weighted_occupancy(c, wb)),
-                                           ru, units, n_resamples=n_resamples, seed=s + 2, level=lv)
-                       for lv in ("episode", "unit")}
-                r[key] = _pick(cis)
-            r["coverage_jaccard"] = _plain(M.coverage_jaccard(rc, c))
-        r["wall_following"] = boot(M.wall_following(tr).double())
-        r["wall_fraction"] = boot(M.wall_fraction(tr))
-        r["occlusion_fraction"] = boot(M.occlusion_fraction(tr, world=world))
-        r["occlusion_mean_distance"] = boot(M.occlusion_mean_distance(tr, world=world))
-        r["waiting"] = boot(M.waiting(tr).double())
-        r["slow_steps_first6"] = boot(M.slow_steps(tr))
-        r["leave_latency"] = boot(M.leave_latency(tr))
-        det = M.detection_response(tr)
-        r["detected_share"] = boot(det["detected"].double())
-        r["n_detected"] = _plain(int(det["detected"].sum()))
-        r["delta_before"] = boot(det["delta_before"])
-        r["delta_after"] = boot(det["delta_after"])
-        r["retreat_probability"] = boot(det["retreat"])
-        fs = torch.nanmean(M.first_steps(tr), 0)
+        per_unit: dict[str, list] = {}
+        for j, tr in enumerate(pops[n].values()):
+            for k, v in M.population_metrics(tr, mice if n != ref else None, world, matched, seed=seed + j).items():
+                per_unit.setdefault(k, []).append(v)
+        r: dict = {"n_episodes": _plain(len(conditions[n])), "n_units": _plain(len(set(conditions[n].units())))}
+        for k, v in per_unit.items():
+            if k == "n_episodes":
+                continue
+            t = t_interval(v, bounds=(0.0, 1.0) if k in SHARES else (-math.inf, math.inf))
+            r[k] = {"value": t["mean"], "low": t["ci"][0] if t["ci"] else None, "high": t["ci"][1] if t["ci"] else None,
+                    "ci_level": "unit" if t["ci"] else None, "per_unit": v}
+        fs = torch.nanmean(M.first_steps(conditions[n]), 0)
         r["first_steps_mean"] = _plain([[None if not math.isfinite(v) else v for v in p] for p in fs.tolist()])
         result[n] = r
-    result["_meta"] = {"reference": ref, "matched_n": matched, "n_resamples": n_resamples, "seed": seed,
-                       "ci": 0.95, "world": world.name,
-                       "ci_note": "headline CI: unit level (seeds / mice resampled, then episodes) where a condition "
-                                  "has >= 2 units, else episode level (episodes resampled)."}
+    result["_meta"] = {"reference": ref, "matched_n": matched, "ci": 0.95, "world": world.name, "seed": seed,
+                       "ci_note": "value: mean over units (seeds) of each unit's metric; interval: 95 % t-interval "
+                                  "over the units (none for one unit, e.g. the pooled mouse reference)."}
     return result
+
+
+def _plain(value) -> dict:
+    return {"value": value, "low": None, "high": None, "ci_level": None}
 
 
 # ---------------------------------------------------------------------------------------------- formatting
@@ -219,7 +184,7 @@ def _cell(entry: dict | None, kind: str) -> str:
     s = _fmt(entry["value"], kind)
     if entry.get("low") is not None and kind not in ("int", "xy"):
         s += f" <span class='ci'>[{_fmt(entry['low'], kind)}, {_fmt(entry['high'], kind)}]"
-        s += f"<sup>{'u' if entry.get('ci_level') == 'unit' else 'e'}</sup></span>"
+        s += "</span>"
     return s
 
 
@@ -233,14 +198,12 @@ def write_csv(metrics: dict, path, order: list[str], columns: Mapping[str, str |
     """One row per (condition, metric): value, CI bounds and level, both CIs, the paper's value."""
     with open(path, "w", newline="", encoding="utf-8") as f:
         w = csv.writer(f)
-        w.writerow(["condition", "metric", "value", "low", "high", "ci_level", "ci_episode_low", "ci_episode_high",
-                    "ci_unit_low", "ci_unit_high", "paper_value"])
+        w.writerow(["condition", "metric", "value", "low", "high", "n_units", "paper_value"])
         for n in order:
             for key, e in metrics[n].items():
                 pv = PAPER_VALUES.get(key, {}).get(columns.get(n) or "", "")
-                ce, cu = e.get("ci_episode") or [None, None], e.get("ci_unit") or [None, None]
                 val = json.dumps(e["value"]) if isinstance(e["value"], list) else e["value"]
-                w.writerow([n, key, val, e["low"], e["high"], e["ci_level"], ce[0], ce[1], cu[0], cu[1], pv])
+                w.writerow([n, key, val, e["low"], e["high"], len(e.get("per_unit") or [1]), pv])
 
 
 def _img(path: pathlib.Path, alt: str) -> str:
@@ -251,26 +214,25 @@ def _img(path: pathlib.Path, alt: str) -> str:
 
 _DEFINITIONS = [
     ("Common", ("Prey centre at each step, t = 0 up to and including the first goal step (frozen tails dropped); "
-               "cell = nearest free cell centre (295 in 21_05). One step = 0.25 s for mice, the env's step for "
-               "rollouts (0.275 s with the default 11 substeps).")),
-    ("Success / survival", ("Goal (within 0.1 of (1, 0.5)) reached within the episode, puffs allowed / with no puff.")),
-    ("Episode length", ("Steps to the first goal state, successful episodes only; × dt for seconds; or failures "
-                       "counted as 300.")),
-    ("Space explored", ("|union of cells visited by the N pooled episodes| / 295; also at the matched N (mean over "
-                       "200 random subsets of the smallest condition's size) and per episode. Bootstrap intervals of pooled "
-                        "statistics (space explored, overlap) lean low: a resample holds only ≈ 63 % distinct "
-                        "episodes; read them as spread.")),
-    ("Visitation overlap", ("Σ_c min(p_c, q_c) of pooled time-weighted occupancies (no smoothing), p = reference "
-                           "(mice). JS divergence in base 2 (bits). Jaccard = |A∩B|/|A∪B| of visited cells.")),
+               "cell = nearest free cell centre (295 in 21_05); a path's cells: those of its states and of 16 points "
+               "on each step's segment. One step = 0.25 s for mice, the env's step for rollouts.")),
+    ("Success / goal rate", "Success (the paper's): goal reached with no puff. Goal rate: goal reached, puffs allowed."),
+    ("Episode length", ("Steps to the first goal state of successful episodes of 5 to 50 steps (the paper's filter); "
+                       "also unfiltered, and with failures counted as 300.")),
+    ("Space explored", ("Per episode: the share of the 295 cells its path passes through, averaged (the paper's); "
+                       "pooled: the union over matched N episodes (mean over 200 random subsets).")),
+    ("Coverage overlap", ("Set measures of the cells visited by N agent and N reference episodes (matched N, 200 "
+                         "random subsets): Jaccard |A∩M|/|A∪M| (primary), |A∩M|/|M|, |A∩M|/|A|. Secondary, not "
+                         "the paper's: Σ_c min(p_c, q_c) of time-weighted occupancies; JS divergence in bits.")),
     ("Wall-following", ("Share of trajectories with more than 70 % of states within 0.1 of the outer hexagon wall "
-                       "(occlusions excluded); per-trajectory share; share within 0.1 of an occluded hexagon.")),
+                       "(occlusions excluded); per-trajectory share; mean distance to the nearest obstacle.")),
     ("Waiting", ("max over t = 1…6 of ‖p_t − p_0‖ < 0.1 (episodes shorter than 6 steps do not wait); count of steps "
                 "1–6 with per-step displacement < 0.1; first step outside the 0.1 disc.")),
     ("Detection", ("t_d = first step with the predator visible; Δ_after = d_goal(t_d+4) − d_goal(t_d), Δ_before = "
                   "d_goal(t_d) − d_goal(t_d−4), clipped to the episode; retreat = Δ_after > 0; episodes without "
                   "detection excluded.")),
-    ("Confidence intervals", ("95 % percentile bootstrap; superscript u: units (seeds or mice) resampled, then "
-                             "episodes within them (used when a condition has ≥ 2 units); e: episodes resampled.")),
+    ("Intervals", ("Each unit (seed) is one population; the value is the mean over units with a 95 % t-interval "
+                  "over them; one unit (and the pooled reference) shows no interval.")),
 ]
 
 
@@ -288,7 +250,7 @@ def write_html(metrics: dict, figures: dict[str, list[pathlib.Path]], path, orde
         f"{len(order)} conditions, side by side in the paper's order: " + ", ".join(
             f"{n} (N = {metrics[n]['n_episodes']['value']})" for n in order)
         + f". Overlap reference: {meta['reference'] or 'none'}. Space explored at matched N = {meta['matched_n']}. "
-          f"Bootstrap: {meta['n_resamples']} resamples, seed {meta['seed']}. World {meta['world']}. Generated "
+          f"World {meta['world']}. Generated "
           f"{datetime.datetime.now().isoformat(timespec='seconds')}.") + "</p>")
     h.append("<h2 id='metrics'>Metrics</h2><table><tr><th>metric</th>" + "".join(
         f"<th>{html.escape(n)}" + (f"<br><span class='ci'>paper: {PAPER_COLUMNS[columns[n]]}</span>"
@@ -348,7 +310,7 @@ def make_figures(conditions: Mapping[str, Trajectories], order: list[str], fig_d
 
 
 def write_report(conditions: Mapping[str, Trajectories], out_dir, reference: str | None = "mice",
-                 n_resamples: int = 10_000, seed: int = 0, order: list[str] | None = None,
+                 seed: int = 0, order: list[str] | None = None,
                  paper_columns: Mapping[str, str | None] | None = None, inputs: Mapping[str, str] | None = None,
                  title: str = "micebench behaviour report", progress: bool = False) -> dict:
     """Write ``metrics.json``, ``metrics.csv``, ``figures/*.png|svg`` and ``report.html`` into ``out_dir``.
@@ -369,7 +331,7 @@ def write_report(conditions: Mapping[str, Trajectories], out_dir, reference: str
     sources = {n: t.meta.get("source") for n, t in conditions.items()}
     order = order or order_conditions(list(conditions), sources)
     columns = dict(paper_columns) if paper_columns is not None else {n: paper_column(n, sources[n]) for n in order}
-    metrics = compute_metrics({n: conditions[n] for n in order}, reference, n_resamples, seed, progress=progress)
+    metrics = compute_metrics({n: conditions[n] for n in order}, reference, seed=seed, progress=progress)
     figs = make_figures(conditions, order, out_dir / "figures")
     metrics["_meta"]["order"] = order
     metrics["_meta"]["paper_columns"] = columns

@@ -18,6 +18,13 @@ def random_policy(num_envs: int, generator: torch.Generator):
     return lambda obs: torch.rand(num_envs, 3, generator=generator)
 
 
+def still_policy(num_envs: int, generator: torch.Generator):
+    """Never moves: always the wait action (wait = 1; the env keeps the prey in place, ± its wait jitter). The
+    control that a metric rewarding the start cell cannot tell from a mouse (``generator`` unused)."""
+    wait = torch.tensor((0.0, 0.0, 1.0)).expand(num_envs, 3)
+    return lambda obs: wait.clone()
+
+
 def straight_policy(num_envs: int, generator: torch.Generator):
     """Always the goal cell (``generator`` unused: the policy is deterministic)."""
     goal = torch.tensor(GOAL_ACTION).expand(num_envs, 3)
@@ -48,6 +55,12 @@ class RandomPolicyConfig:
 
 
 @dataclass
+class StillPolicyConfig:
+    _target_: str = "cellworld.policies.still_policy"
+    name: str = "still"
+
+
+@dataclass
 class StraightPolicyConfig:
     _target_: str = "cellworld.policies.straight_policy"
     name: str = "straight"
@@ -63,6 +76,7 @@ class CautiousPolicyConfig:
 #: (group, option) → schema of ``conf/policy/<option>.yaml``, registered by :mod:`cellworld.demo`
 SCHEMAS = {
     ("policy", "random"): RandomPolicyConfig,
+    ("policy", "still"): StillPolicyConfig,
     ("policy", "straight"): StraightPolicyConfig,
     ("policy", "cautious"): CautiousPolicyConfig,
 }

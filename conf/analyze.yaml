@@ -22,16 +22,14 @@ reference: mice         # overlap metrics compare every condition with this one
 
 # used only when `inputs` is empty: roll out the scripted policies of cellworld.demo
 default_rollouts:
-  policies: [random, straight, cautious]
+  policies: [still, random, straight, cautious]   # the controls of every study report
   danger: 0.3           # cautious: wait while the visible predator is closer than this
-  seeds: [0, 1, 2]      # one unit per seed in the bootstrap
+  seeds: [0, 1, 2]      # one unit per seed
   episodes_per_seed: 16
   num_envs: 16
   env: {}               # BotEvadeEnv options (defaults: the code the paper ran)
 
-bootstrap:
-  n_resamples: 10000
-  seed: 0
+seed: 0                 # of the random episode subsets of the matched-N measures
 title: micebench behaviour report
 num_threads: 1
 progress: true

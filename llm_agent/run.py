@@ -152,7 +152,7 @@ def episode_summary(traj) -> dict:
     """Goal, success (goal with no puff), puffs and length of each episode and their means."""
     from analysis import metrics
 
-    goal, surv = metrics.success(traj), metrics.survival(traj)
+    goal, surv = metrics.reached_goal(traj), metrics.success(traj)
     puffs, length = metrics.puff_count(traj), traj.length
     per = [{"goal": bool(goal[e]), "success": bool(surv[e]), "puffs": int(puffs[e]), "length": int(length[e])}
            for e in range(len(traj))]

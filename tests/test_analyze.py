@@ -20,7 +20,7 @@ def config(overrides):
 
 
 TINY = ["default_rollouts.policies=[straight]", "default_rollouts.seeds=[0,1]", "default_rollouts.episodes_per_seed=3",
-        "default_rollouts.num_envs=3", "bootstrap.n_resamples=200", "progress=false"]
+        "default_rollouts.num_envs=3", "progress=false"]
 
 
 @pytest.fixture(scope="module")
@@ -45,9 +45,11 @@ def test_report_folder(report):
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["_meta"]["order"] == ["mice", "straight"]
     assert metrics["straight"]["n_episodes"]["value"] == 6 and metrics["straight"]["n_units"]["value"] == 2
-    assert metrics["straight"]["success_rate"]["ci_level"] == "unit"
-    assert metrics["mice"]["success_rate"]["value"] == 1.0
-    assert "visitation_overlap" in metrics["straight"] and "visitation_overlap" not in metrics["mice"]
+    assert metrics["straight"]["success"]["ci_level"] == "unit"           # t-interval over the 2 seeds
+    assert len(metrics["straight"]["success"]["per_unit"]) == 2
+    assert metrics["mice"]["success"]["value"] == 1.0 and metrics["mice"]["success"]["low"] is None  # one population
+    assert "overlap_jaccard" in metrics["straight"] and "overlap_jaccard" not in metrics["mice"]
+    assert metrics["_meta"]["matched_n"] == 2                              # the 2 shipped mouse episodes
     rows = list(csv.DictReader((out / "metrics.csv").open()))
     assert {r["condition"] for r in rows} == {"mice", "straight"}
     wall = next(r for r in rows if r["condition"] == "mice" and r["metric"] == "wall_following")
@@ -72,7 +74,7 @@ def test_multirun_folder(report, tmp_path):
     conds = load_conditions(files, group_by="overrides")
     assert list(conds) == ["algo=straight_agent"] and len(conds["algo=straight_agent"]) == 6
     assert sorted(set(conds["algo=straight_agent"].units())) == ["100", "101"]
-    res = run(config(["inputs=[" + str(tmp_path / "multirun") + "]", "group_by=condition", "bootstrap.n_resamples=100",
+    res = run(config(["inputs=[" + str(tmp_path / "multirun") + "]", "group_by=condition",
                       "progress=false"]), tmp_path / "rep")
     assert res["metrics"]["_meta"]["order"] == ["mice", "agent"]
     assert (tmp_path / "rep" / "report.html").is_file()

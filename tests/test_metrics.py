@@ -77,9 +77,11 @@ def random_walker(seed=0, n=80):
 
 def test_straight_runner():
     tr = traj(straight_runner())
-    assert M.goal_step(tr).tolist() == [6] and M.success(tr).tolist() == [True]
+    assert M.goal_step(tr).tolist() == [6] and M.reached_goal(tr).tolist() == [True]
     assert M.episode_length(tr).tolist() == [6.0]
-    assert M.puff_count(tr).tolist() == [1.0] and M.survival(tr).tolist() == [False]
+    assert M.episode_length(tr, between=(5, 50)).tolist() == [6.0]
+    assert math.isnan(M.episode_length(tr, between=(7, 50)).item())           # outside the filter
+    assert M.puff_count(tr).tolist() == [1.0] and M.success(tr).tolist() == [False]   # puffed: not a success
     # near the wall only at x = 0.05 and x = 0.95 (0.043 from the slanted walls); 0.173 elsewhere
     assert M.wall_fraction(tr).tolist() == pytest.approx([2 / 7])
     assert M.wall_following(tr).tolist() == [False]
@@ -109,7 +111,7 @@ def test_wall_hugger():
     tr = traj(wall_hugger())
     assert torch.allclose(M.wall_distance(tr)[tr.mask], torch.full((int(tr.mask.sum()),), 0.05, dtype=torch.float64))
     assert M.wall_fraction(tr).tolist() == [1.0] and M.wall_following(tr).tolist() == [True]
-    assert M.success(tr).tolist() == [True]
+    assert M.reached_goal(tr).tolist() == [True] and M.success(tr).tolist() == [True]   # no puff
     assert M.waiting(tr).tolist() == [False] and M.leave_latency(tr).tolist() == [1.0]
     assert M.detection_response(tr)["detected"].tolist() == [False]
     assert math.isnan(M.detection_response(tr)["delta_after"].item())
@@ -159,7 +161,7 @@ def test_random_walker_against_reference():
         assert det["delta_after"][e].item() == pytest.approx(d[min(first + 4, n - 1)] - d[first])
         assert det["delta_before"][e].item() == pytest.approx(d[first] - d[max(first - 4, 0)])
         assert M.puff_count(tr)[e].item() == int(ep["puffed"].sum())
-        assert M.success(tr)[e].item() is False
+        assert M.reached_goal(tr)[e].item() is False and M.success(tr)[e].item() is False
         disp = [float((xy[t] - xy[0]).norm()) for t in range(1, 7)]
         assert M.waiting(tr)[e].item() == (max(disp) < 0.1)
         steps = [float((xy[t] - xy[t - 1]).norm()) < 0.1 for t in range(1, 7)]
@@ -202,39 +204,78 @@ def test_overlap_measures():
     # the hugger is half of a's time-weighted occupancy when both have equally many states? check the formula
     expect = float(torch.minimum(p, q).sum())
     assert M.histogram_intersection(p, q).item() == pytest.approx(expect)
-    assert M.coverage_jaccard(cb, cb) == 1.0
-    ja = M.coverage_jaccard(ca, cb)
+    so = M.set_overlap(M.visited(ca).any(0), M.visited(cb).any(0))
     sa, sb = set(torch.nonzero(ca.sum(0)).squeeze(-1).tolist()), set(torch.nonzero(cb.sum(0)).squeeze(-1).tolist())
-    assert ja == pytest.approx(len(sa & sb) / len(sa | sb))
+    assert so["jaccard"].item() == pytest.approx(len(sa & sb) / len(sa | sb))
+    assert so["mice_cells"].item() == pytest.approx(len(sa & sb) / len(sb))
+    assert so["agent_cells"].item() == pytest.approx(len(sa & sb) / len(sa))
+    assert M.matched_set_overlap(cb, cb)["jaccard"] == 1.0
 
 
-def test_bootstrap():
-    v = torch.tensor([1.0, 1.0, 1.0, 1.0])
-    r = M.bootstrap_mean(v, ["a", "a", "b", "b"], n_resamples=500)
-    assert r["value"] == r["low"] == r["high"] == 1.0
-    x = torch.tensor([0.0, 1.0, 0.0, 1.0, math.nan])
-    r = M.bootstrap_mean(x, ["a"] * 5, n_resamples=2000, seed=1)
-    assert r["value"] == 0.5 and 0.0 <= r["low"] < 0.5 < r["high"] <= 1.0
-    # unit level needs 2 units
-    assert M.bootstrap_mean(x, ["a"] * 5, n_resamples=10, level="unit")["low"] is None
-    # weights: every resample draws E episodes (balanced units), unit level keeps whole units' sizes
-    g = torch.Generator().manual_seed(0)
-    w = M.resample_weights(["a", "a", "b", "b", "c", "c"], 300, g, level="unit")
-    assert torch.all(w.sum(1) == 6)
-    w = M.resample_weights(list(range(7)), 300, g, level="episode")
-    assert torch.all(w.sum(1) == 7)
-    # unit-level bootstrap of per-unit constant values: the CI spans the unit means
-    y = torch.tensor([0.0, 0.0, 1.0, 1.0])
-    r = M.bootstrap_mean(y, ["a", "a", "b", "b"], n_resamples=2000, level="unit")
-    assert r["low"] == 0.0 and r["high"] == 1.0
-    # determinism
-    assert M.bootstrap_mean(x, ["a"] * 5, n_resamples=300, seed=3) == M.bootstrap_mean(x, ["a"] * 5,
-                                                                                         n_resamples=300, seed=3)
-    # two-population bootstrap of the overlap of identical populations stays at 1 for constant occupancy
-    tr = traj(straight_runner(), straight_runner())
-    c = M.visit_counts(tr)
-    r = M.bootstrap_two(lambda wa, wb: M.histogram_intersection(M.weighted_occupancy(c, wa),
-                                                                M.weighted_occupancy(c, wb)), ["0", "0"], ["0", "0"],
-                        n_resamples=200)
-    assert r["value"] == pytest.approx(1.0) and r["low"] == pytest.approx(1.0)
-    assert M.weighted_space_explored(c, torch.ones(1, 2, dtype=torch.float64)).item() == M.space_explored(c)
+# ---------------------------------------------------------------------------------------------- the yardstick
+def still(n=300):
+    """A never-moving agent: n states at the start of :func:`route`, no goal."""
+    return episode(wall_hugger()["prey_pose"][:1, :2].double().expand(n, 2))
+
+
+def route(speed, wait=0):
+    """``wait`` states at the start, then the wall hugger's route to the goal at ``speed`` arena units per step."""
+    pts = wall_hugger()["prey_pose"][:, :2].double()
+    dense = torch.cat([torch.stack([a + (b - a) * (i / 50) for i in range(50)]) for a, b in itertools.pairwise(pts)])
+    arc = torch.cat([torch.zeros(1, dtype=torch.float64), (dense[1:] - dense[:-1]).norm(dim=-1).cumsum(0)])
+    idx = [int(torch.searchsorted(arc, torch.tensor(s, dtype=torch.float64)).clamp(max=len(dense) - 1))
+           for s in torch.arange(0.0, float(arc[-1]), speed).tolist()]
+    xy = torch.cat([dense[:1].expand(wait, 2), dense[idx], pts[-1:]])
+    return episode(xy)
+
+
+def test_path_cells_of_a_straight_runner_are_every_cell_its_line_crosses():
+    tr = traj(straight_runner())
+    got = set(torch.nonzero(M.path_cells(tr)[0]).squeeze(-1).tolist())
+    dense = torch.stack([torch.linspace(0.05, 0.95, 2001, dtype=torch.float64),
+                         torch.full((2001,), 0.5, dtype=torch.float64)], -1)
+    expect = set(geo.nearest_centre(dense, WORLD.centres[WORLD.free_ids].double()).tolist())
+    assert got == expect
+    sampled = set(torch.nonzero(M.visit_counts(tr)[0]).squeeze(-1).tolist())
+    assert sampled < got                      # 7 states skip the cells between them; the path does not
+
+
+def test_path_cells_do_not_depend_on_the_sampling_rate():
+    slow, fast = traj(route(0.02)), traj(route(0.12))
+    a, b = M.path_cells(slow)[0], M.path_cells(fast)[0]
+    assert M.set_overlap(a, b)["jaccard"].item() > 0.9
+    sa, sb = M.visited(M.visit_counts(slow))[0], M.visited(M.visit_counts(fast))[0]
+    assert M.set_overlap(sa, sb)["jaccard"].item() < 0.6   # the states alone: the fast one skips cells
+
+
+def test_never_moving_agent_does_not_beat_an_agent_on_the_mice_route():
+    """The failure of the time-weighted measure (a mouse reference that waits at the start) and its fix: the
+    primary set overlap ranks an agent that takes the mice's route above one that never moves."""
+    mice = traj(route(0.03, wait=40), route(0.03, wait=25), units=["m1", "m2"])
+    stay, runner = traj(still(), still(200)), traj(route(0.12), route(0.12))
+    ref = M.reference(mice, WORLD)
+    ms = M.population_metrics(stay, ref, WORLD, matched_n=2)
+    mr = M.population_metrics(runner, ref, WORLD, matched_n=2)
+    assert ms["occupancy_intersection"] > mr["occupancy_intersection"]    # time-weighted: staying wins
+    assert mr["overlap_jaccard"] > 0.8 and ms["overlap_jaccard"] < 0.1      # set overlap: the route wins
+    assert ms["overlap_agent_cells"] == 1.0                                 # why |A ∩ M| / |A| is not primary
+    assert mr["overlap_mice_cells"] > ms["overlap_mice_cells"]
+    # the never-moving agent on the other metrics
+    assert ms["success"] == ms["goal_rate"] == 0.0 and math.isnan(ms["episode_length"])
+    assert ms["waiting"] == 1.0 and ms["space_explored"] == pytest.approx(1 / 295)
+    assert ms["space_explored_pooled"] == pytest.approx(1 / 295)
+    # the runner: goal without a puff, length in the 5–50 filter, the route's cells
+    assert mr["success"] == 1.0 and 5 <= mr["episode_length"] <= 50 and mr["n_length"] == 2
+    assert mr["episode_length"] == mr["episode_length_all"]
+    # the mice themselves: 1.0 against their own cells at matched N
+    mm = M.population_metrics(mice, ref, WORLD, matched_n=2)
+    assert mm["overlap_jaccard"] == 1.0 and math.isnan(mm["episode_length"])   # 62 and 77 steps: outside 5–50
+
+
+def test_space_explored_per_episode_does_not_grow_with_episodes():
+    few, many = traj(*[random_walker(s) for s in range(2)]), traj(*[random_walker(s) for s in range(8)])
+    cf, cm = M.path_cells(few), M.path_cells(many)
+    per_few, per_many = M.space_explored_per_episode(cf).mean(), M.space_explored_per_episode(cm).mean()
+    assert M.space_explored(cm) > M.space_explored(cf)                     # pooled grows with N
+    assert M.space_explored_matched(cm, 2) < M.space_explored(cm)          # matched N removes that
+    assert abs(float(per_many) - float(per_few)) < 0.5 * float(per_few)   # per episode: the same scale

@@ -85,8 +85,8 @@ def episode_stats(traj) -> dict[str, float]:
     """Success (goal without a puff), goal rate, puffs and return per episode, steps to the goal (definitions:
     :mod:`analysis.metrics`)."""
     goal_steps = metrics.episode_length(traj)
-    return {"success": metrics.survival(traj).float().mean().item(),
-            "goal_rate": metrics.success(traj).float().mean().item(),
+    return {"success": metrics.success(traj).float().mean().item(),
+            "goal_rate": metrics.reached_goal(traj).float().mean().item(),
             "puffs": metrics.puff_count(traj).mean().item(),
             "return": (traj["reward"] * traj.mask).sum(1).mean().item(),
             "steps_to_goal": goal_steps.nanmean().item(),
