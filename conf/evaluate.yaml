@@ -1,5 +1,6 @@
 # Roll out a trained agent: python -m training.evaluate run_dir=<a training run directory> [episodes=100 mpc=false]
-run_dir: ???              # the training run (holds checkpoint.pt)
+run_dir: ???              # the training run (holds checkpoint.pt, and best.pt)
+checkpoint: last          # last (checkpoint.pt) | best (best.pt: the best validation success, as the paper)
 episodes: 100
 num_envs: 10
 mpc: true                 # plan (true) or act with the policy prior's mean (false)

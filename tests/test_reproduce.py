@@ -8,11 +8,10 @@ import pathlib
 import subprocess
 import sys
 
-import numpy as np
 import pytest
 
-from analysis.study import bootstrap_ci, contrast, iqm_curve, override_map, verdict
-from training.reproduce import condition_overrides, load_study, sweep_commands
+from analysis.study import iqm_curve, override_map
+from training.reproduce import condition_overrides, condition_seeds, load_study, sweep_commands
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 
@@ -23,52 +22,68 @@ def test_reproduce_smoke_study_end_to_end(tmp_path):
            f"--results={results}"]
     subprocess.run(cmd, cwd=ROOT, check=True, capture_output=True, text=True)
     runs = sorted(p.parent.name for p in sweep.glob("*/summary.json"))
-    assert len(runs) == 4 and all("preset=cpu" in r and "debug=tiny" in r for r in runs)
+    assert len(runs) == 6 and all("preset=cpu" in r and "debug=tiny" in r for r in runs)
     out = results / "smoke"
     summary = json.loads((out / "summary.json").read_text(),
                          parse_constant=lambda c: pytest.fail(f"summary.json holds {c}"))
-    assert set(summary["conditions"]) == {"tdmpc2", "tisb"} and summary["missing"] == []
-    for cond in summary["conditions"].values():
+    assert set(summary["conditions"]) == {"tdmpc2", "tisb", "tdmpc2_again"} and summary["missing"] == []
+    assert summary["conditions"]["tdmpc2_again"]["seeds"] == [2, 3] and summary["preset"] == "cpu debug=tiny"
+    for name in ("tdmpc2", "tisb"):
+        cond = summary["conditions"][name]
         assert cond["seeds"] == [0, 1] and cond["env_steps"] == 240
-        for m in ("success", "goal_rate", "puffs", "overlap_mice", "waiting", "wall_following"):
+        for m in ("success", "goal_rate", "puffs", "overlap_jaccard", "occupancy_intersection", "waiting",
+                  "wall_following", "episode_length", "space_explored"):
             entry = cond["metrics"][m]
-            assert set(entry) >= {"mean", "ci"} and len(entry["ci"]) == 2 and len(entry["per_seed"]) == 2
-    assert any(c["a"] == "tisb" and c["b"] == "tdmpc2" for c in summary["contrasts"])
-    for f in ("README.md", "report.html", "metrics.json", "figures/learning_curves.png"):
+            assert set(entry) >= {"mean", "ci", "n"} and len(entry["per_seed"]) == 2
+        assert set(cond["metrics_best"]) == set(cond["metrics"])        # the best checkpoint's evaluation too
+    assert set(summary["controls"]) == {"still", "straight", "random", "cautious"}
+    assert summary["controls"]["still"]["metrics"]["success"]["ci"] is None   # one sample: no interval
+    assert summary["mice"]["n_episodes"] == 2 and summary["mice"]["warning"]
+    assert summary["gate"]["tdmpc2"]["passed"] is False                  # 240 steps: not the paper's regime
+    tisb = [c for c in summary["contrasts"] if c["a"] == "tisb" and c["b"] == "tdmpc2"]
+    assert tisb and all(c["p_permutation"] is None or c["p_permutation"] >= 1 / 3 for c in tisb)  # 2 v 2 seeds
+    assert any(c["negative_control"] for c in summary["contrasts"])
+    for f in ("README.md", "report.html", "figures/learning_curves.png", "figures/density.png"):
         assert (out / f).exists(), f
     readme = (out / "README.md").read_text()
     assert "training.reproduce smoke" in readme and "CPU load" in readme and "commit" in readme
+    assert "Competence gate" in readme and "Power" in readme and "control: still" in readme
+    html = (out / "report.html").read_text()
+    assert "Contrasts" in html and "Competence gate" in html     # the report carries the same tables
+    # a different preset never silently replaces committed results: it goes next to the runs
+    before_summary = (out / "summary.json").read_bytes()
+    subprocess.run([*cmd[:4], "--analyze-only", f"--sweep-dir={sweep}", f"--results={results}"], cwd=ROOT,
+                   check=True, capture_output=True)                     # preset cpu without debug=tiny
+    assert json.loads((sweep / "results" / "smoke" / "summary.json").read_text())["preset"] == "cpu"
+    assert (out / "summary.json").read_bytes() == before_summary
     # a second launch skips the finished runs and leaves them untouched
     before = {r: (sweep / r / "summary.json").read_bytes() for r in runs}
     subprocess.run(cmd + ["--no-analyze"], cwd=ROOT, check=True, capture_output=True)
-    assert (sweep / "reproduce.log").read_text().count("nothing to do") == 4
+    assert (sweep / "reproduce.log").read_text().count("nothing to do") == 6
     assert {r: (sweep / r / "summary.json").read_bytes() for r in runs} == before
 
 
 def test_sweep_commands_group_one_key_sweeps_and_share_runs():
     study = load_study("tisb_sweep")
     conds = condition_overrides(study, "cpu", [])
-    cmds = [" ".join(c[3:]) for c in sweep_commands(conds, [0, 1, 2], "/x", "local")]
+    cmds = [" ".join(c[3:]) for c in sweep_commands(conds, condition_seeds(study), "/x", "local")]
     assert any("buffer.options.fraction=0.0,0.25,0.75,1.0" in c for c in cmds)
     assert any(c.endswith("preset=cpu experiment=tisb seed=0,1,2 progress=false hydra.sweep.dir=/x") for c in cmds)
     ablation = condition_overrides(load_study("ablation"), "cpu", [])
     assert ablation["tisb"] == conds["f0.50"]                      # the same runs in both studies
     assert "value.grid_size=4" in ablation["vp_tdmpc2"] and "value.grid_size=4" not in ablation["tisb"]
+    # the negative control: the baseline's overrides on its own seeds, a multirun of its own
+    abl = load_study("ablation")
+    assert abl["negative_control"] == ["tdmpc2_seeds345", "tdmpc2"] and ablation["tdmpc2_seeds345"] == ablation["tdmpc2"]
+    cmds = [" ".join(c[3:]) for c in sweep_commands(ablation, condition_seeds(abl), "/x", "local")]
+    assert sum("experiment=tdmpc2 seed=3,4,5" in c for c in cmds) == 1
+    assert sum("experiment=tdmpc2,per,tisb,smirl_latent,smirl seed=0,1,2" in c for c in cmds) == 1
 
 
 def test_seed_statistics():
-    mean, (lo, hi) = bootstrap_ci([0.2, 0.4, 0.6], seed=0)
-    assert mean == pytest.approx(0.4) and 0.2 <= lo < mean < hi <= 0.6
-    c = contrast([1.0, 1.1, 1.2], [0.0, 0.1, 0.2])
-    assert c["diff"] == pytest.approx(1.0) and c["ci"][0] > 0
-    assert c["p_permutation"] == pytest.approx(0.1)                 # 2 of the 20 relabellings are as extreme
-    assert verdict(c, +1) == "reproduced" and verdict(c, -1) == "contradicted"
-    assert verdict(contrast([0.0, 1.0, 0.5], [0.4, 0.6, 0.5]), +1) == "inconclusive"
     curve = iqm_curve([{0: 0.0, 10: 1.0}, {0: 0.2, 10: 0.8}, {0: 0.1, 10: 0.9}])
     assert curve["step"] == [0, 10] and curve["iqm"] == pytest.approx([0.1, 0.9])
-    assert math.isnan(bootstrap_ci([])[0])
     assert override_map(["seed=0", "progress=false", "a.b=1e-3"]) == {"seed": 0.0, "a.b": 0.001}
-    assert np.isfinite(contrast([1, 2], [3, 4])["p_mannwhitney"])
 
 
 def test_load_stats_reads_the_window_and_the_sampling_interval(tmp_path):

@@ -2,6 +2,7 @@
 
     python -m training.evaluate run_dir=outputs/train/tdmpc2/seed0/<time> episodes=100
     python -m training.evaluate run_dir=... mpc=false          # policy prior only
+    python -m training.evaluate run_dir=... checkpoint=best    # the best validation checkpoint (best.pt)
 
 Writes ``rollouts.traj.pt`` (the shared trajectory format of :mod:`cellworld.trajectory`, read by
 ``python -m analysis.analyze``), ``metrics.json`` and, optionally, ``episode.gif`` into
@@ -24,10 +25,15 @@ from analysis.jsonio import json_safe, write_json
 os.environ.setdefault("RL_WARNINGS", "0")
 
 
-def _checkpoint_of(run_dir) -> pathlib.Path:
-    path = pathlib.Path(run_dir) / "checkpoint.pt"
+CHECKPOINTS = {"last": "checkpoint.pt", "best": "best.pt"}
+
+
+def _checkpoint_of(run_dir, which: str = "last") -> pathlib.Path:
+    if which not in CHECKPOINTS:
+        raise ValueError(f"checkpoint must be one of {sorted(CHECKPOINTS)}, got {which!r}")
+    path = pathlib.Path(run_dir) / CHECKPOINTS[which]
     if not path.is_file():
-        raise FileNotFoundError(f"no checkpoint.pt in {str(run_dir)!r}: pass the directory of a training run")
+        raise FileNotFoundError(f"no {CHECKPOINTS[which]} in {str(run_dir)!r}: pass the directory of a training run")
     return path
 
 
@@ -46,13 +52,13 @@ def _recompose(run_dir) -> dict:
         return OmegaConf.to_container(compose(config_name="train", overrides=list(overrides)), resolve=True)
 
 
-def load_agent(run_dir, device="cpu"):
-    """(training config, agent with the checkpoint's weights) of a training run directory."""
+def load_agent(run_dir, device="cpu", checkpoint: str = "last"):
+    """(training config, agent with the weights of its ``last`` or ``best`` checkpoint) of a training run directory."""
     from .checkpoint import CheckpointError, load_checkpoint
     from .run_dir import with_targets
     from .setup import make_agent, make_env
 
-    path = _checkpoint_of(run_dir)
+    path = _checkpoint_of(run_dir, checkpoint)
     state = load_checkpoint(path, map_location=device)
     cfg = state.get("config")
     if not isinstance(cfg, dict) or not {"env", "intrinsic", "agent"} <= cfg.keys() or "agent" not in state:
@@ -75,7 +81,7 @@ def run(cfg: DictConfig, out_dir) -> dict:
     torch.set_num_threads(int(cfg.num_threads))
     out = pathlib.Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    train_cfg, agent = load_agent(cfg.run_dir, cfg.device)
+    train_cfg, agent = load_agent(cfg.run_dir, cfg.device, str(cfg.checkpoint))
     env = make_env(train_cfg["env"], int(cfg.num_envs), cfg.device, train_cfg["intrinsic"],
                    episode_mode=cfg.episode_mode)
     plans = train_cfg["agent"]["name"] == "tdmpc2"
@@ -83,10 +89,10 @@ def run(cfg: DictConfig, out_dir) -> dict:
     with agent.eval_policy(mpc=bool(cfg.mpc)) as policy:
         traj = record_episodes(env, policy, int(cfg.episodes), seed=int(cfg.seed),
                                condition=train_cfg.get("experiment_name"), source="agent", progress=bool(cfg.progress),
-                               notes=f"{how} rollouts of {cfg.run_dir}")
+                               notes=f"{how} rollouts of the {cfg.checkpoint} checkpoint of {cfg.run_dir}")
     traj.meta.update(seed=int(train_cfg["seed"]))
     traj.save(out / "rollouts.traj.pt")
-    metrics = {**episode_stats(traj), "episodes": int(cfg.episodes), "policy": how}
+    metrics = {**episode_stats(traj), "episodes": int(cfg.episodes), "policy": how, "checkpoint": str(cfg.checkpoint)}
     write_json(out / "metrics.json", metrics)
     if cfg.gif:
         frames = _replay_frames(base_env(env).world, traj, 0)
@@ -119,8 +125,9 @@ if __name__ == "__main__":
     # check run_dir before Hydra creates <run_dir>/evaluate/<time> (a typo must not leave a directory behind)
     for arg in sys.argv[1:]:
         if arg.startswith("run_dir="):
+            which = next((a.split("=", 1)[1] for a in sys.argv[1:] if a.startswith("checkpoint=")), "last")
             try:
-                _checkpoint_of(arg.split("=", 1)[1])
-            except FileNotFoundError as err:
+                _checkpoint_of(arg.split("=", 1)[1], which)
+            except (FileNotFoundError, ValueError) as err:
                 sys.exit(f"error: {err}")
     main()

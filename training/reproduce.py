@@ -3,6 +3,7 @@
     python -m training.reproduce ablation tisb_sweep                 # CPU preset, 2 local joblib workers
     python -m training.reproduce ablation --preset paper --launcher slurm hydra.launcher.partition=gpu device=cuda
     python -m training.reproduce ablation --analyze-only             # re-make results/ablation from finished runs
+    python -m training.reproduce ablation --remake                   # re-make it from its committed summary.json
 
 A **study** (``conf/study/<name>.yaml``) names its conditions (each a list of overrides), seeds and contrasts.
 For each study this command
@@ -12,15 +13,21 @@ For each study this command
    (``outputs/reproduce/<preset>``). Every run directory is named by its overrides, so a run shared by two
    studies (e.g. TISB at f = 0.5 in the ablation and the fraction sweep) runs once, finished runs are skipped and
    interrupted ones resume: re-running the command after an interruption continues where it stopped;
-2. writes ``results/<study>/`` with :func:`analysis.study.write_study`: ``summary.json`` (seed-level means and
-   bootstrap CIs), the HTML behaviour report with its figures, learning curves, contrasts and a README with the
+2. writes ``results/<study>/`` with :func:`analysis.study.write_study`: ``summary.json`` (per-seed values, seed-level
+   means and t-intervals, contrasts with exact permutation tests and verdicts, the competence gate, the controls,
+   the mouse reference, the power table), ``report.html`` and ``README.md`` with the same tables, figures, and the
    command, commit, machine, wall-clock and CPU load.
+
+A committed ``results/<study>/`` is never overwritten by a run of another setting: when its ``summary.json`` names a
+different preset (the preset plus the extra overrides, e.g. ``cpu debug=tiny``), the report goes to
+``outputs/reproduce/<preset>/results/<study>/`` instead, unless ``--overwrite-results`` is given.
 
 Extra ``key=value`` arguments are passed to every training run (and become part of the run directories' names).
 """
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import pathlib
 import shlex
@@ -36,7 +43,8 @@ STUDIES = ROOT / "conf" / "study"
 #: per preset: overrides of every run, extra overrides of variance-penalised runs, default launcher
 PRESETS = {
     "cpu": {"overrides": ["preset=cpu"], "vp": ["value.grid_size=4"], "launcher": "local"},
-    "paper": {"overrides": ["preset=paper"], "vp": [], "launcher": "slurm"},
+    "paper": {"overrides": ["preset=paper"], "vp": ["value.actions=sample"], "launcher": "slurm"},   # the text's
+    "paper_release": {"overrides": ["preset=paper_release"], "vp": [], "launcher": "slurm"},      # the code's
 }
 
 
@@ -49,8 +57,24 @@ def load_study(name: str) -> dict:
     for key in ("conditions", "seeds"):
         if not study.get(key):
             raise SystemExit(f"{path}: needs a non-empty {key!r}")
+    # a condition is a list of overrides, or {overrides: [...], seeds: [...]} (its own seeds: a negative control)
+    study["seeds_of"] = {}
+    for cond, spec in list(study["conditions"].items()):
+        if isinstance(spec, dict):
+            if not spec.get("overrides") or not spec.get("seeds"):
+                raise SystemExit(f"{path}: condition {cond!r} needs 'overrides' and 'seeds'")
+            study["conditions"][cond] = spec["overrides"]
+            study["seeds_of"][cond] = [int(x) for x in spec["seeds"]]
+    pair = study.get("negative_control")
+    if pair and (len(pair) != 2 or not set(pair) <= set(study["conditions"])):
+        raise SystemExit(f"{path}: negative_control must name two of its conditions, got {pair!r}")
     study["name"] = name
     return study
+
+
+def condition_seeds(study: dict) -> dict[str, list[int]]:
+    """condition → its seeds (its own, else the study's)."""
+    return {n: study["seeds_of"].get(n, [int(x) for x in study["seeds"]]) for n in study["conditions"]}
 
 
 def _split(override: str) -> tuple[str, str]:
@@ -78,13 +102,15 @@ def condition_overrides(study: dict, preset: str, extra: list[str]) -> dict[str,
 
 
 def sweep_commands(conditions: dict[str, list[str]], seeds, sweep_dir, launcher: str) -> list[list[str]]:
-    """Multirun command lines covering every (condition, seed): conditions whose overrides differ in the value of
-    one key are joined into one sweep (``key=a,b,c``), the others get one each."""
+    """Multirun command lines covering every (condition, seed): conditions with the same seeds whose overrides
+    differ in the value of one key are joined into one sweep (``key=a,b,c``), the others get one each. ``seeds``:
+    one list, or condition → its seeds."""
     groups: dict[tuple, list[list[str]]] = {}
-    for ovr in conditions.values():
-        groups.setdefault(tuple(_split(o)[0] for o in ovr), []).append(ovr)
+    for name, ovr in conditions.items():
+        own = tuple(seeds[name] if isinstance(seeds, dict) else seeds)
+        groups.setdefault((own, tuple(_split(o)[0] for o in ovr)), []).append(ovr)
     cmds = []
-    for keys, members in groups.items():
+    for (group_seeds, keys), members in groups.items():
         fixed, varying = [], []
         for i, key in enumerate(keys):
             values = list(dict.fromkeys(m[i].partition("=")[2] for m in members))
@@ -96,7 +122,7 @@ def sweep_commands(conditions: dict[str, list[str]], seeds, sweep_dir, launcher:
         for batch in batches:
             args = [f"{k}={','.join(v)}" for k, v in batch]
             cmds.append([sys.executable, "-m", "training.train", "-m", f"hydra/launcher={launcher}", *args,
-                         f"seed={','.join(str(s) for s in seeds)}", "progress=false",
+                         f"seed={','.join(str(s) for s in group_seeds)}", "progress=false",
                          f"hydra.sweep.dir={sweep_dir}"])
     return cmds
 
@@ -123,6 +149,22 @@ def launch(cmds: list[list[str]], log_path: pathlib.Path, dry_run: bool = False)
     return codes
 
 
+def results_dir(results: pathlib.Path, study: str, label: str, sweep_dir: pathlib.Path, overwrite: bool) -> pathlib.Path:
+    """``results/<study>`` unless it holds a summary of another preset ``label`` (then the sweep directory's
+    ``results/<study>``, with a message), or ``overwrite``."""
+    out = results / study
+    summary = out / "summary.json"
+    if overwrite or not summary.exists():
+        return out
+    committed = json.loads(summary.read_text()).get("preset")
+    if committed == label:
+        return out
+    alt = sweep_dir / "results" / study
+    print(f"{out} holds results of preset {committed!r}, not {label!r}: writing to {alt} instead "
+          "(--overwrite-results to replace them)", flush=True)
+    return alt
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], formatter_class=argparse.RawTextHelpFormatter)
     ap.add_argument("studies", nargs="+", metavar="study|key=value",
@@ -138,6 +180,14 @@ def main(argv=None) -> int:
     ap.add_argument("--dry-run", action="store_true", help="print the multirun commands and stop")
     ap.add_argument("--runs-commit", default=None, help="the commit the runs were trained at (for the README; "
                                                         "default: this checkout's)")
+    ap.add_argument("--remake", action="store_true", help="no runs needed: re-make results/<study>/ from its "
+                                                      "committed summary.json (per-seed values) with today's "
+                                                      "statistics, controls and mouse reference")
+    ap.add_argument("--overwrite-results", action="store_true",
+                    help="write results/<study>/ even when its committed summary.json names another preset")
+    ap.add_argument("--mice-paths", nargs="+", default=None,
+                    help="mouse Episode JSON files or folders for the reference (as data.paths); default: the "
+                         "shipped episodes")
     ap.add_argument("--load-log", default=None, help="a file of 'unix-time load1 load5 load15' lines sampled "
                                                      "while the runs trained (for the README's CPU load)")
     args, unknown = ap.parse_known_args(argv)
@@ -154,10 +204,19 @@ def main(argv=None) -> int:
     command = shlex.join(["python", "-m", "training.reproduce", *(sys.argv[1:] if argv is None else argv)])
     t0 = time.time()
     failed = []
+    if args.remake:
+        from analysis.study import remake_study
+
+        for study in studies:
+            out = pathlib.Path(args.results) / study["name"]
+            old = json.loads((out / "summary.json").read_text())
+            remake_study(study, old, out, command=command, mice_paths=args.mice_paths)
+            print(f"{study['name']}: re-made {out} from its committed summary.json", flush=True)
+        return 0
     if not args.analyze_only:
         for study in studies:
             conds = condition_overrides(study, preset, extra)
-            cmds = sweep_commands(conds, study["seeds"], sweep_dir, launcher)
+            cmds = sweep_commands(conds, condition_seeds(study), sweep_dir, launcher)
             print(f"{study['name']}: {len(conds)} conditions x {len(study['seeds'])} seeds in {sweep_dir}",
                   flush=True)
             codes = launch(cmds, sweep_dir / "reproduce.log", dry_run=args.dry_run)
@@ -166,12 +225,13 @@ def main(argv=None) -> int:
         return 0
     from analysis.study import write_study
 
+    label = " ".join([preset, *extra])
     for study in studies:
         conds = condition_overrides(study, preset, extra)
-        out = pathlib.Path(args.results) / study["name"]
-        res = write_study(study, conds, sweep_dir, out, command=command, preset=preset,
+        out = results_dir(pathlib.Path(args.results), study["name"], label, sweep_dir, args.overwrite_results)
+        res = write_study(study, conds, sweep_dir, out, command=command, preset=label,
                           wall_s=None if args.analyze_only else time.time() - t0,
-                          runs_commit=args.runs_commit, load_log=args.load_log)
+                          runs_commit=args.runs_commit, load_log=args.load_log, mice_paths=args.mice_paths)
         print(f"{study['name']}: {res['complete']}/{res['expected']} runs finished -> {out}", flush=True)
     return 1 if failed else 0
 

@@ -14,7 +14,10 @@ Schedule (env steps = transitions summed over the N envs):
    without a checkpoint starts from scratch (leftover logs removed); a finished run (``summary.json`` with
    ``"finished": true``) is left untouched.
 
-Every evaluation's episodes are saved as ``rollouts.traj.pt`` (the analysis format), so at the end it holds the
+Every evaluation's episodes are saved as ``rollouts.traj.pt`` (the analysis format); the evaluation with the best
+validation score (success, then goal rate; the paper evaluates "the best-performing checkpoint (as measured by
+validation performance)") also as ``rollouts_best.traj.pt``, with that agent's weights in ``best.pt``; at the end
+``rollouts.traj.pt`` holds the
 final evaluation.
 
 Offline agents (``agent=bc|cql|iql``) skip collection: the replay buffer holds the ``data`` transitions, a "step"
@@ -45,7 +48,8 @@ from .segment_writer import SegmentWriter
 from .setup import base_env, build, default_device, make_agent, make_buffer, make_dataset, make_env, validate
 
 CHECKPOINT = "checkpoint.pt"
-OUTPUTS = ("train.csv", "eval.csv", "summary.json", "rollouts.traj.pt")  # what a fresh start removes
+BEST = "best.pt"
+OUTPUTS = ("train.csv", "eval.csv", "summary.json", "rollouts.traj.pt", "rollouts_best.traj.pt", BEST)  # a fresh start removes them
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
 
@@ -90,6 +94,7 @@ def episode_stats(traj) -> dict[str, float]:
             "puffs": metrics.puff_count(traj).mean().item(),
             "return": (traj["reward"] * traj.mask).sum(1).mean().item(),
             "steps_to_goal": goal_steps.nanmean().item(),
+            "median_steps_to_goal": goal_steps.nanmedian().item(),
             "length": traj.length.float().mean().item()}
 
 
@@ -244,6 +249,13 @@ class Trainer:
         self.logger.log("eval", self.counters["step"], stats)
         traj.meta.update(seed=int(self.cfg["seed"]), notes=f"evaluation after {self.counters['step']} env steps")
         traj.save(self.dir / "rollouts.traj.pt")
+        score = [stats["success"], stats["goal_rate"]]
+        if score > self.counters.get("best_score", [-1.0, -1.0]):   # the best checkpoint by validation score
+            self.counters.update(best_score=score, best_step=self.counters["step"])
+            traj.meta["notes"] += " (the best validation score so far)"
+            traj.save(self.dir / "rollouts_best.traj.pt")
+            save_checkpoint(self.dir / BEST, {"agent": self.agent.state_dict(), "config": self.cfg,
+                                              "step": self.counters["step"], "score": score})
         return stats
 
     # ------------------------------------------------------------------ main

@@ -10,10 +10,13 @@ conditions:
   smirl_latent: [experiment=smirl_latent]   # the paper's SMiRL: latent prediction error in the TD target
   smirl: [experiment=smirl]                 # the SMiRL paper's density bonus
   vp_tdmpc2: [experiment=vp_tdmpc2]
-# [a, b]: a - b with its CI and tests; the paper's claims about them are in training/reproduce.py (CLAIMS)
+  # the negative control: the baseline again on other seeds; its difference from tdmpc2 must not be significant
+  tdmpc2_seeds345: {overrides: [experiment=tdmpc2], seeds: [3, 4, 5]}
+# [a, b]: a - b with its interval and exact test; the paper's claims about them are analysis.study.CLAIMS
 contrasts:
   - [vp_tdmpc2, tdmpc2]
   - [tisb, tdmpc2]
   - [per, tdmpc2]
   - [smirl_latent, tdmpc2]
   - [smirl, tdmpc2]
+negative_control: [tdmpc2_seeds345, tdmpc2]

@@ -6,6 +6,8 @@ conditions:
   x20: [experiment=tisb, buffer.options.amplification=20.0]
   x200: [experiment=tisb]                   # the default (200): the ablation's tisb runs
   x1000: [experiment=tisb, buffer.options.amplification=1000.0]
+# (a negative control: `name: {overrides: [...], seeds: [...]}` plus `negative_control: [name, baseline]`,
+# as in ablation.yaml)
 contrasts:
   - [x200, x1]
   - [x200, x20]

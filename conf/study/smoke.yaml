@@ -4,5 +4,7 @@ seeds: [0, 1]
 conditions:
   tdmpc2: [experiment=tdmpc2]
   tisb: [experiment=tisb]
+  tdmpc2_again: {overrides: [experiment=tdmpc2], seeds: [2, 3]}   # negative control: other seeds
 contrasts:
   - [tisb, tdmpc2]
+negative_control: [tdmpc2_again, tdmpc2]

@@ -7,6 +7,8 @@ conditions:
   f0.50: [experiment=tisb]                  # the default (0.5): the ablation's tisb runs
   f0.75: [experiment=tisb, buffer.options.fraction=0.75]
   f1.00: [experiment=tisb, buffer.options.fraction=1.0]
+# (a negative control: `name: {overrides: [...], seeds: [...]}` plus `negative_control: [name, baseline]`,
+# as in ablation.yaml)
 contrasts:
   - [f0.50, f0.00]
   - [f0.50, f0.25]
