@@ -62,6 +62,7 @@ METRICS = OrderedDict([
     ("episode_length_all", ("episode length, successful, unfiltered", "steps")),
     ("space_explored", ("space explored per episode, averaged (the paper's)", "share")),
     ("space_explored_pooled", ("space explored, pooled over matched N episodes", "share")),
+    ("space_explored_pooled_30", ("space explored, pooled over a seed's 30 episodes (earlier reports)", "share")),
     ("overlap_jaccard", ("coverage overlap: Jaccard of visited cells (primary)", "share")),
     ("overlap_mice_cells", ("share of the mice's cells the agent visits", "share")),
     ("overlap_agent_cells", ("share of the agent's cells the mice visit", "share")),
@@ -709,12 +710,12 @@ def remake_study(study: dict, old_summary: dict, out_dir, command: str = "", mic
     controls = control_rollouts(env_cfg, eval_cfg, study["seeds"])
     matched_n = min(len(mice), int(eval_cfg["episodes"]))
     summary = _new_summary(study, old_summary.get("preset", ""), matched_n, mice, mice_desc, mice_ref, world)
-    summary["metrics"]["space_explored_pooled_30"] = ["space explored, pooled over a seed's "
-                                                     f"{int(eval_cfg['episodes'])} episodes", "share"]
     summary["not_recomputed"] = NOT_RECOMPUTABLE
+    again = "remade_from" in old_summary            # a summary this function wrote: its keys are already new
     for name, old in old_summary["conditions"].items():
+        keys = {k: k for k in old["metrics"]} if again else OLD_KEYS
         values = {new: [math.nan if x is None else x for x in old["metrics"][k]["per_seed"]]
-                  for k, new in OLD_KEYS.items() if k in old["metrics"]}
+                  for k, new in keys.items() if k in old["metrics"]}
         summary["conditions"][name] = {k: old[k] for k in ("seeds", "env_steps", "runs", "overrides")} | {
             "metrics": summarize(values)}
     for name, by_seed in controls.items():
@@ -729,16 +730,26 @@ def remake_study(study: dict, old_summary: dict, out_dir, command: str = "", mic
             summary["gate"][b] = competence_gate(curve["iqm"], None) | {
                 "steps_column": "not recorded in the committed curves", "eval_steps": curve["step"][-GATE["evals"]:]}
     summary |= analyse(study, summary["conditions"], summary["controls"], summary["mice"], summary["gate"])
-    summary["missing"] = old_summary.get("missing", [])
+    summary["missing"] = [m for m in old_summary.get("missing", []) if not m.endswith("(not run)")] + [
+        f"{n} seed {s} (not run)" for n in study["conditions"] if n not in old_summary["conditions"] for s in seeds_of(study, n)]
     summary["timing"] = old_summary.get("timing", [])
     summary["runs_commit"] = old_summary.get("runs_commit")
     summary["remade_from"] = "the committed summary.json of the earlier yardstick (per-seed values)"
+    readme = out_dir / "README.md"
+    old_lines = readme.read_text().splitlines() if readme.exists() else []
+    if not summary["runs_commit"]:
+        import re
+
+        found = re.search(r"commit of the training code: `([0-9a-f]+)`", "\n".join(old_lines))
+        summary["runs_commit"] = found.group(1) if found else None
+    summary["training_lines"] = old_summary.get("training_lines") or [
+        x.replace("* machine:", "* machine (training):", 1) for x in old_lines if x.startswith(("* machine:", "* CPU load:"))]
     from .report import make_figures
 
     pops = OrderedDict((f"control: {n}", Trajectories.cat(list(c.values()))) for n, c in controls.items())
     pops["mice"] = mice
     figures = {f"controls_{k}": v for k, v in make_figures(pops, list(pops), out_dir / "figures" / "controls").items()}
-    figures |= {k: [p] for k in ("density", "trajectories", "episode_length", "learning_curves")
+    figures |= {k: [p] for k in ("density", "trajectories", "episode_length", "detection", "first_steps", "learning_curves")
                 if (p := out_dir / "figures" / f"{k}.png").exists()}
     _write_outputs(study, summary, out_dir, command, None, None, figures)
     return summary
@@ -795,6 +806,7 @@ def _write_readme(study, summary, out_dir, command, wall_s, load_log, tabs) -> N
                      f"{len(timing)} runs")
     if wall_s is not None:
         lines.append(f"* wall-clock of the launch that wrote this report: {wall_s / 60:.1f} min")
+    lines += summary.get("training_lines", [])
     if load_log is not None or (timing and not summary.get("remade_from")):
         window = (min(t["start"] for t in timing), max(t["end"] for t in timing)) if timing else (0.0, 0.0)
         lines.append(f"* CPU load: {_load_stats(load_log, *window)}")
