@@ -748,7 +748,10 @@ def remake_study(study: dict, old_summary: dict, out_dir, command: str = "", mic
 
     pops = OrderedDict((f"control: {n}", Trajectories.cat(list(c.values()))) for n, c in controls.items())
     pops["mice"] = mice
-    figures = {f"controls_{k}": v for k, v in make_figures(pops, list(pops), out_dir / "figures" / "controls").items()}
+    figures = {f"controls_{k}": [p for p in v if p.suffix == ".png"]
+               for k, v in make_figures(pops, list(pops), out_dir / "figures" / "controls").items()}
+    for svg in (out_dir / "figures" / "controls").glob("*.svg"):   # the report embeds the PNGs; the SVGs would be
+        svg.unlink()                                                # the same megabytes in every re-made study
     figures |= {k: [p] for k in ("density", "trajectories", "episode_length", "detection", "first_steps", "learning_curves")
                 if (p := out_dir / "figures" / f"{k}.png").exists()}
     _write_outputs(study, summary, out_dir, command, None, None, figures)

@@ -36,6 +36,12 @@ def test_reproduce_smoke_study_end_to_end(tmp_path):
             entry = cond["metrics"][m]
             assert set(entry) >= {"mean", "ci", "n"} and len(entry["per_seed"]) == 2
         assert set(cond["metrics_best"]) == set(cond["metrics"])        # the best checkpoint's evaluation too
+    from training.evaluate import _checkpoint_of, load_agent
+
+    assert all((sweep / r / "best.pt").exists() and (sweep / r / "rollouts_best.traj.pt").exists() for r in runs)
+    assert load_agent(sweep / runs[0], checkpoint="best")[1] is not None
+    with pytest.raises(ValueError):
+        _checkpoint_of(sweep / runs[0], "middle")
     assert set(summary["controls"]) == {"still", "straight", "random", "cautious"}
     assert summary["controls"]["still"]["metrics"]["success"]["ci"] is None   # one sample: no interval
     assert summary["mice"]["n_episodes"] == 2 and summary["mice"]["warning"]
