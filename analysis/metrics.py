@@ -416,7 +416,8 @@ def population_metrics(traj: Trajectories, mice: dict | None, world: World, matc
         p, q = occupancy(mice["counts"]), occupancy(counts)
         out |= {"overlap_jaccard": so["jaccard"], "overlap_mice_cells": so["mice_cells"],
                 "overlap_agent_cells": so["agent_cells"],
-                "occupancy_intersection": float(histogram_intersection(p, q)), "js_divergence": float(js_divergence(p, q))}
+                "occupancy_intersection": float(histogram_intersection(p, q)),
+                "js_divergence": float(js_divergence(p, q))}
     return out | {"wall_following": mean(wall_following(traj)), "wall_fraction": mean(wall_fraction(traj)),
                   "occlusion_mean_distance": mean(occlusion_mean_distance(traj, world)),
                   "waiting": mean(waiting(traj)), "leave_latency": mean(leave_latency(traj)),

@@ -1,6 +1,6 @@
-"""The comparison report: metrics of every condition (mean over units with t-intervals) as JSON and CSV, all figures (PNG + SVG)
-and one self-contained HTML page (figures embedded) that lays the conditions side by side in the paper's order,
-with the paper's reported values next to ours where they exist.
+"""The comparison report: metrics of every condition (mean over its units with t-intervals) as JSON and CSV, all
+figures (PNG + SVG) and one self-contained HTML page (figures embedded) that lays the conditions side by side in the
+paper's order, with the paper's reported values next to ours where they exist.
 
     from analysis.report import write_report
     write_report({"mice": mice_traj, "straight": straight_traj}, "out/report")
@@ -76,6 +76,7 @@ ROWS = [
     ("delta_before", "Δ goal distance, 1 s before detection", "units", "f3"),
     ("delta_after", "Δ goal distance, 1 s after detection", "units", "f3"),
     ("retreat", "P(retreat: Δ after > 0)", "%", "pct"),
+    ("first_steps_mean", "mean position of steps 1, 2, 3 (x, y)", "units", "xy"),
 ]
 SHARES = {k for k, _, _, kind in ROWS if kind == "pct"}
 SECTIONS = ["Summary", "Metrics", "Visitation density", "Trajectories", "Episode length", "Before and after detection",
@@ -132,7 +133,8 @@ def compute_metrics(conditions: Mapping[str, Trajectories], reference: str | Non
         if n == ref:
             pops[n] = {"all": tr}
         else:
-            pops[n] = {u: tr.select(torch.tensor([i for i, x in enumerate(units) if x == u])) for u in dict.fromkeys(units)}
+            pops[n] = {u: tr.select(torch.tensor([i for i, x in enumerate(units) if x == u]))
+                       for u in dict.fromkeys(units)}
     matched = matched_n or min(len(t) for p in pops.values() for t in p.values())
     mice = M.reference(conditions[ref], world) if ref is not None else None
     result: dict = {}
@@ -216,7 +218,7 @@ _DEFINITIONS = [
     ("Common", ("Prey centre at each step, t = 0 up to and including the first goal step (frozen tails dropped); "
                "cell = nearest free cell centre (295 in 21_05); a path's cells: those of its states and of 16 points "
                "on each step's segment. One step = 0.25 s for mice, the env's step for rollouts.")),
-    ("Success / goal rate", "Success (the paper's): goal reached with no puff. Goal rate: goal reached, puffs allowed."),
+    ("Success / goal rate", "Success (the paper's): the goal reached with no puff. Goal rate: puffs allowed."),
     ("Episode length", ("Steps to the first goal state of successful episodes of 5 to 50 steps (the paper's filter); "
                        "also unfiltered, and with failures counted as 300.")),
     ("Space explored", ("Per episode: the share of the 295 cells its path passes through, averaged (the paper's); "

@@ -88,7 +88,8 @@ FLAG_METRICS = ("success", "episode_length", "episode_length_all", "space_explor
 #: given; our reading is the Jaccard of visited cells, docs/ANALYSIS.md §Coverage overlap)
 PAPER = {"success": {"tdmpc2": 0.80}, "space_explored": {"tdmpc2": 0.213},
          "overlap_jaccard": {"tdmpc2": 0.209, "vp_tdmpc2": 0.861}, "wall_following": {"tdmpc2": 0.0},
-         "waiting": {"tdmpc2": 0.0, "vp_tdmpc2": 0.324}, "episode_length": {"tdmpc2": 7.09, "vp_tdmpc2": (13.89, 14.25)}}
+         "waiting": {"tdmpc2": 0.0, "vp_tdmpc2": 0.324},
+         "episode_length": {"tdmpc2": 7.09, "vp_tdmpc2": (13.89, 14.25)}}
 #: the paper's published mouse statistics (8 mice, about 1 000 trajectories): a reference row, never recomputed.
 #: The length's unit (0.25-s steps or seconds) is not stated
 PAPER_MICE = {"success": 0.86, "space_explored": 0.77, "wall_following": 0.70, "waiting": 0.277,
@@ -182,7 +183,8 @@ def t_interval(values, level: float = 0.95, bounds: tuple[float, float] = (-math
 def permutation_p(a, b, max_exact: int = 50_000, n_random: int = 20_000, seed: int = 0) -> float:
     """Two-sided permutation p of the difference of means of ``a`` and ``b``: the share of relabellings of the
     pooled values whose |difference| is at least the observed one, over every relabelling (exact) when there are
-    at most ``max_exact``, else over ``n_random`` random ones with the observed labelling counted ((k + 1) / (m + 1))."""
+    at most ``max_exact``, else over ``n_random`` random ones with the observed labelling counted
+    ((k + 1) / (m + 1))."""
     a, b = _finite(a), _finite(b)
     pooled = np.concatenate([a, b])
     na, n = a.size, pooled.size
@@ -720,7 +722,8 @@ def remake_study(study: dict, old_summary: dict, out_dir, command: str = "", mic
             "metrics": summarize(values)}
     for name, by_seed in controls.items():
         values = per_seed_values(by_seed, mice_ref, world, matched_n)
-        values["space_explored_pooled_30"] = [M.space_explored(M.visit_counts(by_seed[s], world)) for s in sorted(by_seed)]
+        values["space_explored_pooled_30"] = [M.space_explored(M.visit_counts(by_seed[s], world))
+                                              for s in sorted(by_seed)]
         summary["controls"][name] = {"description": CONTROLS[name], "seeds": sorted(by_seed),
                                      "metrics": summarize(values)}
     summary["curves"] = old_summary.get("curves", {})
@@ -731,7 +734,8 @@ def remake_study(study: dict, old_summary: dict, out_dir, command: str = "", mic
                 "steps_column": "not recorded in the committed curves", "eval_steps": curve["step"][-GATE["evals"]:]}
     summary |= analyse(study, summary["conditions"], summary["controls"], summary["mice"], summary["gate"])
     summary["missing"] = [m for m in old_summary.get("missing", []) if not m.endswith("(not run)")] + [
-        f"{n} seed {s} (not run)" for n in study["conditions"] if n not in old_summary["conditions"] for s in seeds_of(study, n)]
+        f"{n} seed {s} (not run)" for n in study["conditions"] if n not in old_summary["conditions"]
+        for s in seeds_of(study, n)]
     summary["timing"] = old_summary.get("timing", [])
     summary["runs_commit"] = old_summary.get("runs_commit")
     summary["remade_from"] = "the committed summary.json of the earlier yardstick (per-seed values)"
@@ -743,7 +747,8 @@ def remake_study(study: dict, old_summary: dict, out_dir, command: str = "", mic
         found = re.search(r"commit of the training code: `([0-9a-f]+)`", "\n".join(old_lines))
         summary["runs_commit"] = found.group(1) if found else None
     summary["training_lines"] = old_summary.get("training_lines") or [
-        x.replace("* machine:", "* machine (training):", 1) for x in old_lines if x.startswith(("* machine:", "* CPU load:"))]
+        x.replace("* machine:", "* machine (training):", 1) for x in old_lines
+        if x.startswith(("* machine:", "* CPU load:"))]
     from .report import make_figures
 
     pops = OrderedDict((f"control: {n}", Trajectories.cat(list(c.values()))) for n, c in controls.items())
@@ -752,7 +757,8 @@ def remake_study(study: dict, old_summary: dict, out_dir, command: str = "", mic
                for k, v in make_figures(pops, list(pops), out_dir / "figures" / "controls").items()}
     for svg in (out_dir / "figures" / "controls").glob("*.svg"):   # the report embeds the PNGs; the SVGs would be
         svg.unlink()                                                # the same megabytes in every re-made study
-    figures |= {k: [p] for k in ("density", "trajectories", "episode_length", "detection", "first_steps", "learning_curves")
+    figures |= {k: [p] for k in ("density", "trajectories", "episode_length", "detection", "first_steps",
+                                 "learning_curves")
                 if (p := out_dir / "figures" / f"{k}.png").exists()}
     _write_outputs(study, summary, out_dir, command, None, None, figures)
     return summary

@@ -80,7 +80,8 @@ def test_sweep_commands_group_one_key_sweeps_and_share_runs():
     assert "value.grid_size=4" in ablation["vp_tdmpc2"] and "value.grid_size=4" not in ablation["tisb"]
     # the negative control: the baseline's overrides on its own seeds, a multirun of its own
     abl = load_study("ablation")
-    assert abl["negative_control"] == ["tdmpc2_seeds345", "tdmpc2"] and ablation["tdmpc2_seeds345"] == ablation["tdmpc2"]
+    assert abl["negative_control"] == ["tdmpc2_seeds345", "tdmpc2"]
+    assert ablation["tdmpc2_seeds345"] == ablation["tdmpc2"]
     cmds = [" ".join(c[3:]) for c in sweep_commands(ablation, condition_seeds(abl), "/x", "local")]
     assert sum("experiment=tdmpc2 seed=3,4,5" in c for c in cmds) == 1
     assert sum("experiment=tdmpc2,per,tisb,smirl_latent,smirl seed=0,1,2" in c for c in cmds) == 1

@@ -149,7 +149,8 @@ def launch(cmds: list[list[str]], log_path: pathlib.Path, dry_run: bool = False)
     return codes
 
 
-def results_dir(results: pathlib.Path, study: str, label: str, sweep_dir: pathlib.Path, overwrite: bool) -> pathlib.Path:
+def results_dir(results: pathlib.Path, study: str, label: str, sweep_dir: pathlib.Path,
+                overwrite: bool) -> pathlib.Path:
     """``results/<study>`` unless it holds a summary of another preset ``label`` (then the sweep directory's
     ``results/<study>``, with a message), or ``overwrite``."""
     out = results / study

@@ -49,7 +49,8 @@ from .setup import base_env, build, default_device, make_agent, make_buffer, mak
 
 CHECKPOINT = "checkpoint.pt"
 BEST = "best.pt"
-OUTPUTS = ("train.csv", "eval.csv", "summary.json", "rollouts.traj.pt", "rollouts_best.traj.pt", BEST)  # a fresh start removes them
+#: what a fresh start removes
+OUTPUTS = ("train.csv", "eval.csv", "summary.json", "rollouts.traj.pt", "rollouts_best.traj.pt", BEST)
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
 
