@@ -653,8 +653,8 @@ def write_study(study: dict, conditions: dict[str, list[str]], sweep_dir, out_di
     for name, by_seed in controls.items():
         summary["controls"][name] = {"description": CONTROLS[name], "seeds": sorted(by_seed),
                                      "metrics": summarize(per_seed_values(by_seed, mice_ref, world, matched_n))}
-    baselines = {b for _, b in study.get("contrasts", [])} | ({study["negative_control"][1]}
-                                                             if study.get("negative_control") else set())
+    baselines = dict.fromkeys([b for _, b in study.get("contrasts", [])]
+                              + list(study.get("negative_control") or [])[1:])
     summary["gate"] = {b: gate_from_evals(loaded[b]["evals"]) for b in baselines if b in loaded}
     summary |= analyse(study, summary["conditions"], summary["controls"], summary["mice"], summary["gate"])
     summary["missing"], summary["timing"], summary["runs_commit"] = missing, timing, runs_commit
@@ -727,7 +727,7 @@ def remake_study(study: dict, old_summary: dict, out_dir, command: str = "", mic
         summary["controls"][name] = {"description": CONTROLS[name], "seeds": sorted(by_seed),
                                      "metrics": summarize(values)}
     summary["curves"] = old_summary.get("curves", {})
-    for b in {b for _, b in study.get("contrasts", [])}:
+    for b in dict.fromkeys(b for _, b in study.get("contrasts", [])):   # in the study's order
         curve = summary["curves"].get(b, {}).get("success")
         if curve:   # the mean over seeds per evaluation (the committed IQM of 3 seeds is their mean)
             summary["gate"][b] = competence_gate(curve["iqm"], None) | {
