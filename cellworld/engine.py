@@ -31,20 +31,11 @@ import torch
 
 from . import geometry as geo
 from .config import BotEvadeConfig
+from .constants import (DEST_WAIT, DT, ENV_STEP_S, GOAL_XY, MOUSE_BODY, PREDATOR_SPAWN_HEADING, ROBOT_BODY,  # noqa: F401
+                        START_POSE, WAYPOINT_THRESHOLD, _DEG, _RAD)
 from .rng import PythonRNG, counter_keys, counter_uniform
 from .world import World
 
-DT = 0.025
-ENV_STEP_S = 0.25
-DEST_WAIT = 10
-WAYPOINT_THRESHOLD = 0.01
-START_POSE = (0.05, 0.5, 0.0)
-GOAL_XY = (1.0, 0.5)
-PREDATOR_SPAWN_HEADING = 180.0
-MOUSE_BODY = ((0.015, 0.0), (0.0, 0.005), (-0.015, 0.0), (0.0, -0.005))
-ROBOT_BODY = ((0.02, 0.013), (-0.02, 0.013), (-0.02, -0.013), (0.02, -0.013), (0.025, -0.01), (0.025, 0.01))
-_DEG = math.pi / 180.0  # math.radians
-_RAD = 180.0 / math.pi  # math.degrees
 
 #: simulator state: per-body keys carry the prefix ``prey_`` or ``pred_``; cells are world cell ids, -1 = none
 STATE_KEYS = {

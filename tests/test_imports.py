@@ -51,10 +51,25 @@ def test_imports_run_down_the_layers():
     assert not bad, "imports that run up or sideways:\n" + "\n".join(sorted(bad))
 
 
-def test_no_import_circle_across_files():
-    modules = _modules()
-    graph = {n: {t for t in _imports(n, p, modules) if t in modules and modules[t].name != "__init__.py"}
-             for n, p in modules.items()}
+def _graph(modules: dict) -> dict[str, set[str]]:
+    """module → the modules it imports, edges into a package's ``__init__.py`` included (``from .kernel import X``
+    runs ``cellworld/kernel/__init__.py``, which imports its submodules). A package's own ``__init__`` importing its
+    submodules is the package's make-up, not a circle, so a submodule's edge up into its own package's
+    ``__init__`` is left out (Python has already started that ``__init__`` when the submodule runs)."""
+    graph = {}
+    for n, p in modules.items():
+        edges = set()
+        for t in _imports(n, p, modules):
+            if t not in modules:
+                continue
+            if modules[t].name == "__init__.py" and (n + ".").startswith(t + "."):
+                continue                                    # a submodule reaching its own package
+            edges.add(t)
+        graph[n] = edges
+    return graph
+
+
+def _cycles(graph: dict[str, set[str]]) -> list[list[str]]:
     index, low, stack, on, cycles, counter = {}, {}, [], set(), [], [0]
 
     def visit(v):  # Tarjan's strongly connected components
@@ -81,4 +96,21 @@ def test_no_import_circle_across_files():
     for v in graph:
         if v not in index:
             visit(v)
+    return cycles
+
+
+def test_no_import_circle_across_files():
+    cycles = _cycles(_graph(_modules()))
     assert not cycles, f"import circles: {cycles}"
+
+
+def test_the_graph_sees_edges_into_packages_and_the_kernel_circle():
+    """The checker itself: an import of a package (``from .kernel import CKernel``) is an edge into its
+    ``__init__``, and the engine ↔ kernel backend circle (the backend importing the engine back) is found."""
+    modules = _modules()
+    graph = _graph(modules)
+    assert "cellworld.kernel" in graph["cellworld.engine"]
+    assert "cellworld.kernel.backend" in graph["cellworld.kernel"]
+    graph["cellworld.kernel.backend"] = graph["cellworld.kernel.backend"] | {"cellworld.engine"}
+    assert any({"cellworld.engine", "cellworld.kernel", "cellworld.kernel.backend"} <= set(c)
+               for c in _cycles(graph))

@@ -15,6 +15,7 @@ import math
 
 import torch
 
+from .. import constants as E
 from .. import geometry as geo
 from ..config import BotEvadeConfig
 from .build import KernelUnavailable, load
@@ -147,7 +148,6 @@ class CKernel:
         self._tables_struct = _Tables(**{k: v.data_ptr() for k, v in self._tables.items()})
 
     def _make_params(self) -> None:
-        from .. import engine as E  # the engine's constants (imported here: engine imports this module)
         eng, cfg, w = self.engine, self.engine.cfg, self.engine.world
         p = _Params()
         p.n, p.num_cells, p.num_free, p.num_spawn = eng.n, w.num_cells, w.num_free, w.spawn_ids.numel()
