@@ -50,7 +50,7 @@ def _make(name: str):
     obs_dim, discrete, batch, hidden = SIZES[name]
     with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
         cfg = OmegaConf.to_container(compose(config_name="train", overrides=[f"agent={name}", f"agent.hidden={hidden}"]),
-                                     resolve=True)
+                                     resolve=True, enum_to_str=True)
     action = Categorical(NUM_CELLS) if discrete else Bounded(torch.zeros(3), torch.ones(3), (3,))
     env = SimpleNamespace(observation_spec=Composite(observation=Unbounded((obs_dim,))), action_spec=action)
     torch.manual_seed(0)

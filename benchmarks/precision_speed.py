@@ -75,7 +75,7 @@ def agent_rows(model: str, repeats: int) -> list[str]:
     for precision in ("fp32", "bf16"):
         with initialize_config_dir(config_dir=conf, version_base="1.3"):
             cfg = OmegaConf.to_container(compose(config_name="train", overrides=[
-                f"model={model}", f"agent.precision={precision}"]), resolve=True)
+                f"model={model}", f"agent.precision={precision}"]), resolve=True, enum_to_str=True)
         env = make_env(cfg["env"], 8, "cpu", cfg["intrinsic"])
         agents[precision] = make_agent(cfg, env, "cpu")
     b, h = cfg["batch_size"], agents["fp32"].slice_len

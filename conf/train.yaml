@@ -3,6 +3,7 @@
 # Order: this file's values first, then the groups (an agent file may set training keys, e.g. agent=sac sets
 # batch_size 256), then experiment/ and debug/, then the command line.
 defaults:
+  - base_train             # the schema of the keys below (training.configs.TrainSchema)
   - _self_
   - env: fixed_length      # the authors' TD-MPC2 training wrapper: 300-step episodes, frozen +1 after the goal
   - agent: tdmpc2_lite    # tdmpc2 = the official 512 x 6 planner; sac | dqn (online), bc | cql | iql (offline)
@@ -34,6 +35,7 @@ discount: null            # null = TD-MPC2's heuristic from env.max_steps (300 -
 log_every: 500            # env steps between train.csv rows
 time_limit_s: null        # stop (evaluate, checkpoint) after this much training wall-clock; null = no limit
 progress: true
+plugins: []              # modules imported before composition, e.g. plugins=[mypkg] (docs/EXTENDING.md)
 
 eval:
   every: 2000             # env steps (the authors' release: 4000)

@@ -29,6 +29,7 @@ paper's latent-surprise intrinsic reward −β·MSE(d(z_t, a_t), sg(z')) to the 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Literal
 
 import torch
 from tensordict import NestedKey, TensorDict, TensorDictBase
@@ -92,9 +93,10 @@ class TDMPC2Loss(LossModule):
 
     def __init__(self, world_model, discount: float = 0.9833, rho: float = 0.5, consistency_coef: float = 20.0,
                  reward_coef: float = 0.1, value_coef: float = 0.1, entropy_coef: float = 1e-4,
-                 policy_q: str = "avg", policy_loss: str = "official", scale_tau: float = 0.01,
+                 policy_q: Literal["avg", "min"] = "avg", policy_loss: Literal["official", "fork"] = "official",
+                 scale_tau: float = 0.01,
                  reward_key=("next", "reward"), target_reward_key=("next", "reward"), surprise_coef: float = 0.0,
-                 surprise_target: str = "next", seed: int = 0):
+                 surprise_target: Literal["next", "current"] = "next", seed: int = 0):
         super().__init__()
         if policy_q not in ("avg", "min"):
             raise ValueError(f"policy_q must be 'avg' or 'min', got {policy_q!r}")
@@ -106,7 +108,8 @@ class TDMPC2Loss(LossModule):
         self.discount, self.rho = float(discount), float(rho)
         self.consistency_coef, self.reward_coef, self.value_coef = consistency_coef, reward_coef, value_coef
         self.entropy_coef, self.policy_q, self.policy_loss = float(entropy_coef), policy_q, policy_loss
-        self.set_keys(reward=reward_key, target_reward=target_reward_key)
+        self.set_keys(reward=tuple(reward_key) if isinstance(reward_key, list) else reward_key,
+                      target_reward=tuple(target_reward_key) if isinstance(target_reward_key, list) else target_reward_key)
         self.surprise_coef, self.surprise_target = float(surprise_coef), surprise_target
         self.scale = RunningScale(scale_tau)
         self.generator = torch.Generator(device=world_model.action_low.device).manual_seed(int(seed))

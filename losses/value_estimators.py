@@ -1,7 +1,7 @@
 """Swappable TD targets, as torchrl value estimators.
 
-For the TD-MPC2 loss (set with ``TDMPC2Loss.make_value_estimator(estimator)``; the ``value`` group's
-:class:`TDTarget` and :class:`VariancePenalty` build them with ``for_world_model``):
+For the TD-MPC2 loss (set with ``TDMPC2Loss.make_value_estimator(estimator)``; ``conf/value/variance_penalized.yaml``
+names :class:`VariancePenalizedTarget` with ``_partial_: true`` and the agent binds the world model and γ):
 
 * :class:`LatentTDTarget` (``td``, the original): y = r + γ·(1 − terminated)·min(Q^tgt_k1, Q^tgt_k2)(z', a'),
   z' = enc(o'), a' ~ π(z'), k1 ≠ k2 two random target heads.
@@ -20,27 +20,26 @@ each under ``"next"``), and run the world model's ``policy`` and ``q_value`` Ten
 For stock torchrl losses with a discrete Q network (DQN, double DQN, discrete CQL), which call the estimator's
 ``value_estimate``:
 
-* :class:`VariancePenalizedTD0Estimator`: TD(0) with the next state's value reduced by α·clamp(Var_a Q(s', a));
-  use it with ``DQNLoss(...).make_value_estimator(VariancePenalizedTD0Estimator, gamma=0.99,
+* :class:`VariancePenalizedTD0Estimator` (``value=variance_penalized_q``): TD(0) with the next state's value
+  reduced by α·clamp(Var_a Q(s', a)); use it with ``DQNLoss(...).make_value_estimator(VariancePenalizedTD0Estimator, gamma=0.99,
   value_network=qnet, alpha=0.2)`` (``DiscreteCQLLoss`` alike). (SAC and continuous CQL reduce their Q ensemble
   with ``min`` *inside* the loss before calling the estimator, so a variance over heads cannot be added by
   swapping the estimator there.)
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
+from typing import Literal
 
 import torch
 from tensordict import NestedKey, TensorDict, TensorDictBase, unravel_key_list
 from torchrl.envs.utils import step_mdp
 from torchrl.objectives.utils import hold_out_net
-from torchrl.objectives import ValueEstimators
 from torchrl.objectives.value import TD0Estimator, ValueEstimatorBase
 
 from modules.world_model import LATENT, OBSERVATION, Q_VALUE
 
 VARIANCE_MODES = ("joint", "ensemble", "actions")
-ALPHA, MAX_VARIANCE = 0.2, 1000.0   # the authors' penalty coefficient and variance clamp
 
 
 def variance_over(values: torch.Tensor, mode: str = "joint") -> torch.Tensor:
@@ -146,8 +145,9 @@ class VariancePenalizedTarget(LatentTDTarget):
     """
 
     def __init__(self, world_model, gamma: float = 0.9833, generator: torch.Generator | None = None,
-                 alpha: float = ALPHA, max_variance: float = MAX_VARIANCE, grid_size: int = 20, wait: float = 1.0,
-                 actions: str = "grid", variance: str = "joint", chunk_rows: int | None = None):
+                 alpha: float = 0.2, max_variance: float = 1000.0, grid_size: int = 20, wait: float = 1.0,
+                 actions: Literal["grid", "sample"] = "grid", variance: Literal["joint", "ensemble", "actions"] = "joint",
+                 chunk_rows: int | None = None):
         super().__init__(world_model, gamma, generator)
         if grid_size < 1 or (grid_size < 2 and variance != "ensemble"):
             raise ValueError(f"grid_size must be >= 2 (>= 1 for variance='ensemble'), got {grid_size}")
@@ -207,7 +207,7 @@ class VariancePenalizedTD0Estimator(TD0Estimator):
     ignores too, so there the target (stock or penalised) is computed with the online network.
     """
 
-    def __init__(self, *, gamma: float, value_network, alpha: float = ALPHA, max_variance: float = MAX_VARIANCE,
+    def __init__(self, *, gamma: float, value_network, alpha: float = 0.2, max_variance: float = 1000.0,
                  action_value_key="action_value", **kwargs):
         super().__init__(gamma=gamma, value_network=value_network, **kwargs)
         self.set_keys(value="chosen_action_value")  # what a QValueActor writes; DQNLoss may override
@@ -226,68 +226,3 @@ class VariancePenalizedTD0Estimator(TD0Estimator):
         if next_value is None:
             next_value = step_td.get(self.tensor_keys.value)
         return super().value_estimate(tensordict, next_value=next_value - penalty)
-
-
-# ---------------------------------------------------------------------------------------------- the value group
-@dataclass
-class TDTarget:
-    """``value=td``: the plain TD target, as each kind of loss needs it."""
-
-    def for_world_model(self, world_model, gamma: float, generator=None) -> LatentTDTarget:
-        """TD-MPC2's latent target (:class:`LatentTDTarget`)."""
-        return LatentTDTarget(world_model, gamma, generator)
-
-    def for_q_loss(self, loss, gamma: float) -> None:
-        """torchrl's TD(0) on a stock Q-learning loss (DQN, discrete CQL)."""
-        loss.make_value_estimator(ValueEstimators.TD0, gamma=float(gamma))
-
-
-@dataclass
-class VariancePenalty:
-    """``value=variance_penalized``: the paper's variance-penalised target (options: :class:`VariancePenalizedTarget`).
-
-    ``grid_size``, ``wait``, ``actions`` and ``variance`` describe the continuous (x, y, wait) action set that
-    TD-MPC2 penalises; a discrete Q network's penalty is the variance over its own actions, so
-    :meth:`for_q_loss` refuses them unless they keep their defaults."""
-
-    alpha: float = ALPHA
-    max_variance: float = MAX_VARIANCE
-    grid_size: int = 20
-    wait: float = 1.0
-    actions: str = "grid"
-    variance: str = "joint"
-
-    def for_world_model(self, world_model, gamma: float, generator=None) -> VariancePenalizedTarget:
-        return VariancePenalizedTarget(world_model, gamma, generator, alpha=self.alpha, max_variance=self.max_variance,
-                                       grid_size=self.grid_size, wait=self.wait, actions=self.actions,
-                                       variance=self.variance)
-
-    def for_q_loss(self, loss, gamma: float) -> None:
-        """:class:`VariancePenalizedTD0Estimator` on a stock Q-learning loss (DQN, discrete CQL).
-
-        Raises:
-            ValueError: a continuous-action option set away from its default."""
-        grid = [f for f in fields(self) if f.name in ("grid_size", "wait", "actions", "variance")]
-        changed = {f.name: getattr(self, f.name) for f in grid if getattr(self, f.name) != f.default}
-        if changed:
-            raise ValueError(f"value options {changed} describe TD-MPC2's continuous (x, y, wait) action grid; a "
-                             "discrete Q network's penalty is the variance over its own actions: leave value."
-                             f"{'/'.join(changed)} at their defaults")
-        loss.make_value_estimator(VariancePenalizedTD0Estimator, gamma=float(gamma), value_network=loss.value_network,
-                                  alpha=self.alpha, max_variance=self.max_variance)
-
-
-@dataclass
-class TDConfig(TDTarget):
-    """Schema of ``conf/value/td.yaml``."""
-
-    _target_: str = "losses.value_estimators.TDTarget"
-    name: str = "td"
-
-
-@dataclass
-class VariancePenalizedConfig(VariancePenalty):
-    """Schema of ``conf/value/variance_penalized.yaml``."""
-
-    _target_: str = "losses.value_estimators.VariancePenalty"
-    name: str = "variance_penalized"

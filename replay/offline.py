@@ -2,7 +2,7 @@
 
     data = build_offline_dataset(None)                         # the shipped mouse episodes, 11-field observations
     data = build_offline_dataset(["mice/", "run/rollouts.traj.pt"], observation="paper10")
-    rb = uniform_buffer(len(data), 256, slice_len=1, seed=0); rb.extend(data)
+    rb = window_buffer(WindowSampler(1), len(data), 256, seed=0); rb.extend(data)
 
 Every source becomes the same discrete-cell view (docs/PAPER.md §Offline RL): the action of state t is the free cell
 (index 0…F−1, F = 295 in 21_05) of the prey's position at t+1, so mice, continuous agents and discrete agents
@@ -106,5 +106,4 @@ class OfflineDataConfig:
     ``observation`` layout, ``world`` and the device."""
 
     _target_: str = "replay.offline.build_offline_dataset"
-    name: str = "mice"                        # a label: which dataset this is
     paths: Optional[List[str]] = None         # None: the shipped mouse episodes

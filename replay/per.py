@@ -34,7 +34,8 @@ class PrioritizedWindowSampler(WindowSampler):
         slice_len: H (1 = transitions).
         alpha: priority exponent α, default 0.6.
         beta: initial IS exponent β₀, default 0.4; ``beta_end`` final value, default 1.0.
-        beta_steps: steps over which β is annealed linearly, default 100_000.
+        beta_steps: steps over which β is annealed linearly; ``None`` (default): the run's number of updates, set
+            with :meth:`plan_updates` before the first sample.
         eps: ε added to |δ|, default 1e-6.
         anneal_on_sample: advance β by one step per ``sample()`` call (default True).
         episode_key, done_key, seed: as in :class:`WindowSampler`.
@@ -43,19 +44,20 @@ class PrioritizedWindowSampler(WindowSampler):
     requires_shared_state = True
 
     def __init__(self, slice_len: int = 1, *, alpha: float = 0.6, beta: float = 0.4, beta_end: float = 1.0,
-                 beta_steps: int = 100_000, eps: float = 1e-6, anneal_on_sample: bool = True,
+                 beta_steps: int | None = None, eps: float = 1e-6, anneal_on_sample: bool = True,
                  episode_key="episode", done_key=("next", "done"), seed: int | None = None):
         super().__init__(slice_len, episode_key=episode_key, done_key=done_key, weighting="window", seed=seed)
         if alpha < 0:
             raise ValueError(f"PER alpha must be >= 0, got {alpha}")
         if not (0 <= beta <= 1 and 0 <= beta_end <= 1):
             raise ValueError(f"PER beta and beta_end must be within [0, 1], got {beta}, {beta_end}")
-        if int(beta_steps) < 1:
-            raise ValueError(f"PER beta_steps must be >= 1, got {beta_steps}")
+        if beta_steps is not None and int(beta_steps) < 1:
+            raise ValueError(f"PER beta_steps must be >= 1 or None, got {beta_steps}")
         if not eps > 0:
             raise ValueError(f"PER eps must be > 0, got {eps}")
         self.alpha, self.beta0, self.beta_end = float(alpha), float(beta), float(beta_end)
-        self.beta_steps, self.eps, self.anneal_on_sample = int(beta_steps), float(eps), bool(anneal_on_sample)
+        self.beta_steps = None if beta_steps is None else int(beta_steps)
+        self.eps, self.anneal_on_sample = float(eps), bool(anneal_on_sample)
         self._priority = torch.zeros(0, dtype=torch.float64)
         self._max_priority = 1.0
         self._steps = 0
@@ -64,7 +66,15 @@ class PrioritizedWindowSampler(WindowSampler):
     @property
     def beta(self) -> float:
         """Current β = β₀ + (β_end − β₀)·min(1, steps / beta_steps)."""
+        if self.beta_steps is None:
+            raise RuntimeError("PER beta_steps is None: call plan_updates(n) with the run's number of updates first")
         return self.beta0 + (self.beta_end - self.beta0) * min(1.0, self._steps / self.beta_steps)
+
+    def plan_updates(self, updates: int) -> None:
+        """``beta_steps=None``: anneal β over ``updates`` (the run's updates: β reaches ``beta_end`` at the last);
+        a set ``beta_steps`` is kept."""
+        if self.beta_steps is None:
+            self.beta_steps = max(1, int(updates))
 
     def step(self, n: int = 1) -> None:
         """Advances the β schedule by ``n`` steps (use with ``anneal_on_sample=False``, e.g. once per update)."""
@@ -156,5 +166,6 @@ class PrioritizedWindowSampler(WindowSampler):
         self._max_priority = 1.0
 
     def __repr__(self) -> str:
-        return (f"{type(self).__name__}(slice_len={self.slice_len}, alpha={self.alpha}, beta={self.beta:.3f}, "
+        beta = "unplanned" if self.beta_steps is None else f"{self.beta:.3f}"
+        return (f"{type(self).__name__}(slice_len={self.slice_len}, alpha={self.alpha}, beta={beta}, "
                 f"beta_steps={self.beta_steps}, eps={self.eps})")

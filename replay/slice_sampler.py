@@ -18,13 +18,18 @@ from __future__ import annotations
 
 import os
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Literal
 
 import torch
 from torchrl.data.replay_buffers.samplers import Sampler
 from torchrl.data.replay_buffers.storages import Storage
 
-__all__ = ["WindowIndex", "WindowSampler"]
+__all__ = ["WindowIndex", "WindowSampler", "nested_key"]
+
+
+def nested_key(key):
+    """A TensorDict key from a config value (YAML lists → nested-key tuples)."""
+    return tuple(key) if isinstance(key, list) else key
 
 _STATE_FILE = "sampler_state.pt"
 
@@ -60,9 +65,9 @@ class WindowSampler(Sampler):
         slice_len: H, transitions per window (H+1 observations). TD-MPC2's horizon, default 3.
         episode_key: row key holding the episode id (int64, unique per episode).
         done_key: row key of the done flag; a done before a window's last row also ends the block.
-        weighting: ``"episode"`` (default; the authors' and torchrl SliceSampler's scheme: an episode uniformly,
-            with replacement, then a uniformly random crop inside it) or ``"window"`` (every valid window
-            equally likely, so long episodes are drawn more often).
+        weighting: ``"window"`` (default: every valid window equally likely, so long episodes are drawn more
+            often) or ``"episode"`` (the authors' and torchrl SliceSampler's scheme: an episode uniformly, with
+            replacement, then a uniformly random crop inside it; oversamples short episodes).
         seed: seeds a private generator, used only when the buffer gives none (``self._rng`` is None); with
             neither, torch's global RNG is used.
     """
@@ -70,14 +75,14 @@ class WindowSampler(Sampler):
     requires_shared_state = False
 
     def __init__(self, slice_len: int = 3, *, episode_key="episode", done_key=("next", "done"),
-                 weighting: str = "episode", seed: int | None = None):
+                 weighting: Literal["window", "episode"] = "window", seed: int | None = None):
         if int(slice_len) < 1:
             raise ValueError(f"slice_len must be >= 1, got {slice_len}")
         if weighting not in ("episode", "window"):
             raise ValueError(f"weighting must be 'episode' or 'window', got {weighting!r}")
         self.slice_len = int(slice_len)
-        self.episode_key = episode_key
-        self.done_key = done_key
+        self.episode_key = nested_key(episode_key)
+        self.done_key = nested_key(done_key)
         self.weighting = weighting
         self._own_rng = torch.Generator().manual_seed(int(seed)) if seed is not None else None
         self._cache: WindowIndex | None = None

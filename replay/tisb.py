@@ -5,17 +5,17 @@
 * :class:`NegativeRewardAmplifier` is a replay-buffer transform that multiplies every negative reward of the
   **sampled** batch by ``factor`` (×200 in the paper); the stored data keep the raw env rewards.
 
-Use either alone or both (``replay.tisb_buffer(...)`` builds both, each toggleable).
+Use either alone or both (``conf/buffer/tisb.yaml`` names both: ``buffer.sampler`` and ``buffer.transform``).
 """
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, Literal
 
 import torch
 from torchrl.data.replay_buffers.storages import Storage
 from torchrl.envs.transforms import Transform
 
-from .slice_sampler import WindowIndex, WindowSampler
+from .slice_sampler import WindowIndex, WindowSampler, nested_key
 
 __all__ = ["NegativeRewardAmplifier", "TISBSampler"]
 
@@ -52,9 +52,10 @@ class TISBSampler(WindowSampler):
         slice_len, episode_key, done_key, seed: as in :class:`WindowSampler`.
     """
 
-    def __init__(self, fraction: float = 0.5, mode: str = "pool", *, pool_factor: int = 5, fill: str = "uniform",
-                 reward_key=("next", "reward"), slice_len: int = 3, episode_key="episode",
-                 done_key=("next", "done"), weighting: str = "window", seed: int | None = None):
+    def __init__(self, fraction: float = 0.5, mode: Literal["pool", "anchored"] = "pool", *, pool_factor: int = 5,
+                 fill: Literal["uniform", "non_negative"] = "uniform", reward_key=("next", "reward"),
+                 slice_len: int = 3, episode_key="episode", done_key=("next", "done"),
+                 weighting: Literal["window", "episode"] = "window", seed: int | None = None):
         super().__init__(slice_len, episode_key=episode_key, done_key=done_key, weighting=weighting, seed=seed)
         fraction = float(fraction)
         if not 0.0 <= fraction <= 1.0:
@@ -66,7 +67,7 @@ class TISBSampler(WindowSampler):
         if fill not in ("uniform", "non_negative"):
             raise ValueError(f"TISB fill must be 'uniform' or 'non_negative', got {fill!r}")
         self.fraction, self.mode, self.pool_factor, self.fill = fraction, mode, int(pool_factor), fill
-        self.reward_key = reward_key
+        self.reward_key = nested_key(reward_key)
         self.last_negative_share: float = float("nan")
         self._neg_cache: tuple[int, torch.Tensor, torch.Tensor] | None = None
 
@@ -171,6 +172,7 @@ class NegativeRewardAmplifier(Transform):
     """
 
     def __init__(self, factor: float = 200.0, in_key=("next", "reward"), out_key=None):
+        in_key, out_key = nested_key(in_key), nested_key(out_key)
         factor = float(factor)
         if not factor > 0:
             raise ValueError(f"amplification factor must be > 0, got {factor}")

@@ -20,19 +20,19 @@ CONF = str(pathlib.Path(__file__).resolve().parents[1] / "conf")
 def _cfg(*overrides) -> dict:
     with initialize_config_dir(config_dir=CONF, version_base="1.3"):
         return OmegaConf.to_container(compose(config_name="train", overrides=["debug=tiny", *overrides]),
-                                      resolve=True)
+                                      resolve=True, enum_to_str=True)
 
 
 @pytest.mark.parametrize("overrides", [
-    ["agent=sac"], ["agent=dqn"], ["agent=dqn", "buffer=per", "value=variance_penalized"],
+    ["agent=sac"], ["agent=dqn"], ["agent=dqn", "buffer=per", "value=variance_penalized_q"],
     ["agent=sac", "buffer=tisb", "intrinsic=smirl"], ["agent=dqn", "buffer=tisb"],
-    ["agent=bc"], ["agent=cql"], ["agent=cql", "value=variance_penalized"], ["agent=iql"], ["agent=iql", "buffer=tisb"],
+    ["agent=bc"], ["agent=cql"], ["agent=cql", "value=variance_penalized_q"], ["agent=iql"], ["agent=iql", "buffer=tisb"],
 ], ids=lambda o: " ".join(o))
 def test_agent_trains_evaluates_and_writes_outputs(tmp_path, overrides):
     cfg = _cfg(*overrides)
     summary = Trainer(cfg, tmp_path).run()
     assert summary["step"] == cfg["total_steps"] and summary["updates"] > 0
-    offline = cfg["agent"]["name"] in ("bc", "cql", "iql")
+    offline = cfg["agent"]["_target_"].rsplit(".", 1)[1] in ("BCAgent", "CQLAgent", "IQLAgent")
     assert summary["offline"] == offline
     assert summary["updates"] == (cfg["total_steps"] if offline else summary["updates"])
     for name in ("checkpoint.pt", "rollouts.traj.pt", "train.csv", "eval.csv", "summary.json"):
@@ -82,7 +82,7 @@ def test_loaded_agent_acts_like_the_trained_one(tmp_path):
     t = Trainer(_cfg("agent=dqn"), tmp_path)
     t.run()
     cfg, agent = load_agent(tmp_path)
-    assert cfg["agent"]["name"] == "dqn"
+    assert cfg["agent"]["_target_"] == "training.agents.dqn.DQNAgent"
     td = t.eval_env.reset()
     with t.agent.eval_policy() as p1, agent.eval_policy() as p2:
         assert torch.equal(p1(td.clone())["action"], p2(td.clone())["action"])
@@ -90,14 +90,14 @@ def test_loaded_agent_acts_like_the_trained_one(tmp_path):
 
 @pytest.mark.parametrize("overrides, match", [
     (["agent=sac", "value=variance_penalized"], "SACLoss takes the min"),
-    (["agent=bc", "buffer=per"], "behaviour cloning"),
-    (["agent=iql", "intrinsic=smirl"], "intrinsic"),
-    (["agent=dqn", "intrinsic=smirl_latent"], "smirl_latent"),
+    (["agent=bc", "buffer=per"], "writes no TD error"),
+    (["agent=bc", "buffer=tisb"], "behaviour cloning reads no reward"),
+    (["agent=iql", "intrinsic=smirl"], "intrinsic=none"),
+    (["agent=dqn", "intrinsic=smirl_latent"], "no latent model"),
+    (["agent=dqn", "value=variance_penalized"], "value=variance_penalized_q"),
+    (["value=variance_penalized_q"], "value=variance_penalized"),
     (["agent=dqn", "env.action=continuous"], "env.action=discrete"),
     (["agent=sac", "env.action=discrete"], "env.action=continuous"),
-    (["agent=dqn", "buffer=tisb", "buffer.amplify_targets=reward", "buffer.options.amplified_key=[next,r2]"],
-     "one target"),
-    (["agent.name=ppo"], "unknown agent"),
 ])
 def test_unsupported_combinations_fail_at_start_up(tmp_path, overrides, match):
     with pytest.raises(ValueError, match=match):
@@ -112,7 +112,7 @@ def test_offline_agent_without_data_fails_at_start_up(tmp_path):
 
 
 def test_dqn_value_option_swaps_in_the_variance_penalty(tmp_path):
-    t = Trainer(_cfg("agent=dqn", "value=variance_penalized", "value.alpha=0.5"), tmp_path)
+    t = Trainer(_cfg("agent=dqn", "value=variance_penalized_q", "value.alpha=0.5"), tmp_path)
     est = t.agent.loss.value_estimator
     assert isinstance(est, VariancePenalizedTD0Estimator) and est.alpha == 0.5
 

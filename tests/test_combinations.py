@@ -24,7 +24,7 @@ BUFFERS, VALUES, INTRINSICS = ("uniform", "per", "tisb"), ("td", "variance_penal
 def _cfg(*overrides) -> dict:
     with initialize_config_dir(config_dir=CONF, version_base="1.3"):
         return OmegaConf.to_container(compose(config_name="train", overrides=["debug=tiny", *overrides]),
-                                      resolve=True)
+                                      resolve=True, enum_to_str=True)
 
 
 AGENTS = {name: get_class(_cfg(f"agent={name}")["agent"]["_target_"])        # the classes conf/agent names

@@ -117,7 +117,7 @@ def conf(tmp_path):
 def _cfg(conf, *overrides) -> dict:
     with initialize_config_dir(config_dir=conf, version_base="1.3"):
         return OmegaConf.to_container(compose(config_name="train", overrides=["debug=tiny", *overrides]),
-                                      resolve=True)
+                                      resolve=True, enum_to_str=True)
 
 
 def test_docs_show_the_tested_yaml():

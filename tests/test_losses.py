@@ -131,12 +131,10 @@ def test_variance_modes():
 
 
 def test_make_value_estimator_swaps_the_target_and_rejects_unknown():
-    from losses.value_estimators import VariancePenalty
-
     wm = _randomise(WorldModel(ModelConfig(**TINY)))
     loss = TDMPC2Loss(wm)
     assert isinstance(loss.value_estimator, LatentTDTarget) and loss.value_estimator.gamma == loss.discount
-    vp = VariancePenalty(alpha=0.1, grid_size=3).for_world_model(wm, loss.discount, loss.generator)
+    vp = VariancePenalizedTarget(wm, loss.discount, loss.generator, alpha=0.1, grid_size=3)
     assert loss.make_value_estimator(vp).value_estimator is vp
     assert torch.isfinite(sum(v for k, v in loss(_batch()).items() if k.startswith("loss_")))
     loss.make_value_estimator(VariancePenalizedTarget, grid_size=3, alpha=0.2)  # a subclass, built on the loss's model

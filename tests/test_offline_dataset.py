@@ -85,7 +85,7 @@ def test_data_config_builds_the_dataset_through_its_target(tmp_path):
                      .glob("*.json*"))[0]
     with initialize_config_dir(config_dir=str(conf), version_base="1.3"):
         cfg = OmegaConf.to_container(compose(config_name="train", overrides=[
-            "agent=iql", "data=mice", f"data.paths=[{episode}]"]), resolve=True)
+            "agent=iql", "data=mice", f"data.paths=[{episode}]"]), resolve=True, enum_to_str=True)
     assert cfg["data"]["_target_"] == "replay.offline.build_offline_dataset"
     data = make_dataset(cfg, "cpu")
     expected = build_offline_dataset([episode], observation=cfg["env"]["observation"])

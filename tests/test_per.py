@@ -4,7 +4,8 @@ import pytest
 import torch
 from tensordict import TensorDict
 
-from replay import PrioritizedWindowSampler, per_buffer
+from buffers import per_buffer
+from replay import PrioritizedWindowSampler
 
 
 def episode(eid: int, length: int) -> TensorDict:

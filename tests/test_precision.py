@@ -89,7 +89,7 @@ def test_agent_precision_option_reaches_planner_and_update():
     conf = str(pathlib.Path(__file__).resolve().parents[1] / "conf")
     with initialize_config_dir(config_dir=conf, version_base="1.3"):
         cfg = OmegaConf.to_container(compose(config_name="train", overrides=["debug=tiny", "agent.precision=bf16"]),
-                                     resolve=True)
+                                     resolve=True, enum_to_str=True)
     env = make_env(cfg["env"], 2, "cpu", cfg["intrinsic"])
     agent = make_agent(cfg, env, "cpu")
     assert agent.planner.precision == "bf16"

@@ -7,9 +7,11 @@ from hypothesis import strategies as st
 from tensordict import TensorDict
 
 import replay
-from replay import WindowSampler, per_buffer, tisb_buffer, uniform_buffer
+from buffers import per_buffer, tisb_buffer, uniform_buffer
+from replay import PrioritizedWindowSampler, TISBSampler, WindowSampler
 
 D, A = 3, 2
+BUILDERS = {"uniform": uniform_buffer, "per": per_buffer, "tisb": tisb_buffer}
 
 
 def episode(eid: int, length: int, terminated: bool = True, neg_at=()) -> TensorDict:
@@ -137,7 +139,7 @@ def test_reproducible_given_seed_and_standalone_sampler_seed():
                                        ("tisb", {"mode": "pool"}), ("tisb", {"mode": "anchored"})])
 def test_state_dict_round_trip(tmp_path, kind, opts):
     def make():
-        return getattr(replay, f"{kind}_buffer")(64, batch_size=8, slice_len=3, seed=11, **opts)
+        return BUILDERS[kind](64, batch_size=8, slice_len=3, seed=11, **opts)
 
     rb = make()
     for e in range(12):                    # 12*7 = 84 rows > 64: the storage has wrapped
@@ -149,7 +151,7 @@ def test_state_dict_round_trip(tmp_path, kind, opts):
     torch.save(rb.state_dict(), tmp_path / "rb.pt")
     expected = [rb.sample() for _ in range(4)]
 
-    fresh = getattr(replay, f"{kind}_buffer")(64, batch_size=8, slice_len=3, seed=999, **opts)
+    fresh = BUILDERS[kind](64, batch_size=8, slice_len=3, seed=999, **opts)
     fresh.load_state_dict(torch.load(tmp_path / "rb.pt", weights_only=True))
     assert len(fresh) == len(rb)
     got = [fresh.sample() for _ in range(4)]
@@ -174,30 +176,33 @@ def test_dumps_loads(tmp_path):
     assert len(fresh) == 20
 
 
-def test_factory_errors():
+def test_construction_errors():
     with pytest.raises(TypeError, match="alpha"):
-        uniform_buffer(10, 2, alpha=0.6)
+        WindowSampler(3, alpha=0.6)
     with pytest.raises(ValueError, match=r"within \[0, 1\]"):
-        tisb_buffer(10, 2, fraction=1.5)
+        TISBSampler(fraction=1.5)
     with pytest.raises(ValueError, match="weighting"):
-        uniform_buffer(10, 2, weighting="tail")
+        WindowSampler(3, weighting="tail")
     with pytest.raises(ValueError, match=">= 1"):
-        per_buffer(10, 0)
-    with pytest.raises(TypeError, match="rebalance=True"):
-        tisb_buffer(10, 2, rebalance=False, fraction=0.3)
+        uniform_buffer(10, 0)
+    with pytest.raises(ValueError, match="exceeds the capacity"):
+        uniform_buffer(2, 2, slice_len=3)
 
 
-def test_factory_tisb_toggles():
-    rb = tisb_buffer(10, 2, amplify=False)
-    assert len(rb._transform) == 0
-    rb = tisb_buffer(10, 2, rebalance=False)
-    assert type(rb.sampler) is WindowSampler and len(rb._transform) == 1
+def test_uniform_and_tisb_draw_windows_alike_by_default():
+    """One default weighting for every window sampler: TISB at f = 0 draws what the uniform buffer draws."""
+    assert WindowSampler().weighting == TISBSampler().weighting == PrioritizedWindowSampler().weighting == "window"
+    a, b = uniform_buffer(200, 8, seed=3), tisb_buffer(200, 8, seed=3, fraction=0.0, mode="anchored")
+    for e in range(10):
+        a.extend(episode(e, 4 + e))
+        b.extend(episode(e, 4 + e))
+    assert torch.equal(a.sample()["index"].sort().values, b.sample()["index"].sort().values)
 
 
 @pytest.mark.skipif(not torch.cuda.is_available(), reason="needs CUDA")
 @pytest.mark.parametrize("kind", ["uniform", "per", "tisb"])
 def test_cuda_storage(kind):
-    rb = getattr(replay, f"{kind}_buffer")(100, batch_size=8, slice_len=3, device="cuda", seed=0)
+    rb = BUILDERS[kind](100, batch_size=8, slice_len=3, device="cuda", seed=0)
     for e in range(5):
         rb.extend(episode(e, 9, neg_at=(4,)).to("cuda"))
     s = rb.sample()

@@ -49,7 +49,7 @@ def test_sweep_commands_group_one_key_sweeps_and_share_runs():
     study = load_study("tisb_sweep")
     conds = condition_overrides(study, "cpu", [])
     cmds = [" ".join(c[3:]) for c in sweep_commands(conds, [0, 1, 2], "/x", "local")]
-    assert any("buffer.options.fraction=0.0,0.25,0.75,1.0" in c for c in cmds)
+    assert any("buffer.sampler.fraction=0.0,0.25,0.75,1.0" in c for c in cmds)
     assert any(c.endswith("preset=cpu experiment=tisb seed=0,1,2 progress=false hydra.sweep.dir=/x") for c in cmds)
     ablation = condition_overrides(load_study("ablation"), "cpu", [])
     assert ablation["tisb"] == conds["f0.50"]                      # the same runs in both studies

@@ -82,7 +82,7 @@ def test_resume_refuses_a_different_config_and_keeps_the_record(tmp_path):
     res = _train(run, "seed=1", check=False)
     assert res.returncode == 2 and "seed: 0 (stored) -> 1 (this launch)" in res.stderr
     res = _train(run, "experiment=per", check=False)
-    assert res.returncode == 2 and "buffer.kind: 'tisb' (stored) -> 'per'" in res.stderr
+    assert res.returncode == 2 and "buffer.sampler._target_: 'replay.TISBSampler' (stored) -> 'replay.PrioritizedWindowSampler'" in res.stderr
     res = _train(run, "resume=false", check=False)
     assert res.returncode == 2 and "resume=false" in res.stderr
     assert {p: (run / ".hydra" / p).read_bytes() for p in record} == record

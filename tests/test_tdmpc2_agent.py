@@ -17,7 +17,7 @@ import torch
 from tensordict import TensorDict, unravel_key_list
 
 from losses import TDMPC2Loss
-from losses.value_estimators import TDTarget, VariancePenalty
+from losses.value_estimators import VariancePenalizedTarget
 from modules import ModelConfig, MPPIPlanner
 from training.agents.base import RunContext
 from training.agents.tdmpc2 import TDMPC2Agent
@@ -50,7 +50,7 @@ def build_agent(model: dict, agent_cfg: dict, value: dict, *, seed: int, low=0.0
                             high=torch.as_tensor(high, dtype=torch.float32).expand(3).clone())
     env = SimpleNamespace(action_spec=SimpleNamespace(space=space), observation_spec={"observation": torch.zeros(10)})
     options = dict(value)
-    target = TDTarget() if options.pop("name") == "td" else VariancePenalty(**options)
+    target = None if options.pop("name") == "td" else partial(VariancePenalizedTarget, **options)
     run = RunContext(discount=0.9833, seed=seed, device=torch.device("cpu"), total_steps=1000, value=target,
                      intrinsic=SimpleNamespace(surprise_coef=surprise_coef, surprise_target="next"),
                      model=partial(ModelConfig.from_kwargs, **model))

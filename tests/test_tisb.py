@@ -4,7 +4,8 @@ import pytest
 import torch
 from tensordict import TensorDict
 
-from replay import NegativeRewardAmplifier, TISBSampler, tisb_buffer
+from buffers import tisb_buffer
+from replay import NegativeRewardAmplifier, TISBSampler
 
 B, H = 256, 3
 
@@ -43,21 +44,20 @@ def storage_window_share(rb):
 
 @pytest.mark.parametrize("f", [0.0, 0.35, 0.5, 1.0])
 def test_pool_mode_hits_fraction_when_negatives_are_plentiful(f):
-    rb = tisb_buffer(10_000, B, H, seed=0, fraction=f, mode="pool", amplify=False)
-    fill(rb)                                          # 3 of 28 windows per episode are negative: p ≈ 0.107
+    rb = tisb_buffer(10_000, B, H, seed=0, fraction=f, mode="pool")
+    fill(rb, neg_pos=(5, 15, 25))                     # 9 of 28 windows per episode are negative: p ≈ 0.32
     p = storage_window_share(rb)
-    assert 0.09 < p < 0.12
+    assert 0.3 < p < 0.34 and 5 * p > 1.2            # the pool of 5B windows holds ≈ 1.6B negatives ≥ f·B
     for _ in range(5):
         s = rb.sample()
         share = neg_share(s)
-        if f <= 5 * p * 0.8:                          # the pool holds ≈ 5·p·B ≥ f·B negatives
-            assert share == int(B * f) / B
+        assert share == int(B * f) / B               # every f, the paper's 0.5 included
         assert torch.allclose(s["negative_share"], torch.tensor(share))
     assert rb.sampler.last_negative_share == share
 
 
 def test_pool_mode_caps_when_negatives_are_scarce():
-    rb = tisb_buffer(10_000, B, H, seed=1, fraction=0.5, mode="pool", amplify=False)
+    rb = tisb_buffer(10_000, B, H, seed=1, fraction=0.5, mode="pool")
     fill(rb, n_eps=100, neg_every=10)                 # p ≈ 0.0107 → cap ≈ min(0.5, 5p) ≈ 0.054
     p = storage_window_share(rb)
     shares = torch.tensor([neg_share(rb.sample()) for _ in range(20)])
@@ -67,7 +67,7 @@ def test_pool_mode_caps_when_negatives_are_scarce():
 
 def test_anchored_mode_uniform_fill():
     f = 0.5
-    rb = tisb_buffer(10_000, B, H, seed=2, fraction=f, mode="anchored", amplify=False)
+    rb = tisb_buffer(10_000, B, H, seed=2, fraction=f, mode="anchored")
     fill(rb, neg_every=2)
     p = storage_window_share(rb)
     shares = torch.tensor([neg_share(rb.sample()) for _ in range(20)])
@@ -77,8 +77,7 @@ def test_anchored_mode_uniform_fill():
 
 @pytest.mark.parametrize("f", [0.25, 0.5, 0.75])
 def test_anchored_mode_exact_with_non_negative_fill(f):
-    rb = tisb_buffer(10_000, B, H, seed=3, fraction=f, mode="anchored", fill="non_negative",
-                            amplify=False)
+    rb = tisb_buffer(10_000, B, H, seed=3, fraction=f, mode="anchored", fill="non_negative")
     fill(rb, neg_every=4)
     for _ in range(3):
         assert neg_share(rb.sample()) == int(B * f) / B
@@ -86,7 +85,7 @@ def test_anchored_mode_exact_with_non_negative_fill(f):
 
 def test_anchored_position_uniform_and_clipped():
     """A lone negative at the first row of its episode: the clipped window always starts there."""
-    rb = tisb_buffer(1000, B, H, seed=4, fraction=1.0, mode="anchored", amplify=False)
+    rb = tisb_buffer(1000, B, H, seed=4, fraction=1.0, mode="anchored")
     rb.extend(episode(0, 10, neg_at=(0,)))
     rb.extend(episode(1, 10, neg_at=(5,)))
     s = rb.sample().reshape(B, H)
@@ -99,7 +98,7 @@ def test_anchored_position_uniform_and_clipped():
 
 
 def test_anchored_without_negatives_falls_back_to_uniform():
-    rb = tisb_buffer(1000, B, H, seed=5, fraction=0.5, mode="anchored", amplify=False)
+    rb = tisb_buffer(1000, B, H, seed=5, fraction=0.5, mode="anchored")
     fill(rb, n_eps=5, neg_pos=())
     s = rb.sample()
     assert neg_share(s) == 0.0 and s["negative_share"].max() == 0
@@ -116,7 +115,7 @@ def test_fraction_validation():
 
 
 def test_amplification_only_at_sampling():
-    rb = tisb_buffer(1000, B, H, seed=6, fraction=0.5)
+    rb = tisb_buffer(1000, B, H, seed=6, fraction=0.5, amplification=200.0)
     fill(rb, n_eps=10)
     stored = rb.storage._storage.get(("next", "reward"))[: len(rb)].clone()
     s = rb.sample()
@@ -128,8 +127,7 @@ def test_amplification_only_at_sampling():
 
 
 def test_amplifier_separate_key_and_factor():
-    rb = tisb_buffer(1000, B, H, seed=7, amplification=50.0,
-                            amplified_key=("next", "reward_amplified"))
+    rb = tisb_buffer(1000, B, H, seed=7, amplification=50.0, amplified_key=("next", "reward_amplified"))
     fill(rb, n_eps=10)
     s = rb.sample()
     r, ra = s["next", "reward"], s["next", "reward_amplified"]

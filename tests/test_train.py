@@ -30,19 +30,20 @@ def _compose(*overrides):
 def test_every_experiment_composes(name):
     cfg = _compose(f"experiment={name}")
     assert cfg.experiment_name == name
-    resolved = OmegaConf.to_container(cfg, resolve=True)
-    from training.setup import validate
+    resolved = OmegaConf.to_container(cfg, resolve=True, enum_to_str=True)
+    from training.setup import check_run
 
-    validate(resolved)
+    check_run(resolved)
 
 
 def test_experiments_select_the_paper_components():
-    assert _compose("experiment=vp_tdmpc2").buffer.kind == "tisb"
-    assert _compose("experiment=vp_tdmpc2").value.name == "variance_penalized"
-    assert _compose("experiment=per").buffer.kind == "per"
-    assert _compose("experiment=smirl").intrinsic.name == "smirl"
+    assert _compose("experiment=vp_tdmpc2").buffer.sampler._target_ == "replay.TISBSampler"
+    assert _compose("experiment=vp_tdmpc2").value._target_ == "losses.VariancePenalizedTarget"
+    assert _compose("experiment=per").buffer.sampler._target_ == "replay.PrioritizedWindowSampler"
+    assert _compose("experiment=smirl").intrinsic._target_ == "training.intrinsic.SMiRL"
     release = _compose("experiment=vp_release")
-    assert release.buffer.options.fraction == 0.35 and release.batch_size == 512 and release.model.latent_dim == 512
+    assert release.buffer.sampler.fraction == 0.35 and release.buffer.sampler.weighting == "episode"
+    assert release.buffer.sampler.fraction == 0.35 and release.batch_size == 512 and release.model.latent_dim == 512
 
 
 @pytest.mark.parametrize("name", ["tdmpc2", "per", "tisb", "smirl", "smirl_tisb", "smirl_latent", "vp_tdmpc2"])
@@ -60,16 +61,17 @@ def test_every_experiment_trains_with_debug_tiny(name, tmp_path):
     traj = Trajectories.load(tmp_path / "rollouts.traj.pt")
     assert traj.num_episodes == 2 and traj.meta["condition"] == name
     header = (tmp_path / "train.csv").read_text().splitlines()[0]
-    assert "loss_value" in header and ("negative_share" in header) == (cfg.buffer.kind == "tisb")
+    assert "loss_value" in header and ("negative_share" in header) == (cfg.buffer.sampler._target_ == "replay.TISBSampler")
 
 
 @pytest.mark.parametrize("override, message", [
-    ("buffer=tisb,buffer.options.fraction=1.5", "fraction"),
+    ("buffer=tisb,buffer.sampler.fraction=1.5", "fraction"),
     ("model.latent_dim=30", "divisible"),
     ("agent.planner.num_pi_trajs=600", "num_pi_trajs"),
     ("env.action=discrete", "continuous"),
     ("+env.not_an_option=1", "not_an_option"),     # "+" adds a key past the schema: the env refuses it
-    ("buffer=tisb,buffer.amplify_targets=td_target", "amplified_key"),
+    ("agent=bc,buffer=per", "keeps priorities"),
+    ("agent=sac,value=variance_penalized", "SACLoss takes the min"),
 ])
 def test_bad_config_fails_at_start_up(override, message, tmp_path):
     from training.train import run
@@ -81,8 +83,9 @@ def test_bad_config_fails_at_start_up(override, message, tmp_path):
 
 @pytest.mark.parametrize("override, message", [
     ("env.not_an_option=1", "not_an_option"),
-    ("buffer=tisb,buffer.options.fractoin=0.5", "fractoin"),
-    ("buffer=tisb,buffer.options.fraction=abc", "fraction"),
+    ("buffer=tisb,buffer.sampler.fractoin=0.5", "fractoin"),
+    ("buffer=tisb,buffer.sampler.fraction=abc", "fraction"),
+    ("buffer=tisb,buffer.sampler.mode=poool", "mode"),
     ("value=variance_penalized,value.alhpa=0.1", "alhpa"),
     ("agent=dqn,agent.lr=fast", "lr"),
     ("agent.planner.num_sample=8", "num_sample"),
@@ -101,19 +104,24 @@ def test_wrong_key_or_type_fails_at_compose_time(override, message):
         _compose("debug=tiny", *override.split(","))
 
 
-def test_discrete_agent_refuses_the_vp_grid_options(tmp_path):
+def test_discrete_agent_refuses_the_world_model_vp_target(tmp_path):
     from training.train import run
 
-    with pytest.raises(ValueError, match="grid_size"):
+    with pytest.raises(ValueError, match="value=variance_penalized_q"):
         run(_compose("debug=tiny", "agent=dqn", "value=variance_penalized", "value.grid_size=3"), tmp_path)
 
 
 def test_tisb_amplification_for_the_td_target_only(tmp_path):
     from training.train import run
 
-    cfg = _compose("debug=tiny", "total_steps=120", "buffer=tisb", "buffer.amplify_targets=td_target",
-                   "buffer.options.amplified_key=[next,reward_amplified]")
+    cfg = _compose("debug=tiny", "total_steps=120", "buffer=tisb", "buffer.transform.out_key=[next,reward_amplified]",
+                   "agent.loss.target_reward_key=[next,reward_amplified]")
     assert run(cfg, tmp_path)["updates"] > 0
+    from training.trainer import Trainer
+
+    t = Trainer(OmegaConf.to_container(cfg, resolve=True, enum_to_str=True), tmp_path / "t")
+    assert t.agent.loss.tensor_keys.target_reward == ("next", "reward_amplified")
+    assert t.agent.loss.tensor_keys.reward == ("next", "reward")
 
 
 def test_unknown_group_option_is_a_clear_hydra_error():

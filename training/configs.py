@@ -1,85 +1,261 @@
-"""Config schemas of every swappable component, registered in Hydra's ConfigStore in one place.
+"""Config schemas, derived from the signatures of the classes the configs build, and the start-up plugin hook.
 
+A component's signature is its schema: :func:`schema_of` turns a class's (or function's) keyword parameters —
+their types and defaults — into a dataclass, so an option and its default are written once, in the class.
 Each ``conf/<group>/<option>.yaml`` extends its schema through its defaults list (``- base_<option>`` then
-``- _self_``), so a key the component does not take, or a value of the wrong type, fails when Hydra composes
-(``buffer.options.fractoin=0.5``, ``buffer.options.fraction=abc``). Every schema carries the ``_target_`` that
-:func:`training.setup` builds with ``hydra.utils.instantiate``. The schemas live beside their components:
+``- _self_``), so a key the class does not take, a value of the wrong type or a choice outside a ``Literal``
+fails when Hydra composes (``buffer.sampler.fractoin=0.5``, ``buffer.sampler.mode=poool``, ``num_envs=2.5``).
+The YAML files set only what differs from the signature's defaults.
 
-=========  ===================================  =============================================================
-group      schema                               builds
-=========  ===================================  =============================================================
-env        ``cellworld.config``                 ``cellworld.BotEvadeEnv`` (the fields of BotEvadeConfig)
-model      :data:`ModelSchema` (ModelConfig)    ``modules.ModelConfig`` (TD-MPC2's world model sizes)
-agent      :mod:`training.agents.configs`       the agent class (and TD-MPC2's ``loss`` and ``planner``)
-buffer     :mod:`replay.buffers`                a ``WindowReplayBuffer`` (uniform, PER, TISB)
-value      :mod:`losses.value_estimators`       the TD target (``TDTarget``, ``VariancePenalty``)
-intrinsic  :mod:`training.intrinsic`            the intrinsic reward's env / replay / loss parts
-logger     :mod:`training.logger`               ``RunLogger`` (CSV, optional wandb)
-data       :mod:`replay.offline`                the offline dataset of agent=bc|cql|iql (``build_offline_dataset``)
-=========  ===================================  =============================================================
+Nested nodes are built as they are written: a buffer node names its ``storage``, ``sampler`` and ``transform``
+(torchrl's ``ReplayBuffer(storage=, sampler=, transform=)``), a value node names its estimator class with
+``_partial_: true`` (the agent binds the world model and γ), and :func:`training.setup.build` instantiates them
+in one place.
 
-The LLM agent's ``backend`` group is registered by its app (:mod:`llm_agent.run`, schemas beside the backends)
-and the demo's ``policy`` group by :mod:`cellworld.demo` (schemas in :mod:`cellworld.policies`): this package
-sits below ``llm_agent`` and composes neither.
+Plugins (``docs/EXTENDING.md``): ``plugins=[mypkg]`` on the command line imports ``mypkg`` before Hydra composes
+(:func:`load_plugins`, called by the entry points), so it can :func:`register` schemas of its own; its YAML files
+come from ``hydra.searchpath=[file://<folder>]``.
 """
 from __future__ import annotations
 
 import dataclasses
+import enum
+import importlib
+import inspect
+import sys
+import types
 import typing
+from typing import Any, List, Optional
 
 from hydra.core.config_store import ConfigStore
+from omegaconf import MISSING
+from torchrl.data import LazyTensorStorage
 
 from cellworld.config import BotEvadeEnvConfig
-from losses.value_estimators import TDConfig, VariancePenalizedConfig
+from losses import TDMPC2Loss, VariancePenalizedTarget, VariancePenalizedTD0Estimator
+from modules import MPPIPlanner
 from modules.world_model import ModelConfig
-from replay.buffers import PERBufferConfig, TISBBufferConfig, UniformBufferConfig
+from replay import NegativeRewardAmplifier, PrioritizedWindowSampler, TISBSampler, WindowReplayBuffer, WindowSampler
 from replay.offline import OfflineDataConfig
 
-from .agents import configs as agents
-from .intrinsic import LatentSurpriseConfig, NoIntrinsicConfig, SMiRLConfig
+from .agents import BCAgent, CQLAgent, DQNAgent, IQLAgent, SACAgent, TDMPC2Agent
+from .intrinsic import LatentSurprise, NoIntrinsic, SMiRL
 from .logger import LoggerConfig
 
+_PRIMITIVE = (int, float, bool, str)
+_CHOICES: dict[tuple, type] = {}
 
-def schema_of(component, target: str, exclude=()) -> type:
-    """A schema dataclass with ``_target_`` = ``target`` and the fields (types and defaults) of the component's own
-    options dataclass ``component`` (less ``exclude``: values the run supplies), so they are written once."""
-    hints = typing.get_type_hints(component)
-    fields = [("_target_", str, target)] + [(f.name, hints[f.name], f.default) for f in dataclasses.fields(component)
-                                            if f.name not in exclude]
-    schema = dataclasses.make_dataclass(f"{component.__name__}Schema", fields)
+
+def _choices(values: tuple) -> type:
+    """A ``Literal`` of strings as an Enum OmegaConf checks (one Enum per set of choices)."""
+    if values not in _CHOICES:
+        _CHOICES[values] = enum.Enum("Choice_" + "_".join(values), {v: v for v in values}, type=str)
+    return _CHOICES[values]
+
+
+def field_type(hint) -> Any:
+    """The OmegaConf type of an annotation: primitives, ``Optional``, ``List``, ``Literal`` of strings (an Enum),
+    else ``Any`` (checked by the class itself)."""
+    origin, args = typing.get_origin(hint), typing.get_args(hint)
+    if hint in _PRIMITIVE:
+        return hint
+    if origin is typing.Literal and all(isinstance(a, str) and a.isidentifier() for a in args):
+        return _choices(args)
+    if origin in (typing.Union, types.UnionType):
+        rest = [a for a in args if a is not type(None)]
+        inner = field_type(rest[0]) if len(rest) == 1 else Any
+        return Optional[inner] if inner is not Any and len(rest) < len(args) else inner
+    if origin in (list, List) and args:
+        inner = field_type(args[0])
+        return List[inner] if inner is not Any else List[Any]
+    return Any
+
+
+def schema_of(component, target: str | None = None, *, exclude=(), partial: bool = False,
+              nested: dict | None = None) -> type:
+    """A schema dataclass of ``component``'s keyword parameters (annotations → types, defaults → defaults,
+    none → ``???``), with ``_target_`` (default: the component's import path) and ``_partial_`` when
+    ``partial`` (the run binds ``exclude``, e.g. the world model and γ). ``nested`` gives the schemas of
+    parameters that are config nodes themselves."""
+    nested = nested or {}
+    fn = component.__init__ if inspect.isclass(component) else component
+    hints = typing.get_type_hints(fn)
+    target = target or f"{component.__module__}.{component.__qualname__}"
+    fields = [("_target_", str, target)] + ([("_partial_", bool, True)] if partial else [])
+    params = list(inspect.signature(fn).parameters.items())[1 if inspect.isclass(component) else 0:]  # no self
+    for name, p in params:
+        if name in exclude or p.kind in (p.VAR_POSITIONAL, p.VAR_KEYWORD):
+            continue
+        if name in nested:
+            fields.append((name, nested[name], dataclasses.field(default_factory=nested[name])))
+            continue
+        kind = field_type(hints.get(name, Any))
+        default = MISSING if p.default is p.empty else p.default
+        if repr(default) == "<factory>":                    # a dataclass field's default_factory
+            default = {f.name: f for f in dataclasses.fields(component)}[name].default_factory()
+        if isinstance(default, (list, dict, tuple)):
+            default = dataclasses.field(default_factory=lambda d=default: list(d) if isinstance(d, tuple) else d.copy())
+        elif isinstance(default, str) and isinstance(kind, type) and issubclass(kind, enum.Enum):
+            default = kind(default)
+        fields.append((name, kind, default))
+    schema = dataclasses.make_dataclass(f"{getattr(component, '__name__', 'Node')}Schema", fields)
     schema.__module__ = __name__
     return schema
 
 
-EnvConfig = BotEvadeEnvConfig
-ModelSchema = schema_of(ModelConfig, "modules.ModelConfig", exclude=("obs_dim", "action_dim"))
+def buffer_schema(sampler: type, transform: bool = False) -> type:
+    """``WindowReplayBuffer(storage=, sampler=, transform=)`` with the sampler's schema (and the amplifier's)."""
+    storage = schema_of(LazyTensorStorage, "torchrl.data.LazyTensorStorage")
+    sampler_schema = schema_of(sampler, f"replay.{sampler.__name__}")
+    amp = schema_of(NegativeRewardAmplifier, "replay.NegativeRewardAmplifier")
+    fields = [("_target_", str, "replay.WindowReplayBuffer"),
+              ("storage", storage, dataclasses.field(default_factory=storage)),
+              ("sampler", sampler_schema, dataclasses.field(default_factory=sampler_schema)),
+              ("batch_size", int, MISSING),
+              ("transform", Optional[amp], dataclasses.field(default_factory=amp) if transform else None)]
+    schema = dataclasses.make_dataclass(f"{sampler.__name__}BufferSchema", fields)
+    schema.__module__ = __name__
+    return schema
+
+
+_RUN = ("env", "run")   # what every agent is given by the run besides its options
+_LOSS = schema_of(TDMPC2Loss, "losses.TDMPC2Loss", partial=True,
+                  exclude=("world_model", "discount", "surprise_coef", "surprise_target", "seed"))
+_PLANNER = schema_of(MPPIPlanner, "modules.MPPIPlanner", partial=True,
+                     exclude=("world_model", "discount", "horizon", "seed", "precision"))
+_ESTIMATOR = ("world_model", "gamma", "generator", "value_network")   # bound by the agent
 
 #: (group, option) → schema; ``conf/<group>/<file>.yaml`` lists ``base_<option>`` first in its defaults
 SCHEMAS = {
-    ("env", "botevade"): EnvConfig,
-    ("model", "world_model"): ModelSchema,
-    ("agent", "tdmpc2"): agents.TDMPC2Config,
-    ("agent", "sac"): agents.SACConfig,
-    ("agent", "dqn"): agents.DQNConfig,
-    ("agent", "bc"): agents.BCConfig,
-    ("agent", "cql"): agents.CQLConfig,
-    ("agent", "iql"): agents.IQLConfig,
-    ("buffer", "uniform"): UniformBufferConfig,
-    ("buffer", "per"): PERBufferConfig,
-    ("buffer", "tisb"): TISBBufferConfig,
-    ("value", "td"): TDConfig,
-    ("value", "variance_penalized"): VariancePenalizedConfig,
-    ("intrinsic", "none"): NoIntrinsicConfig,
-    ("intrinsic", "smirl"): SMiRLConfig,
-    ("intrinsic", "smirl_latent"): LatentSurpriseConfig,
+    ("env", "botevade"): BotEvadeEnvConfig,
+    ("model", "world_model"): schema_of(ModelConfig, "modules.ModelConfig", exclude=("obs_dim", "action_dim")),
+    ("agent", "tdmpc2"): schema_of(TDMPC2Agent, exclude=_RUN, nested={"loss": _LOSS, "planner": _PLANNER}),
+    ("agent", "sac"): schema_of(SACAgent, exclude=_RUN),
+    ("agent", "dqn"): schema_of(DQNAgent, exclude=_RUN),
+    ("agent", "bc"): schema_of(BCAgent, exclude=_RUN),
+    ("agent", "cql"): schema_of(CQLAgent, exclude=_RUN),
+    ("agent", "iql"): schema_of(IQLAgent, exclude=_RUN),
+    ("buffer", "uniform"): buffer_schema(WindowSampler),
+    ("buffer", "per"): buffer_schema(PrioritizedWindowSampler),
+    ("buffer", "tisb"): buffer_schema(TISBSampler, transform=True),
+    ("value", "variance_penalized"): schema_of(VariancePenalizedTarget, "losses.VariancePenalizedTarget",
+                                               partial=True, exclude=_ESTIMATOR),
+    ("value", "variance_penalized_q"): schema_of(VariancePenalizedTD0Estimator, "losses.VariancePenalizedTD0Estimator",
+                                                 partial=True, exclude=_ESTIMATOR),
+    ("intrinsic", "none"): schema_of(NoIntrinsic, "training.intrinsic.NoIntrinsic"),
+    ("intrinsic", "smirl"): schema_of(SMiRL, "training.intrinsic.SMiRL"),
+    ("intrinsic", "smirl_latent"): schema_of(LatentSurprise, "training.intrinsic.LatentSurprise"),
     ("logger", "logger"): LoggerConfig,
     ("data", "mice"): OfflineDataConfig,
 }
 
 
-def register_configs(schemas: dict | None = None) -> None:
-    """Store ``schemas`` (default :data:`SCHEMAS`) as ``<group>/base_<option>`` in Hydra's ConfigStore; a new
-    component registers its own the same way (docs/EXTENDING.md)."""
+@dataclasses.dataclass
+class EvalSchema:
+    every: int = MISSING              # env steps (updates for offline agents) between evaluations
+    episodes: int = MISSING
+    num_envs: Optional[int] = None    # None: one env per episode
+    mpc: bool = True
+    seed: int = MISSING
+
+
+@dataclasses.dataclass
+class CheckpointSchema:
+    every: int = MISSING
+
+
+@dataclasses.dataclass
+class TrainSchema:
+    """The top-level keys of ``conf/train.yaml`` (their values and comments are there): integer keys refuse
+    non-integral values when Hydra composes (``num_envs=2.5``), with the key named."""
+
+    defaults: List[Any] = dataclasses.field(default_factory=list)
+    experiment_name: str = MISSING
+    seed: int = MISSING
+    resume: bool = True
+    device: str = "cpu"
+    num_threads: int = 1
+    num_envs: int = MISSING
+    total_steps: int = MISSING
+    seed_steps: Optional[int] = None
+    pretrain_updates: Optional[int] = None
+    utd_ratio: float = MISSING
+    batch_size: int = MISSING
+    buffer_capacity: int = MISSING
+    segment_len: int = MISSING
+    discount: Optional[float] = None
+    log_every: int = MISSING
+    time_limit_s: Optional[float] = None
+    progress: bool = True
+    plugins: List[str] = dataclasses.field(default_factory=list)   # modules imported before composition
+    eval: EvalSchema = dataclasses.field(default_factory=EvalSchema)
+    checkpoint: CheckpointSchema = dataclasses.field(default_factory=CheckpointSchema)
+    env: Any = None
+    agent: Any = None
+    model: Any = None
+    buffer: Any = None
+    value: Any = None
+    intrinsic: Any = None
+    logger: Any = None
+    data: Any = None
+    preset: Any = None
+    experiment: Any = None
+    debug: Any = None
+
+
+def register(schemas: dict) -> None:
+    """Store ``{(group, option): schema}`` as ``<group>/base_<option>`` in Hydra's ConfigStore (a plugin calls it
+    with its own, at import)."""
     cs = ConfigStore.instance()
-    for (group, option), node in (SCHEMAS if schemas is None else schemas).items():
+    for (group, option), node in schemas.items():
         cs.store(group=group, name=f"base_{option}", node=node)
+
+
+def register_configs(schemas: dict | None = None) -> None:
+    """Register :data:`SCHEMAS` (or ``schemas``) and the top-level ``base_train``."""
+    register(SCHEMAS if schemas is None else schemas)
+    if schemas is None:
+        ConfigStore.instance().store(name="base_train", node=TrainSchema)
+
+
+#: old override spellings → the new ones (refused before composition, with the new spelling)
+RENAMED = {
+    "buffer.options.amplification": "buffer.transform.factor",
+    "buffer.options.amplified_key": "buffer.transform.out_key (and agent.loss.reward_key / target_reward_key)",
+    "buffer.options.amplify": "buffer.transform=null (false) ",
+    "buffer.options.rebalance": "buffer.sampler._target_=replay.WindowSampler (false)",
+    "buffer.options.": "buffer.sampler.",
+    "buffer.amplify_targets": "agent.loss.reward_key / agent.loss.target_reward_key (the keys the loss reads)",
+    "buffer.kind": "nothing (the agent checks the sampler it is given)",
+    "value.name": "nothing (value=<file> names the estimator class)",
+    "intrinsic.name": "nothing (intrinsic=<file> names the class)",
+    "agent.name": "nothing (agent=<file> names the class)",
+}
+
+
+def check_spelling(overrides: list[str]) -> None:
+    """Refuse an override of a key that was renamed, giving its new spelling.
+
+    Raises:
+        SystemExit: with the old and the new spelling."""
+    for o in overrides:
+        key = o.split("=", 1)[0].lstrip("+~")
+        for old, new in RENAMED.items():
+            if key == old or (old.endswith(".") and key.startswith(old)):
+                hint = new + key[len(old):] if old.endswith(".") else new
+                raise SystemExit(f"error: {key} was renamed: use {hint} (docs/TRAINING.md §Config layout)")
+
+
+def load_plugins(argv: list[str] | None = None) -> list[str]:
+    """The registration hook, run before Hydra composes: import the modules of ``plugins=[a,b]`` (or
+    ``plugins=a``) on the command line, so they can :func:`register` their schemas; refuse renamed keys."""
+    args = sys.argv[1:] if argv is None else list(argv)
+    check_spelling([a for a in args if "=" in a and not a.startswith("-")])
+    names = []
+    for a in args:
+        if a.lstrip("+").startswith("plugins="):
+            value = a.split("=", 1)[1].strip("[]")
+            names += [n.strip() for n in value.split(",") if n.strip()]
+    for n in names:
+        importlib.import_module(n)
+    return names

@@ -43,7 +43,7 @@ def _recompose(run_dir) -> dict:
     overrides = (yaml.safe_load(path.read_text()) or []) if path.exists() else []
     conf = pathlib.Path(__file__).resolve().parents[1] / "conf"
     with initialize_config_dir(config_dir=str(conf), version_base="1.3"):
-        return OmegaConf.to_container(compose(config_name="train", overrides=list(overrides)), resolve=True)
+        return OmegaConf.to_container(compose(config_name="train", overrides=list(overrides)), resolve=True, enum_to_str=True)
 
 
 def load_agent(run_dir, device="cpu"):
@@ -78,7 +78,7 @@ def run(cfg: DictConfig, out_dir) -> dict:
     train_cfg, agent = load_agent(cfg.run_dir, cfg.device)
     env = make_env(train_cfg["env"], int(cfg.num_envs), cfg.device, train_cfg["intrinsic"],
                    episode_mode=cfg.episode_mode)
-    plans = train_cfg["agent"]["name"] == "tdmpc2"
+    plans = hasattr(agent, "planner")              # TD-MPC2 plans; the model-free agents act directly
     how = ("MPC" if cfg.mpc else "policy prior") if plans else "deterministic"
     with agent.eval_policy(mpc=bool(cfg.mpc)) as policy:
         traj = record_episodes(env, policy, int(cfg.episodes), seed=int(cfg.seed),

@@ -7,13 +7,14 @@ An intrinsic reward is an object with
 * ``replay_transform(reward_keys)``: a sample-time replay transform over the sampled reward entries, or ``None``;
 * ``surprise_coef`` / ``surprise_target``: TD-MPC2's latent-surprise term (0: none).
 
-``conf/intrinsic/<name>.yaml`` names its class in ``_target_``; ``name`` is what the agents' ``intrinsics`` are
-checked against at start-up (:func:`training.setup.validate`).
+``conf/intrinsic/<name>.yaml`` names its class in ``_target_``; its fields are the options (and the schema,
+:func:`training.configs.schema_of`). An agent checks what it is given: offline agents refuse an env transform,
+agents without a latent model a surprise term.
 """
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import List
+from typing import List, Literal
 
 from replay import AddIntrinsicReward, SMiRLTransform
 
@@ -41,7 +42,7 @@ class SMiRL(NoIntrinsic):
 
     dims: List[int] = field(default_factory=lambda: [0, 1])
     coef: float = 0.01
-    mode: str = "bonus"
+    mode: Literal["bonus", "replace"] = "bonus"
     std_floor: float = 0.01
     clip: float = 300.0
 
@@ -60,7 +61,7 @@ class LatentSurprise(NoIntrinsic):
     target only; ``target`` next (default) | current (the quantity the authors logged)."""
 
     coef: float = 0.1
-    target: str = "next"
+    target: Literal["next", "current"] = "next"
 
     @property
     def surprise_coef(self) -> float:
@@ -69,22 +70,3 @@ class LatentSurprise(NoIntrinsic):
     @property
     def surprise_target(self) -> str:
         return self.target
-
-
-# ---------------------------------------------------------------------------------------------- config schemas
-@dataclass
-class NoIntrinsicConfig(NoIntrinsic):
-    _target_: str = "training.intrinsic.NoIntrinsic"
-    name: str = "none"
-
-
-@dataclass
-class SMiRLConfig(SMiRL):
-    _target_: str = "training.intrinsic.SMiRL"
-    name: str = "smirl"
-
-
-@dataclass
-class LatentSurpriseConfig(LatentSurprise):
-    _target_: str = "training.intrinsic.LatentSurprise"
-    name: str = "smirl_latent"

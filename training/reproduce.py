@@ -63,7 +63,8 @@ def is_variance_penalized(overrides: list[str]) -> bool:
     from hydra import compose, initialize_config_dir
 
     with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
-        return compose(config_name="train", overrides=list(overrides)).value.name == "variance_penalized"
+        value = compose(config_name="train", overrides=list(overrides)).value
+        return value is not None and value.get("_target_") == "losses.VariancePenalizedTarget"
 
 
 def condition_overrides(study: dict, preset: str, extra: list[str]) -> dict[str, list[str]]:

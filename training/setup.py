@@ -1,38 +1,34 @@
-"""Start-up: validate the resolved config, and build the envs, the agent and the replay buffer from it.
+"""Start-up: build the envs, the agent and the replay buffer from the resolved config.
 
-Every component is built from its config node with ``hydra.utils.instantiate`` (its ``_target_``; the schemas in
-:mod:`training.configs` have typed its options when the config was composed). The discriminators ``agent.name``,
-``buffer.kind``, ``value.name`` and ``intrinsic.name`` are labels for the cross-component checks of
-:func:`validate` and are not passed to the components.
+Every component is built by :func:`build` — the one place where config nodes become objects
+(``hydra.utils.instantiate``, nested ``_target_`` nodes included; the schemas of :mod:`training.configs` typed
+their options when the config was composed). The run adds only what the run knows (the env's sizes, the
+device, seeds, the discount); the agent binds the world model and γ to a ``_partial_`` value node. Which parts
+go together is checked by the agent on the built objects (:meth:`training.agents.base.TorchRLAgent.check_buffer`),
+not on option names.
 """
 from __future__ import annotations
 
 import torch
-from hydra.utils import get_class, instantiate
+from hydra.errors import InstantiationException
+from hydra.utils import instantiate
 from torchrl.envs import TransformedEnv
-
-from cellworld import BotEvadeConfig
 
 from .agents.base import RunContext
 
-LABELS = ("name", "kind", "amplify_targets")  # config keys that describe a component instead of configuring it
 
-
-def bind(node: dict):
-    """A component node's ``_target_`` with its options bound (``instantiate(..., _partial_=True)``; its
-    :data:`LABELS` left out, nested nodes as plain containers)."""
-    return instantiate({k: v for k, v in node.items() if k not in LABELS}, _convert_="all", _partial_=True)
-
-
-def build(node: dict, **kwargs):
-    """The component of a config node, called with the run's ``kwargs`` (objects such as the env or the device,
-    passed as they are)."""
-    return bind(node)(**kwargs)
-
-
-def agent_class(cfg: dict) -> type:
-    """The class ``agent._target_`` names (its ``buffers``, ``values``, ... are checked before it is built)."""
-    return get_class(cfg["agent"]["_target_"])
+def build(node: dict | None, **run):
+    """The object of a config node (``None`` for an empty node): its ``_target_`` called with its options and the
+    run's values ``run`` (merged into the node: ``storage={"device": "cpu"}`` reaches the nested storage node)."""
+    if not node:
+        return None
+    # an allow-list check of the node's _target_s belongs here, before anything is imported or called
+    try:
+        return instantiate(node, _convert_="all", **run)
+    except InstantiationException as e:   # the component's own error (its reason), not Hydra's wrapper
+        if isinstance(e.__cause__, (ValueError, TypeError)):
+            raise e.__cause__ from None
+        raise
 
 
 def discount_heuristic(episode_length: int, denom: float = 5, lo: float = 0.95, hi: float = 0.995) -> float:
@@ -46,50 +42,27 @@ def resolve_discount(cfg: dict) -> float:
     return float(cfg["discount"]) if cfg.get("discount") is not None else discount_heuristic(cfg["env"]["max_steps"])
 
 
-def validate(cfg: dict) -> None:
-    """Fail at start-up, with a clear message, on configs that would crash or mislead mid-run."""
+#: top-level keys of an earlier config layout: a run directory holding them was made by an older micebench
+OLD_LAYOUT = (("buffer", "options"), ("buffer", "kind"), ("value", "name"), ("intrinsic", "name"), ("agent", "name"))
+
+
+def check_run(cfg: dict) -> None:
+    """Fail at start-up, with a clear message, on run sizes that would crash or mislead mid-run (the components
+    check their own options when they are built)."""
     def need(cond, msg):
         if not cond:
             raise ValueError(f"bad config: {msg}")
 
-    BotEvadeConfig.from_kwargs(**{k: v for k, v in cfg["env"].items() if k != "_target_"})  # invalid env values
-    name, agent = cfg["agent"]["name"], agent_class(cfg)
-    need(name == agent.name, f"unknown agent {name!r}: agent._target_ {cfg['agent']['_target_']} is agent "
-                             f"{agent.name!r} (choose an agent with agent=<name>)")
-    action = cfg["env"].get("action", "continuous")
-    need(action == agent.action_space,
-         f"agent {name} acts in the {agent.action_space} action space; use env.action={agent.action_space}")
-    need(cfg["buffer"]["kind"] in agent.buffers,
-         f"agent {name} supports buffer={'|'.join(agent.buffers)}, not {cfg['buffer']['kind']!r}"
-         + (" (behaviour cloning has no TD error for PER and no reward for TISB)" if name == "bc" else ""))
-    need(cfg["value"]["name"] in agent.values,
-         f"agent {name} supports value={'|'.join(agent.values)}, not {cfg['value']['name']!r}"
-         + (" (torchrl's SACLoss takes the min over its Q ensemble before the value estimator, so the variance "
-            "penalty cannot be swapped in; use agent=dqn or agent=tdmpc2)" if name == "sac" else ""))
-    need(cfg["intrinsic"]["name"] in agent.intrinsics,
-         f"agent {name} supports intrinsic={'|'.join(agent.intrinsics)}, not {cfg['intrinsic']['name']!r}"
-         " (smirl_latent needs TD-MPC2's latent model; offline data cannot take an env transform)")
-    targets = cfg["buffer"].get("amplify_targets", "both")
-    need(targets in ("both", "reward", "td_target"), "buffer.amplify_targets must be both, reward or td_target")
-    need(targets == "both" or name == "tdmpc2",
-         f"buffer.amplify_targets={targets} separates TD-MPC2's reward and value losses; agent {name} has one target")
-    need(targets == "both" or cfg["buffer"].get("options", {}).get("amplified_key") is not None,
-         "buffer.amplify_targets=reward|td_target needs buffer.options.amplified_key (e.g. [next, reward_amplified])"
-         " so that the raw reward stays available to the other loss")
-    frac = cfg["buffer"].get("options", {}).get("fraction")
-    need(frac is None or 0.0 <= float(frac) <= 1.0, f"buffer.options.fraction must be in [0, 1], got {frac}")
+    old = [".".join(k) for k in OLD_LAYOUT if isinstance(cfg.get(k[0]), dict) and k[1] in cfg[k[0]]]
+    need(not old, f"this config has keys of an earlier layout ({', '.join(old)}): a run directory made before the "
+                  "buffer, value and agent nodes named their classes (docs/TRAINING.md §Config layout); finish it "
+                  "with the micebench version that started it, or start a new run")
     for key in ("total_steps", "num_envs", "batch_size", "segment_len"):
         need(int(cfg[key]) >= 1, f"{key} must be >= 1, got {cfg[key]}")
     need(float(cfg["utd_ratio"]) > 0, f"utd_ratio must be > 0, got {cfg['utd_ratio']}")
-    need(agent.offline or int(cfg["buffer_capacity"]) >= int(cfg["segment_len"]),
-         f"buffer_capacity ({cfg['buffer_capacity']}) must hold at least one segment ({cfg['segment_len']})")
-    need(not agent.offline or cfg.get("data") is not None,
-         f"agent {name} learns offline: choose a dataset, e.g. data=mice (data.paths=[<episode files or folders>])")
     ev = cfg["eval"]
     need(int(ev["episodes"]) >= 1 and (ev.get("num_envs") is None or int(ev["num_envs"]) >= 1),
          "eval.episodes >= 1 and eval.num_envs >= 1 (or null: one env per episode)")
-    if hasattr(agent, "validate"):
-        agent.validate(cfg, need)
 
 
 def make_env(env_cfg: dict, num_envs: int, device, intrinsic: dict | None = None, **overrides):
@@ -97,7 +70,8 @@ def make_env(env_cfg: dict, num_envs: int, device, intrinsic: dict | None = None
     one (SMiRL: the reward stays the task reward; the bonus travels under ``("next", "smirl_bonus")`` and is added
     to the sampled rewards by the replay buffer, :func:`make_buffer`, so TISB never reads a bonus as a puff)."""
     env = build(env_cfg, num_envs=num_envs, device=device, **overrides)
-    transform = build(intrinsic).env_transform() if intrinsic is not None else None
+    part = build(intrinsic)
+    transform = part.env_transform() if part is not None else None
     return env if transform is None else TransformedEnv(env, transform)
 
 
@@ -105,38 +79,23 @@ def base_env(env):
     return env.base_env if isinstance(env, TransformedEnv) else env
 
 
-def reward_keys(cfg: dict) -> tuple[tuple, tuple]:
-    """(reward-model key, TD-target reward key): TISB's ``amplified_key`` where ``buffer.amplify_targets`` sends it
-    (both | reward | td_target), else the raw ``("next", "reward")``."""
-    amplified = cfg["buffer"].get("options", {}).get("amplified_key")
-    raw = ("next", "reward")
-    amp = tuple(amplified) if amplified else raw
-    targets = cfg["buffer"].get("amplify_targets", "both")
-    return (amp if targets in ("both", "reward") else raw), (amp if targets in ("both", "td_target") else raw)
-
-
 def make_agent(cfg: dict, env, device):
     """The agent of ``agent._target_``, sized from ``env``'s specs, with the run's :class:`RunContext`."""
-    reward_key, target_reward_key = reward_keys(cfg)
     run = RunContext(discount=resolve_discount(cfg), seed=int(cfg["seed"]), device=torch.device(device),
-                     total_steps=int(cfg["total_steps"]), value=build(cfg["value"]), intrinsic=build(cfg["intrinsic"]),
-                     model=bind(cfg["model"]), reward_key=reward_key,
-                     target_reward_key=target_reward_key)
+                     total_steps=int(cfg["total_steps"]), value=build(cfg.get("value")),
+                     intrinsic=build(cfg["intrinsic"]), model=build(cfg.get("model"), _partial_=True),
+                     offline_data=cfg.get("data") is not None)
     return build(cfg["agent"], env=env, run=run)
 
 
-def make_buffer(cfg: dict, slice_len: int, device, planned_updates: int | None = None):
-    """The replay buffer of ``buffer``: its ``_target_`` called with ``buffer.options`` and the run's sizes, then
-    the intrinsic reward's replay transform (after TISB's amplifier: puffs are amplified, the bonus is not). PER's
-    ``beta_steps: null`` becomes ``planned_updates`` (β advances once per update, so it reaches ``beta_end`` at the
-    run's last update)."""
-    b = cfg["buffer"]
-    options = dict(b.get("options", {}))
-    if "beta_steps" in options and options["beta_steps"] is None:
-        options["beta_steps"] = max(1, int(planned_updates or 1))
-    rb = build({"_target_": b["_target_"], **options}, capacity=int(cfg["buffer_capacity"]),
-               batch_size=int(cfg["batch_size"]), slice_len=slice_len, device=device, seed=int(cfg["seed"]) + 3)
-    keys = [("next", "reward")] + ([tuple(options["amplified_key"])] if options.get("amplified_key") else [])
+def make_buffer(cfg: dict, device, capacity: int | None = None):
+    """The replay buffer of ``buffer`` (its storage, sampler and transform nodes), then the intrinsic reward's
+    replay transform over every reward the sample carries (after TISB's amplifier: puffs are amplified, the
+    bonus is not). ``capacity`` replaces ``buffer.storage.max_size`` (offline: the dataset's size)."""
+    storage = {"device": str(device)} | ({"max_size": int(capacity)} if capacity is not None else {})
+    rb = build(cfg["buffer"], storage=storage, seed=int(cfg["seed"]) + 3)
+    amp = rb._transform[0] if len(rb._transform) else None
+    keys = [("next", "reward")] + ([amp.out_keys[0]] if amp is not None and amp.out_keys[0] != amp.in_keys[0] else [])
     transform = build(cfg["intrinsic"]).replay_transform(keys)
     if transform is not None:
         rb.append_transform(transform)

@@ -48,7 +48,7 @@ if not OmegaConf.has_resolver("run_id"):
 def _compose(overrides: list[str]) -> dict:
     from hydra import compose
 
-    return OmegaConf.to_container(compose(config_name="train", overrides=overrides), resolve=True)
+    return OmegaConf.to_container(compose(config_name="train", overrides=overrides), resolve=True, enum_to_str=True)
 
 
 def run(cfg: DictConfig, run_dir: str, overrides: list[str] = ()) -> dict:
@@ -57,7 +57,7 @@ def run(cfg: DictConfig, run_dir: str, overrides: list[str] = ()) -> dict:
     from .trainer import Trainer
 
     print(f"run directory: {run_dir}", flush=True)
-    resolved = OmegaConf.to_container(cfg, resolve=True)
+    resolved = OmegaConf.to_container(cfg, resolve=True, enum_to_str=True)
     with RunLock(run_dir):
         return Trainer(open_run(run_dir, resolved, list(overrides), _compose), run_dir).run()
 
@@ -84,4 +84,7 @@ def main(cfg: DictConfig) -> float:
 
 
 if __name__ == "__main__":
+    from .configs import load_plugins
+
+    load_plugins()      # plugins=[mypkg]: imported (their schemas registered) before Hydra composes
     main()

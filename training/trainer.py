@@ -42,7 +42,7 @@ from cellworld.trajectory import record_episodes
 from .checkpoint import load_checkpoint, save_checkpoint
 from .logger import RunLogger
 from .segment_writer import SegmentWriter
-from .setup import base_env, build, default_device, make_agent, make_buffer, make_dataset, make_env, validate
+from .setup import base_env, build, check_run, default_device, make_agent, make_buffer, make_dataset, make_env
 
 CHECKPOINT = "checkpoint.pt"
 OUTPUTS = ("train.csv", "eval.csv", "summary.json", "rollouts.traj.pt")  # what a fresh start removes
@@ -95,7 +95,7 @@ def episode_stats(traj) -> dict[str, float]:
 
 class Trainer:
     def __init__(self, cfg: dict, run_dir):
-        validate(cfg)
+        check_run(cfg)
         self.cfg = cfg
         self.dir = pathlib.Path(run_dir)
         self.dir.mkdir(parents=True, exist_ok=True)
@@ -115,15 +115,20 @@ class Trainer:
         if self.offline:  # no collection: pretraining and random steps do not apply
             self.seed_steps, self.pretrain_updates, self.td = 0, 0, None
             data = make_dataset(cfg, self.device)
-            self.rb = make_buffer({**cfg, "buffer_capacity": data.shape[0]}, self.agent.slice_len, self.device,
-                                  planned_updates=int(cfg["total_steps"]))
+            self.rb = make_buffer(cfg, self.device, capacity=data.shape[0])
+            self.agent.check_buffer(self.rb)
+            self._plan(int(cfg["total_steps"]))
             self.rb.extend(data)
             self.env, self.n, self.writer = None, 1, None
         else:
             self.env = make_env(cfg["env"], int(cfg["num_envs"]), self.device, cfg["intrinsic"])
             self.n = base_env(self.env).num_envs
-            self.rb = make_buffer(cfg, self.agent.slice_len, self.device,
-                                  planned_updates(cfg, self.n, self.seed_steps, self.pretrain_updates))
+            self.rb = make_buffer(cfg, self.device)
+            self.agent.check_buffer(self.rb)
+            if not self.agent.slice_len <= int(cfg["segment_len"]) <= int(cfg["buffer_capacity"]):
+                raise ValueError(f"bad config: need window ({self.agent.slice_len}) <= segment_len "
+                                 f"({cfg['segment_len']}) <= buffer_capacity ({cfg['buffer_capacity']})")
+            self._plan(planned_updates(cfg, self.n, self.seed_steps, self.pretrain_updates))
             extra = list(build(cfg["intrinsic"]).replay_keys)   # e.g. SMiRL's bonus, stored with each transition
             self.writer = SegmentWriter(self.n, int(cfg["segment_len"]), self.rb, self.device, extra_keys=extra)
             self.env.set_seed(seed)
@@ -134,6 +139,12 @@ class Trainer:
         self.last_eval: dict = {}
         self.last_train: dict = {}
         self._stop: int | None = None  # the signal that asked the loop to stop
+
+    def _plan(self, updates: int) -> None:
+        """Tell a sampler with a schedule (PER's β with ``beta_steps: null``) the run's number of updates."""
+        plan = getattr(self.rb.sampler, "plan_updates", None)
+        if plan is not None:
+            plan(updates)
 
     # ------------------------------------------------------------------ checkpoint
     @property
@@ -198,10 +209,9 @@ class Trainer:
         batch, info = self.rb.sample(return_info=True)
         batch = batch.reshape(-1, h) if h > 1 else batch  # [B, H] windows; [B] transitions for H = 1
         metrics, priority = self.agent.update(batch)
-        if priority is not None:  # a no-op unless the buffer keeps priorities (PER)
-            starts = batch.get("index").reshape(-1, h)[:, 0]
-            self.rb.update_tensordict_priority(
-                TensorDict({"index": starts, self.rb.priority_key: priority.detach()}, batch_size=starts.shape))
+        if priority is not None:  # |δ| per window, at the batch's "index"; a no-op unless the sampler keeps priorities
+            self.rb.update_tensordict_priority(batch.set(self.rb.priority_key, priority.reshape(
+                -1, *[1] * (batch.batch_dims - 1)).expand(batch.shape).detach()))
         if "negative_share" in info:
             metrics["negative_share"] = float(info["negative_share"])
         self.counters["updates"] += 1
@@ -296,8 +306,8 @@ class Trainer:
             print(f"resuming {self.dir} from step {c['step']}", flush=True)
         else:
             self._start_fresh()
-        self.logger: RunLogger = build(cfg["logger"], run_dir=self.dir, config=cfg,
-                                       resume_step=c["step"] if resumed else None)
+        self.logger: RunLogger = build(cfg["logger"], _partial_=True)(run_dir=self.dir, config=cfg,
+                                                                      resume_step=c["step"] if resumed else None)
         previous = self._install_signal_handlers()
         try:
             self._loop()

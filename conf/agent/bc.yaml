@@ -7,7 +7,6 @@ defaults:
   - _self_
 agent:
   _target_: training.agents.bc.BCAgent
-  name: bc
   hidden: [512, 256, 128, 64]
   lr: 3.0e-4
   grad_clip_norm: null
@@ -17,8 +16,6 @@ env:
   episode_mode: terminate
 data:                     # = data=mice; pass data.paths=[<files or folders>] for other episodes
   _target_: replay.offline.build_offline_dataset
-  name: mice
-  paths: null             # null: the two real mouse episodes shipped with micebench
 discount: 0.99
 batch_size: 256
 total_steps: 20000        # updates

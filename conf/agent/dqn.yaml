@@ -6,7 +6,6 @@ defaults:
   - _self_
 agent:
   _target_: training.agents.dqn.DQNAgent
-  name: dqn
   hidden: [64, 64]
   lr: 1.0e-4
   double_dqn: true

@@ -7,7 +7,6 @@ defaults:
   - _self_
 agent:
   _target_: training.agents.iql.IQLAgent
-  name: iql
   hidden: [256, 256]
   lr: 3.0e-4
   expectile: 0.8
@@ -22,8 +21,6 @@ env:
   episode_mode: terminate
 data:                     # = data=mice; pass data.paths=[<files or folders>] for other episodes
   _target_: replay.offline.build_offline_dataset
-  name: mice
-  paths: null             # null: the two real mouse episodes shipped with micebench
 discount: 0.99
 batch_size: 256
 total_steps: 20000        # updates

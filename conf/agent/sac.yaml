@@ -6,7 +6,6 @@ defaults:
   - _self_
 agent:
   _target_: training.agents.sac.SACAgent
-  name: sac
   hidden: [256, 256]
   num_qvalue_nets: 2
   lr: 3.0e-4

@@ -1,16 +1,7 @@
-# TISB as the authors shipped it (config.yaml of the release): 35 % negative windows.
+# TISB as the authors shipped it (config.yaml of the release): 35 % negative windows, drawn episode first.
 defaults:
-  - base_tisb
+  - tisb
   - _self_
-_target_: replay.buffers.tisb_buffer
-kind: tisb
-amplify_targets: both     # which losses see amplified rewards: both (authors') | reward | td_target
-options:
+sampler:
   fraction: 0.35
-  mode: pool              # pool (the authors' 5B candidate pool) | anchored
-  pool_factor: 5
-  rebalance: true
-  amplify: true
-  amplification: 200.0
-  amplified_key: null     # null: overwrite ("next","reward") in the sample; or e.g. [next, reward_amplified]
-  weighting: episode      # the authors' release: an episode, then a crop (see buffer/tisb.yaml)
+  weighting: episode      # the authors' release: an episode, then a crop (oversamples short episodes)

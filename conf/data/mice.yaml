@@ -4,5 +4,4 @@ defaults:
   - base_mice
   - _self_
 _target_: replay.offline.build_offline_dataset
-name: mice
-paths: null               # null: the two real mouse episodes shipped with micebench (cellworld/data/mice)
+# paths: null (default) = the two real mouse episodes shipped with micebench (cellworld/data/mice)

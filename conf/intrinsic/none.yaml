@@ -3,4 +3,3 @@ defaults:
   - base_none
   - _self_
 _target_: training.intrinsic.NoIntrinsic
-name: none

@@ -3,4 +3,3 @@ defaults:
   - base_logger
   - _self_
 _target_: training.logger.RunLogger
-wandb: null

@@ -6,13 +6,6 @@ defaults:
 _target_: modules.ModelConfig
 latent_dim: 64
 enc_dim: 128
-num_enc_layers: 2
 mlp_dim: 128
-num_q: 5
 dropout: 0.0
-simnorm_dim: 8
-num_bins: 101
-vmin: -10.0
-vmax: 10.0
 activation: silu
-action_space: symmetric

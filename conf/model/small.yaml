@@ -6,14 +6,6 @@ defaults:
   - _self_
 _target_: modules.ModelConfig
 latent_dim: 128
-enc_dim: 256
-num_enc_layers: 2
 mlp_dim: 256
-num_q: 5
 dropout: 0.0
-simnorm_dim: 8
-num_bins: 101
-vmin: -10.0
-vmax: 10.0
 activation: silu
-action_space: symmetric   # symmetric (agent in [-1,1]) | unit (the fork's [0,1] quirks)

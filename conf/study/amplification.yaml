@@ -2,10 +2,10 @@
 title: "TISB amplification factor"
 seeds: [0, 1, 2]
 conditions:
-  x1: [experiment=tisb, buffer.options.amplification=1.0]
-  x20: [experiment=tisb, buffer.options.amplification=20.0]
+  x1: [experiment=tisb, buffer.transform.factor=1.0]
+  x20: [experiment=tisb, buffer.transform.factor=20.0]
   x200: [experiment=tisb]                   # the default (200): the ablation's tisb runs
-  x1000: [experiment=tisb, buffer.options.amplification=1000.0]
+  x1000: [experiment=tisb, buffer.transform.factor=1000.0]
 contrasts:
   - [x200, x1]
   - [x200, x20]

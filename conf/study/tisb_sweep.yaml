@@ -2,11 +2,11 @@
 title: "TISB negative fraction"
 seeds: [0, 1, 2]
 conditions:
-  f0.00: [experiment=tisb, buffer.options.fraction=0.0]
-  f0.25: [experiment=tisb, buffer.options.fraction=0.25]
+  f0.00: [experiment=tisb, buffer.sampler.fraction=0.0]
+  f0.25: [experiment=tisb, buffer.sampler.fraction=0.25]
   f0.50: [experiment=tisb]                  # the default (0.5): the ablation's tisb runs
-  f0.75: [experiment=tisb, buffer.options.fraction=0.75]
-  f1.00: [experiment=tisb, buffer.options.fraction=1.0]
+  f0.75: [experiment=tisb, buffer.sampler.fraction=0.75]
+  f1.00: [experiment=tisb, buffer.sampler.fraction=1.0]
 contrasts:
   - [f0.50, f0.00]
   - [f0.50, f0.25]

@@ -1,6 +1,2 @@
-# TD-MPC2's target: r + gamma * min of two random target Q heads at a' ~ pi(z').
-defaults:
-  - base_td
-  - _self_
-_target_: losses.value_estimators.TDTarget
-name: td
+# The loss's own TD target (the node is empty): TD-MPC2's losses.LatentTDTarget, r + gamma * min of two random target
+# Q heads at a' ~ pi(z'); torchrl's TD(0) for the stock losses (DQN, CQL, SAC, IQL).

@@ -1,9 +1,10 @@
-# The paper's VP target, exactly as the authors' code: r + gamma * (Q_tgt - alpha * clamp(Var, 0, max_variance)),
-# Var over all online Q heads x a grid_size x grid_size (x, y) grid with wait = 1. Costly on CPU: see README (grid_size).
-# Its options and their defaults (the authors' values) are the fields of losses.value_estimators.VariancePenalty:
-# alpha, max_variance, grid_size, wait, actions (grid | sample), variance (joint | ensemble | actions).
+# The paper's VP target for TD-MPC2, exactly as the authors' code: r + gamma * (Q_tgt - alpha * clamp(Var, 0,
+# max_variance)), Var over all online Q heads x a grid_size x grid_size (x, y) grid with wait = 1. Costly on CPU:
+# see README (grid_size). Options and defaults (the authors' values): the signature of
+# losses.VariancePenalizedTarget (alpha 0.2, max_variance, grid_size 20, wait, actions, variance, chunk_rows).
+# The agent binds the world model and gamma (_partial_). For DQN / CQL: value=variance_penalized_q.
 defaults:
   - base_variance_penalized
   - _self_
-_target_: losses.value_estimators.VariancePenalty
-name: variance_penalized
+_target_: losses.VariancePenalizedTarget
+_partial_: true

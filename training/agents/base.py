@@ -9,9 +9,9 @@ An agent is anything with
   ``priority`` = |δ| per window (PER adds ε);
 * ``slice_len`` (H, transitions per replay window), ``offline`` (trained from a fixed dataset),
   ``state_dict()`` / ``load_state_dict()`` (everything needed to resume exactly);
-* class attributes ``name`` (its ``agent.name``), ``action_space`` (``"continuous"`` | ``"discrete"``), ``buffers``,
-  ``values`` and ``intrinsics`` (the ``buffer.kind``, ``value.name`` and ``intrinsic.name`` choices it supports;
-  checked at start-up by :func:`training.setup.validate`);
+* ``check_buffer(rb)``: raise ``ValueError`` with the reason if it cannot learn from the built replay buffer (e.g.
+  a sampler that keeps priorities when its loss writes no TD error); value targets and intrinsic rewards it cannot
+  take are refused, with the reason, by its constructor (it checks the built objects, not option names);
 * a constructor ``Agent(env, run, **options)``: ``env`` gives the specs, ``run`` is the :class:`RunContext` and the
   options are the keys of its ``conf/agent`` file (typed by its schema in :mod:`training.agents.configs`);
   ``agent._target_`` names the class and :func:`training.setup.make_agent` builds it with ``hydra.utils.instantiate``.
@@ -24,7 +24,6 @@ against a minimal hand-written loop (``benchmarks/baselines_speed.py``).
 from __future__ import annotations
 
 import contextlib
-from dataclasses import dataclass
 from typing import Any
 
 import torch
@@ -32,7 +31,6 @@ from tensordict import TensorDictBase
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 
-@dataclass
 class RunContext:
     """What an agent is built with besides its own options (assembled by :func:`training.setup.make_agent`).
 
@@ -41,22 +39,65 @@ class RunContext:
         seed: the run's seed (each agent derives its generators' seeds from it).
         device: where the networks live.
         total_steps: the run's length (env steps; updates for offline agents).
-        value: the ``value`` group's target (:class:`losses.value_estimators.TDTarget` or ``VariancePenalty``).
+        value: the ``value`` node: an estimator class with its options bound (``functools.partial``; the agent
+            binds its model and γ), or ``None`` (``value=td``: the loss's own TD target).
         intrinsic: the ``intrinsic`` group's reward (:mod:`training.intrinsic`).
         model: the ``model`` group as ``model(obs_dim=...) -> modules.ModelConfig`` (TD-MPC2's world model).
-        reward_key, target_reward_key: the replay keys of the reward-model target and of the TD target's reward
-            (TISB's ``amplified_key`` where ``buffer.amplify_targets`` routes it).
+        offline_data: a ``data`` node was given (offline agents need one).
+
+    (A plain class, not a dataclass: ``hydra.utils.instantiate`` would read a dataclass keyword as a config.)
     """
 
-    discount: float
-    seed: int
-    device: torch.device
-    total_steps: int
-    value: Any
-    intrinsic: Any
-    model: Any = None
-    reward_key: tuple = ("next", "reward")
-    target_reward_key: tuple = ("next", "reward")
+    def __init__(self, discount: float, seed: int, device: torch.device, total_steps: int, value: Any = None,
+                 intrinsic: Any = None, model: Any = None, offline_data: bool = False):
+        self.discount, self.seed, self.device, self.total_steps = float(discount), int(seed), device, int(total_steps)
+        self.value, self.intrinsic, self.model, self.offline_data = value, intrinsic, model, bool(offline_data)
+
+
+def check_env(agent, env) -> None:
+    """The env's action space is the agent's (a discrete action spec has ``n`` cells)."""
+    space = "discrete" if getattr(env.action_spec, "dtype", None) == torch.int64 else "continuous"
+    if space != agent.action_space:
+        raise ValueError(f"{type(agent).__name__} acts in the {agent.action_space} action space; use "
+                         f"env.action={agent.action_space}")
+
+
+def check_parts(agent, run: RunContext) -> None:
+    """Refuse what this agent cannot take: a latent surprise without a latent model, an env transform on fixed
+    data, an offline agent without data."""
+    if agent.offline and not run.offline_data:
+        raise ValueError(f"{type(agent).__name__} learns offline: choose a dataset, e.g. data=mice "
+                         "(data.paths=[<episode files or folders>])")
+    if run.intrinsic.surprise_coef > 0 and not getattr(agent, "latent_model", False):
+        raise ValueError(f"{type(run.intrinsic).__name__} adds TD-MPC2's latent surprise; {type(agent).__name__} "
+                         "has no latent model (use intrinsic=smirl, or agent=tdmpc2)")
+    if agent.offline and run.intrinsic.env_transform() is not None:
+        raise ValueError(f"{type(agent).__name__} learns from fixed data: {type(run.intrinsic).__name__} is an env "
+                         "transform and cannot change it (use intrinsic=none)")
+
+
+def no_value(agent, run: RunContext, why: str) -> None:
+    """Refuse a swapped-in value target (``run.value`` set) for a loss that cannot take one, with ``why``."""
+    if run.value is not None:
+        raise ValueError(f"{type(agent).__name__} cannot take the value target {run.value.func.__name__}: {why}; "
+                         "use value=td")
+
+
+def q_value_estimator(loss, run: RunContext) -> None:
+    """The TD target of a stock Q-learning loss (DQN, discrete CQL): torchrl's TD(0) (``value=td``) or the value
+    node's torchrl estimator, bound to the loss's Q network and γ."""
+    from torchrl.objectives import ValueEstimators
+    from torchrl.objectives.value import TD0Estimator
+
+    if run.value is None:
+        loss.make_value_estimator(ValueEstimators.TD0, gamma=float(run.discount))
+        return
+    cls = run.value.func
+    if not (isinstance(cls, type) and issubclass(cls, TD0Estimator)):
+        raise ValueError(f"a Q-learning loss takes a torchrl TD(0) estimator over its Q network; {cls.__name__} "
+                         "is TD-MPC2's (it needs a world model): use value=variance_penalized_q for the variance "
+                         "penalty over the discrete actions")
+    loss.make_value_estimator(cls, gamma=float(run.discount), value_network=loss.value_network, **run.value.keywords)
 
 
 class TorchRLAgent:
@@ -74,9 +115,7 @@ class TorchRLAgent:
     slice_len = 1
     offline = False
     action_space = "continuous"
-    buffers = ("uniform", "per", "tisb")
-    values = ("td",)
-    intrinsics = ("none", "smirl")
+    writes_td_error = True    # its loss writes "td_error" (the priority of PER)
     td_error_squared = False  # the loss writes δ² under "td_error" (DQN, discrete CQL, discrete IQL): PER takes √
 
     def __init__(self, loss, actor, lr: float, grad_clip_norm: float | None = None, updater=None, device="cpu"):
@@ -85,6 +124,17 @@ class TorchRLAgent:
         self.params = [p for p in loss.parameters() if p.requires_grad]
         self.optim = torch.optim.Adam(self.params, lr=float(lr), fused=True)  # one kernel for all parameters
         self.grad_clip_norm = None if grad_clip_norm is None else float(grad_clip_norm)
+
+    def check_buffer(self, rb) -> None:
+        """Refuse a buffer this agent cannot learn from: windows of another length, priorities it never updates."""
+        from replay import keeps_priorities
+
+        if rb.sampler.slice_len != self.slice_len:
+            raise ValueError(f"the buffer draws windows of {rb.sampler.slice_len} transitions; "
+                             f"{type(self).__name__} learns from {self.slice_len} (buffer.sampler.slice_len)")
+        if keeps_priorities(rb.sampler) and not self.writes_td_error:
+            raise ValueError(f"{type(rb.sampler).__name__} keeps priorities, but {type(self).__name__}'s loss writes "
+                             "no TD error to update them (use buffer=uniform)")
 
     # ------------------------------------------------------------------ acting
     @torch.no_grad()

@@ -18,15 +18,17 @@ from torchrl.objectives import BCLoss
 
 from modules.model_free import categorical_actor
 
-from .base import RunContext
+from .base import RunContext, check_env, check_parts, no_value
 from .offline import OfflineAgent
 
 
 class BCAgent(OfflineAgent):
-    name = "bc"
-    buffers = ("uniform",)  # no TD error (PER) and no reward to balance (TISB)
+    writes_td_error = False
 
     def __init__(self, env, run: RunContext, *, hidden, lr: float, grad_clip_norm: float | None):
+        check_env(self, env)
+        check_parts(self, run)
+        no_value(self, run, "behaviour cloning has no TD target")
         obs_dim, num_actions, device = env.observation_spec["observation"].shape[-1], env.action_spec.n, run.device
         self.num_actions = int(num_actions)
         actor = categorical_actor(obs_dim, num_actions, hidden, one_hot=True, device=device)
@@ -34,6 +36,15 @@ class BCAgent(OfflineAgent):
             warnings.filterwarnings("ignore", message="The name target_actor_network_params")
             loss = BCLoss(actor)
         super().__init__(loss, actor, lr, grad_clip_norm, None, device)
+
+    def check_buffer(self, rb) -> None:
+        """BC has no TD error for PER and no reward for TISB to balance or amplify."""
+        from replay import TISBSampler
+
+        super().check_buffer(rb)
+        if isinstance(rb.sampler, TISBSampler) or len(rb._transform):
+            raise ValueError("behaviour cloning reads no reward: TISB's rebalancing and amplification would change "
+                             "nothing it learns (use buffer=uniform)")
 
     def to_env_action(self, action: torch.Tensor) -> torch.Tensor:
         return action.argmax(-1)

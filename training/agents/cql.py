@@ -3,7 +3,7 @@
 docs/PAPER.md §Offline RL: the authors' discrete CQL settings are not documented, so the defaults
 (``conf/agent/cql.yaml``) are TorchRL's discrete-CQL example: MLP [256, 256], Adam 1e-3, batch 256, γ 0.99,
 Polyak target (τ = 0.005), CQL weight 1 (the loss's ``loss_cql`` term, log-sum-exp Q minus data Q).
-``value=variance_penalized`` works as for DQN.
+``value=variance_penalized_q`` works as for DQN.
 """
 from __future__ import annotations
 
@@ -11,19 +11,19 @@ from torchrl.objectives import DiscreteCQLLoss, SoftUpdate
 
 from modules.model_free import discrete_q
 
-from .base import RunContext
+from .base import RunContext, check_env, check_parts, q_value_estimator
 from .offline import OfflineAgent
 
 
 class CQLAgent(OfflineAgent):
-    name = "cql"
-    values = ("td", "variance_penalized")
     td_error_squared = True
 
     def __init__(self, env, run: RunContext, *, hidden, lr: float, tau: float, loss_function: str,
                  grad_clip_norm: float | None):
+        check_env(self, env)
+        check_parts(self, run)
         obs_dim, num_actions, device = env.observation_spec["observation"].shape[-1], env.action_spec.n, run.device
         qnet = discrete_q(obs_dim, num_actions, hidden, device)
         loss = DiscreteCQLLoss(qnet, action_space="categorical", delay_value=True, loss_function=loss_function)
-        run.value.for_q_loss(loss, run.discount)
+        q_value_estimator(loss, run)
         super().__init__(loss, qnet, lr, grad_clip_norm, SoftUpdate(loss, tau=float(tau)), device)

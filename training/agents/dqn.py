@@ -4,8 +4,8 @@ Defaults (``conf/agent/dqn.yaml``) are the authors' stable-baselines3 script plu
 §Model-free baselines): MLP [64, 64], Adam 1e-4, batch 32, replay 1e6, 100 random steps, one update per env step,
 γ 0.99, Huber loss, gradient norm 10, target copy every 10 000 updates, ε 1 → 0.05 linearly over the first 10 % of
 ``total_steps`` env steps. Double DQN is on (this project's choice; SB3's DQN is plain: ``agent.double_dqn=false``).
-``value=variance_penalized`` swaps in :class:`losses.VariancePenalizedTD0Estimator` (next value
-− α·clamp(Var_a Q_target(s′, a), 0, max_variance)); its grid options belong to TD-MPC2 and are refused here.
+``value=variance_penalized_q`` swaps in :class:`losses.VariancePenalizedTD0Estimator` (next value
+− α·clamp(Var_a Q_target(s′, a), 0, max_variance)); TD-MPC2's ``value=variance_penalized`` is refused here.
 """
 from __future__ import annotations
 
@@ -15,7 +15,7 @@ from torchrl.objectives import DQNLoss, HardUpdate
 
 from modules.model_free import discrete_q
 
-from .base import RunContext, TorchRLAgent
+from .base import RunContext, TorchRLAgent, check_env, check_parts, q_value_estimator
 
 
 class EpsilonGreedy:
@@ -77,17 +77,16 @@ class DiscreteQAgent(TorchRLAgent):
 
 
 class DQNAgent(DiscreteQAgent):
-    name = "dqn"
-    values = ("td", "variance_penalized")
-
     def __init__(self, env, run: RunContext, *, hidden, lr: float, double_dqn: bool, loss_function: str,
                  grad_clip_norm: float | None, target_update: int, eps_start: float, eps_end: float,
                  eps_fraction: float):
+        check_env(self, env)
+        check_parts(self, run)
         obs_dim, num_actions = env.observation_spec["observation"].shape[-1], env.action_spec.n
         qnet = discrete_q(obs_dim, num_actions, hidden, run.device)
         loss = DQNLoss(qnet, double_dqn=bool(double_dqn), delay_value=True, action_space="categorical",
                        loss_function=loss_function)
-        run.value.for_q_loss(loss, run.discount)
+        q_value_estimator(loss, run)
         updater = HardUpdate(loss, value_network_update_interval=int(target_update))
         eps_steps = int(float(eps_fraction) * int(run.total_steps))  # ε anneals over the first eps_fraction of the run
         super().__init__(loss, qnet, lr, grad_clip_norm, updater,

@@ -11,16 +11,18 @@ from torchrl.objectives import DiscreteIQLLoss, HardUpdate, ValueEstimators
 
 from modules.model_free import categorical_actor, discrete_q_vector, state_value
 
-from .base import RunContext
+from .base import RunContext, check_env, check_parts, no_value
 from .offline import OfflineAgent
 
 
 class IQLAgent(OfflineAgent):
-    name = "iql"
     td_error_squared = True
 
     def __init__(self, env, run: RunContext, *, hidden, lr: float, expectile: float, temperature: float,
                  num_qvalue_nets: int, loss_function: str, target_update: int, grad_clip_norm: float | None):
+        check_env(self, env)
+        check_parts(self, run)
+        no_value(self, run, "IQL's value target is its expectile V network")
         obs_dim, num_actions, device = env.observation_spec["observation"].shape[-1], env.action_spec.n, run.device
         actor = categorical_actor(obs_dim, num_actions, hidden, device=device)
         loss = DiscreteIQLLoss(actor, discrete_q_vector(obs_dim, num_actions, hidden, device),

@@ -8,4 +8,3 @@ from .base import TorchRLAgent
 class OfflineAgent(TorchRLAgent):
     offline = True
     action_space = "discrete"
-    intrinsics = ("none",)  # SMiRL is an env transform: it cannot change fixed data

@@ -12,16 +12,18 @@ from torchrl.objectives import SACLoss, SoftUpdate, ValueEstimators
 
 from modules.model_free import action_q, gaussian_actor
 
-from .base import RunContext, TorchRLAgent
+from .base import RunContext, TorchRLAgent, check_env, check_parts, no_value
 
 
 class SACAgent(TorchRLAgent):
-    name = "sac"
     action_space = "continuous"
-    values = ("td",)  # SACLoss reduces its Q ensemble with min before the estimator (docs/DEPENDENCIES.md §torchrl)
 
     def __init__(self, env, run: RunContext, *, hidden, num_qvalue_nets: int, lr: float, tau: float,
                  alpha_init: float, target_entropy, loss_function: str, grad_clip_norm: float | None):
+        check_env(self, env)
+        check_parts(self, run)
+        no_value(self, run, "torchrl's SACLoss takes the min over its Q ensemble before the value estimator, so "
+                            "the variance penalty cannot be swapped in (use agent=dqn or agent=tdmpc2)")
         obs_dim, spec = env.observation_spec["observation"].shape[-1], env.action_spec
         low, high, device = spec.space.low[0], spec.space.high[0], run.device
         actor = gaussian_actor(obs_dim, low, high, hidden, device)

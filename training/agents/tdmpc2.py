@@ -11,12 +11,12 @@ import contextlib
 import torch
 from tensordict import TensorDict, TensorDictBase
 
-from losses import TDMPC2Loss
+from losses import LatentTDTarget, TDMPC2Loss
 from modules import MPPIPlanner, WorldModel, autocast
 from modules.precision import check_precision
 from modules.world_model import ENV_ACTION, LATENT, OBSERVATION
 
-from .base import RunContext
+from .base import RunContext, TorchRLAgent, check_env, check_parts
 
 
 def _box(spec) -> tuple[torch.Tensor, torch.Tensor]:
@@ -31,21 +31,27 @@ class TDMPC2Agent:
     Args:
         env: gives the observation and action specs.
         run: the :class:`~training.agents.base.RunContext` (discount, seed, device, ``model`` → the world model's
-            :class:`modules.ModelConfig`, ``value`` → the TD target, ``intrinsic`` → the latent surprise, reward keys).
+            :class:`modules.ModelConfig`, ``value`` → the TD target class with its options, ``intrinsic`` → the latent
+            surprise).
         horizon, lr, enc_lr_scale, grad_clip_norm, tau, train_mpc: as in ``conf/agent/tdmpc2.yaml``.
         loss: ``TDMPC2Loss`` with its options bound (``agent.loss``); planner: ``MPPIPlanner`` likewise
             (``agent.planner``); both are called with the world model.
     """
 
-    name = "tdmpc2"
     action_space = "continuous"
     offline = False
-    buffers = ("uniform", "per", "tisb")
-    values = ("td", "variance_penalized")
-    intrinsics = ("none", "smirl", "smirl_latent")
+    latent_model = True       # takes the latent-surprise intrinsic reward
+    writes_td_error = True
+    check_buffer = TorchRLAgent.check_buffer
 
     def __init__(self, env, run: RunContext, *, horizon: int, lr: float, enc_lr_scale: float, grad_clip_norm: float,
                  tau: float, train_mpc: bool, loss, planner, precision: str = "fp32"):
+        check_env(self, env)
+        check_parts(self, run)
+        value = run.value
+        if value is not None and not (isinstance(value.func, type) and issubclass(value.func, LatentTDTarget)):
+            raise ValueError(f"TD-MPC2 takes a LatentTDTarget (it bootstraps in its latent space); {value.func.__name__}"
+                             " is a torchrl estimator for Q networks: use value=variance_penalized")
         spec, seed, discount = env.action_spec, int(run.seed), run.discount
         self.device = torch.device(run.device)
         self.horizon = int(horizon)
@@ -60,9 +66,9 @@ class TDMPC2Agent:
                                             precision=self.precision)
         self.train_mpc = bool(self.planner.mpc) and bool(train_mpc)
         self.loss: TDMPC2Loss = loss(self.world_model, discount=discount, surprise_coef=run.intrinsic.surprise_coef,
-                                     surprise_target=run.intrinsic.surprise_target, reward_key=run.reward_key,
-                                     target_reward_key=run.target_reward_key, seed=seed + 2)
-        self.loss.make_value_estimator(run.value.for_world_model(self.world_model, discount, self.loss.generator))
+                                     surprise_target=run.intrinsic.surprise_target, seed=seed + 2)
+        if value is not None:   # the value node's class with its options; the agent binds the model and γ
+            self.loss.make_value_estimator(value(self.world_model, gamma=discount, generator=self.loss.generator))
         groups = self.world_model.model_parameters()
         fused = {"fused": True}  # one kernel over all parameters (CPU and CUDA): much cheaper for small models
         self.optim = torch.optim.Adam([{"params": groups["encoder"], "lr": self.lr * self.enc_lr_scale},
@@ -72,18 +78,6 @@ class TDMPC2Agent:
         self._pi_params = groups["policy"]
 
     slice_len = property(lambda self: self.horizon)
-
-    @classmethod
-    def validate(cls, cfg: dict, need) -> None:
-        horizon = int(cfg["agent"]["horizon"])
-        need(1 <= horizon <= int(cfg["segment_len"]), f"agent.horizon must be in [1, segment_len], got {horizon}")
-        lat, simnorm = int(cfg["model"]["latent_dim"]), int(cfg["model"].get("simnorm_dim", 8))
-        need(lat % simnorm == 0, f"model.latent_dim ({lat}) must be divisible by model.simnorm_dim ({simnorm})")
-        pl = cfg["agent"]["planner"]
-        need(0 <= int(pl["num_pi_trajs"]) < int(pl["num_samples"]),
-             "agent.planner.num_pi_trajs must be smaller than agent.planner.num_samples")
-        need(1 <= int(pl["num_elites"]) <= int(pl["num_samples"]),
-             "agent.planner.num_elites must be in [1, agent.planner.num_samples]")
 
     @property
     def policy(self) -> MPPIPlanner:

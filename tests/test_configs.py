@@ -1,0 +1,125 @@
+"""Every option in ``conf/`` reaches a parameter of the class its node names, with its default written once (in the
+signature), and the schemas come from those signatures: a YAML option the class does not take, or a default
+copied into a YAML file, fails here; a misspelt, mistyped or out-of-choice value fails when Hydra composes."""
+from __future__ import annotations
+
+import inspect
+import pathlib
+
+import pytest
+from hydra import compose, initialize_config_dir
+from hydra.errors import ConfigCompositionException
+from hydra.utils import get_object
+from omegaconf import OmegaConf
+
+import training  # noqa: F401  (registers the schemas)
+
+CONF = pathlib.Path(__file__).resolve().parents[1] / "conf"
+GROUPS = ("agent", "buffer", "value", "intrinsic", "model", "logger", "data", "env")
+FILES = [(g, p.stem) for g in GROUPS for p in sorted((CONF / g).glob("*.yaml"))]
+EXTRA = {"data": ["agent=iql"]}
+
+
+def _compose(*overrides):
+    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
+        return compose(config_name="train", overrides=list(overrides))
+
+
+def _params(target: str) -> dict[str, inspect.Parameter]:
+    obj = get_object(target)
+    fn = obj.__init__ if inspect.isclass(obj) else obj
+    params = dict(inspect.signature(fn).parameters)
+    params.pop("self", None)
+    return params
+
+
+def _walk(raw, composed, path, out):
+    """(path, key, raw value, target) for every key of a raw YAML node whose composed node names a class."""
+    target = composed.get("_target_") if hasattr(composed, "get") else None
+    for key, value in raw.items():
+        if key in ("defaults", "_target_", "_partial_"):
+            continue
+        if target is not None:
+            out.append((f"{path}{key}", key, value, target))
+        if isinstance(value, dict) and hasattr(composed, "get") and composed.get(key) is not None:
+            _walk(value, composed[key], f"{path}{key}.", out)
+    return out
+
+
+def _options(group, option):
+    text = (CONF / group / f"{option}.yaml").read_text()
+    raw = OmegaConf.to_container(OmegaConf.load(CONF / group / f"{option}.yaml")) or {}
+    cfg = _compose(f"{group}={option}", *EXTRA.get(group, []))
+    root = cfg if "@package _global_" in text else cfg[group]
+    return _walk(raw, root, "" if "@package _global_" in text else f"{group}.", [])
+
+
+@pytest.mark.parametrize("group,option", FILES, ids=[f"{g}={o}" for g, o in FILES])
+def test_every_yaml_option_is_a_parameter_of_its_class(group, option):
+    bad = [f"{path}: {target} takes no {key!r}" for path, key, _, target in _options(group, option)
+           if key not in _params(target) and not any(p.kind == p.VAR_KEYWORD for p in _params(target).values())]
+    assert not bad, "\n".join(bad)
+
+
+@pytest.mark.parametrize("group,option", FILES, ids=[f"{g}={o}" for g, o in FILES])
+def test_no_yaml_file_copies_a_default_of_its_class(group, option):
+    copies = []
+    for path, key, value, target in _options(group, option):
+        p = _params(target).get(key)
+        if p is not None and p.default is not p.empty and not isinstance(value, dict) and value == p.default:
+            copies.append(f"{path}: {value!r} is {target}'s default")
+    assert not copies, "defaults written twice:\n" + "\n".join(copies)
+
+
+def test_composed_nodes_match_their_classes():
+    """Every ``_target_`` node of the composed configs (schemas' fields included) names parameters of its class."""
+    def nodes(node, path=""):
+        if OmegaConf.is_dict(node):
+            if "_target_" in node:
+                yield path, node
+            for k in node:
+                yield from nodes(node[k], f"{path}{k}.")
+
+    for group, option in FILES:
+        for path, node in nodes(_compose(f"{group}={option}", *EXTRA.get(group, []))):
+            params = _params(node._target_)
+            if any(p.kind == p.VAR_KEYWORD for p in params.values()):
+                continue
+            extra = [k for k in node if k not in params and k not in ("_target_", "_partial_")]
+            assert not extra, f"{group}={option}: {path} has {extra}, not parameters of {node._target_}"
+
+
+@pytest.mark.parametrize("override,key", [
+    ("buffer.sampler.fill=non_negative", None),                       # TISB's fill: an option of the class
+    ("buffer.sampler.fill=everything", "buffer.sampler.fill"),        # a choice outside its Literal
+    ("buffer.sampler.fraction=abc", "buffer.sampler.fraction"),
+    ("buffer.sampler.fractoin=0.5", "fractoin"),
+    ("num_envs=2.5", "num_envs"),
+    ("total_steps=240.7", "total_steps"),
+    ("eval.episodes=1.5", "eval.episodes"),
+    ("seed=x", "seed"),
+])
+def test_options_are_checked_when_hydra_composes(override, key):
+    if key is None:
+        assert _compose("buffer=tisb", override).buffer.sampler.fill == "non_negative"
+        return
+    with pytest.raises(ConfigCompositionException) as e:
+        _compose("buffer=tisb", override)
+    assert key in str(e.value) + str(e.value.__cause__)
+
+
+def test_per_and_vp_options_of_their_classes_compose():
+    """The drifts that were: PER's anneal_on_sample and the VP target's chunk_rows are options too."""
+    assert _compose("buffer=per", "buffer.sampler.anneal_on_sample=false").buffer.sampler.anneal_on_sample is False
+    assert _compose("value=variance_penalized", "value.chunk_rows=64").value.chunk_rows == 64
+
+
+def test_old_spellings_are_refused_with_the_new_one():
+    from training.configs import check_spelling
+
+    for old, new in (("buffer.options.fraction=0.3", "buffer.sampler.fraction"),
+                     ("buffer.options.amplification=20", "buffer.transform.factor"),
+                     ("buffer.amplify_targets=td_target", "agent.loss.target_reward_key")):
+        with pytest.raises(SystemExit, match=new.replace(".", r"\.")):
+            check_spelling([old])
+    check_spelling(["buffer.sampler.fraction=0.3", "experiment=tisb"])
