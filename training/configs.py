@@ -106,7 +106,7 @@ def schema_of(component, target: str | None = None, *, exclude=(), partial: bool
 def buffer_schema(sampler: type, transform: bool = False) -> type:
     """``WindowReplayBuffer(storage=, sampler=, transform=)`` with the sampler's schema (and the amplifier's)."""
     storage = schema_of(LazyTensorStorage, "torchrl.data.LazyTensorStorage")
-    sampler_schema = schema_of(sampler, f"replay.{sampler.__name__}")
+    sampler_schema = schema_of(sampler)
     amp = schema_of(NegativeRewardAmplifier, "replay.NegativeRewardAmplifier")
     fields = [("_target_", str, "replay.WindowReplayBuffer"),
               ("storage", storage, dataclasses.field(default_factory=storage)),
