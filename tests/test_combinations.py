@@ -10,15 +10,17 @@ import pathlib
 import pytest
 import torch
 from hydra import compose, initialize_config_dir
-from hydra.utils import get_class
 from omegaconf import OmegaConf
 from tensordict import TensorDict
 
 from training.trainer import Trainer
 
 CONF = str(pathlib.Path(__file__).resolve().parents[1] / "conf")
-BUFFERS, VALUES, INTRINSICS = ("uniform", "per", "tisb"), ("td", "variance_penalized"), ("none", "smirl",
-                                                                                            "smirl_latent")
+AGENTS = ("tdmpc2", "sac", "dqn", "bc", "cql", "iql")
+BUFFERS = ("uniform", "per", "tisb")
+VALUES = ("td", "variance_penalized", "variance_penalized_q")
+INTRINSICS = ("none", "smirl", "smirl_latent")
+OFFLINE = ("bc", "cql", "iql")
 
 
 def _cfg(*overrides) -> dict:
@@ -27,28 +29,53 @@ def _cfg(*overrides) -> dict:
                                       resolve=True, enum_to_str=True)
 
 
-AGENTS = {name: get_class(_cfg(f"agent={name}")["agent"]["_target_"])        # the classes conf/agent names
-          for name in ("tdmpc2", "sac", "dqn", "bc", "cql", "iql")}
+def refusals(agent, buffer, value, intrinsic) -> list[str]:
+    """Why a combination cannot run (empty: it runs), written from what each part needs, not read from the code:
+    BC has no TD error (PER) and reads no reward (TISB); TD-MPC2's VP target needs its world model, the Q-learning
+    VP estimator a Q network (DQN, CQL); SAC and IQL keep their own targets and BC has none; the latent surprise
+    needs TD-MPC2's latent model; fixed data cannot take SMiRL's env transform."""
+    out = []
+    if agent == "bc" and buffer == "per":
+        out.append("writes no TD error")
+    if agent == "bc" and buffer == "tisb":
+        out.append("reads no reward")
+    if value == "variance_penalized" and agent in ("dqn", "cql"):
+        out.append("use value=variance_penalized_q")
+    if value == "variance_penalized_q" and agent == "tdmpc2":
+        out.append("use value=variance_penalized")
+    if value != "td" and agent in ("sac", "iql", "bc"):
+        out.append("cannot take the value target")
+    if intrinsic == "smirl_latent" and agent != "tdmpc2":
+        out.append("no latent model")
+    if intrinsic == "smirl" and agent in OFFLINE:
+        out.append("cannot change it")
+    return out
 
 
 def _combo(agent, buffer, value, intrinsic):
     o = [f"agent={agent}", f"buffer={buffer}", f"value={value}", f"intrinsic={intrinsic}"]
-    if value == "variance_penalized" and AGENTS[agent].action_space == "continuous":
-        o.append("value.grid_size=3")   # the grid is TD-MPC2's (x, y, wait) action set; discrete agents refuse it
+    if value == "variance_penalized":
+        o.append("value.grid_size=3")   # the cheap grid
     return o
 
 
-def _valid(agent, buffer, value, intrinsic) -> bool:
-    a = AGENTS[agent]
-    return buffer in a.buffers and value in a.values and intrinsic in a.intrinsics
-
-
 ALL = list(itertools.product(AGENTS, BUFFERS, VALUES, INTRINSICS))
-VALID = [c for c in ALL if _valid(*c)]
-INVALID = [c for c in ALL if not _valid(*c)]
+VALID = [c for c in ALL if not refusals(*c)]
+INVALID = [c for c in ALL if refusals(*c)]
+#: one valid combination per agent, and each mechanism once, in the default run; the rest are marked slow
+SMOKE = {("tdmpc2", "tisb", "variance_penalized", "smirl_latent"), ("tdmpc2", "per", "td", "smirl"),
+         ("sac", "per", "td", "smirl"), ("dqn", "tisb", "variance_penalized_q", "smirl"),
+         ("bc", "uniform", "td", "none"), ("cql", "per", "variance_penalized_q", "none"), ("iql", "tisb", "td", "none")}
 
 
-@pytest.mark.parametrize("combo", VALID, ids=lambda c: "-".join(c))
+def test_the_spec_allows_what_the_paper_runs():
+    assert len(VALID) > 40 and SMOKE <= set(VALID)
+    for combo in [("tdmpc2", b, v, i) for b in BUFFERS for v in ("td", "variance_penalized") for i in INTRINSICS]:
+        assert combo in VALID
+
+
+@pytest.mark.parametrize("combo", [pytest.param(c, marks=() if c in SMOKE else pytest.mark.slow) for c in VALID],
+                         ids=lambda c: "-".join(c))
 def test_every_valid_combination_trains(combo, tmp_path):
     cfg = _cfg(*_combo(*combo), "total_steps=80", "eval.every=1000")
     summary = Trainer(cfg, tmp_path).run()
@@ -57,11 +84,7 @@ def test_every_valid_combination_trains(combo, tmp_path):
 
 @pytest.mark.parametrize("combo", INVALID, ids=lambda c: "-".join(c))
 def test_every_invalid_combination_fails_at_start_up_with_its_reason(combo, tmp_path):
-    agent, buffer, value, intrinsic = combo
-    which = next(k for k, v in (("buffer", buffer), ("value", value), ("intrinsic", intrinsic))
-                 if v not in getattr(AGENTS[agent], {"buffer": "buffers", "value": "values",
-                                                     "intrinsic": "intrinsics"}[k]))
-    with pytest.raises(ValueError, match=f"agent {agent} supports {which}="):
+    with pytest.raises(ValueError, match="|".join(refusals(*combo))):
         Trainer(_cfg(*_combo(*combo)), tmp_path)
     assert not any(tmp_path.iterdir())
 
@@ -77,7 +100,7 @@ def _filled(overrides, steps=300) -> Trainer:
 def _perturb(t: Trainer) -> None:
     """TD-MPC2 zero-initialises its reward and Q heads' last layers (uniform logits: every loss term is blind to
     the reward and every Q value 0); random weights make the checks below meaningful."""
-    if t.cfg["agent"]["name"] != "tdmpc2":
+    if not hasattr(t.agent, "world_model"):
         return
     g = torch.Generator().manual_seed(0)
     with torch.no_grad():
@@ -177,7 +200,8 @@ def test_tisb_share_for_model_free_is_per_transition():
 def test_variance_penalty_changes_the_target(agent):
     plain = _filled([f"agent={agent}"], steps=200)
     grid = ["value.grid_size=3"] if agent == "tdmpc2" else []    # the (x, y, wait) grid is TD-MPC2's action set
-    vp = _filled([f"agent={agent}", "value=variance_penalized", *grid, "value.alpha=1.0"], steps=200)
+    value = "value=variance_penalized" if agent == "tdmpc2" else "value=variance_penalized_q"
+    vp = _filled([f"agent={agent}", value, *grid, "value.alpha=1.0"], steps=200)
     h = plain.agent.slice_len
     batch = plain.rb.sample()
     batch = batch.reshape(-1, h) if h > 1 else batch
