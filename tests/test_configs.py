@@ -123,3 +123,15 @@ def test_old_spellings_are_refused_with_the_new_one():
         with pytest.raises(SystemExit, match=new.replace(".", r"\.")):
             check_spelling([old])
     check_spelling(["buffer.sampler.fraction=0.3", "experiment=tisb"])
+
+
+def test_a_run_directory_of_the_earlier_layout_is_refused_with_the_reason():
+    """Configs stored before the nested nodes (``buffer.kind``, ``buffer.options``, ``value.name``) do not resume
+    half-understood: start-up says what they are."""
+    from training.setup import check_run
+
+    cfg = OmegaConf.to_container(_compose("debug=tiny"), resolve=True, enum_to_str=True)
+    check_run(cfg)
+    cfg["buffer"] = {"_target_": "replay.buffers.tisb_buffer", "kind": "tisb", "options": {"fraction": 0.5}}
+    with pytest.raises(ValueError, match=r"earlier layout \(buffer.options, buffer.kind\)"):
+        check_run(cfg)

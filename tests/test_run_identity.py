@@ -48,7 +48,7 @@ def _strict_json(path):
 LONG = ["debug=tiny", "total_steps=1200", "checkpoint.every=120", "eval.every=400"]
 
 
-@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
+@pytest.mark.parametrize("sig", [pytest.param(signal.SIGTERM, marks=pytest.mark.slow), signal.SIGINT])  # ~50 s each
 def test_signal_checkpoints_and_resume_joins_the_curves(tmp_path, sig):
     """SIGTERM / Ctrl-C: a checkpoint at the step the signal arrived, exit 128+signal without a traceback; the
     resumed run's CSVs join the first part's without a gap or a duplicate and equal an uninterrupted run's."""

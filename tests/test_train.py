@@ -136,6 +136,7 @@ def _cmd(run_dir, *extra):
             "eval.every=300", f"hydra.run.dir={run_dir}", *extra]
 
 
+@pytest.mark.slow  # ~50 s (subprocesses); the default run resumes in-process: test_agents, test_run_identity
 def test_killed_run_resumes_exactly(tmp_path):
     """Kill a run after its first checkpoint, restart it in the same directory: the result equals a run that was
     never interrupted (model weights, replay contents, CSV rows)."""
@@ -162,6 +163,7 @@ def test_killed_run_resumes_exactly(tmp_path):
     assert strip(straight) == strip(resumed)
 
 
+@pytest.mark.slow  # ~40 s (a sweep of subprocesses); run_id naming is checked fast in test_run_identity
 def test_multirun_writes_one_directory_per_run(tmp_path):
     """Every job of a sweep is its own run, whatever it sweeps over (here experiment and agent.lr), and a second
     launch of the same sweep leaves the finished runs untouched."""
@@ -181,6 +183,7 @@ def test_multirun_writes_one_directory_per_run(tmp_path):
     assert {p: (p / "summary.json").read_bytes() for p in runs} == before
 
 
+@pytest.mark.slow  # ~40 s (joblib workers)
 def test_joblib_launcher_sweep(tmp_path):
     cmd = [sys.executable, "-m", "training.train", "-m", "hydra/launcher=local", "debug=tiny", "total_steps=120",
            "seed=0,1", f"hydra.sweep.dir={tmp_path}"]
