@@ -8,7 +8,7 @@ Columns:
   * update: ``agent.update(batch)`` (ours: loss, backward, clip, Adam, target update, metrics, TD error) versus
     ``loss(batch)`` → sum of ``loss_*`` → backward → clip → Adam → ``updater.step()`` on the agent's own loss
     module with a fresh Adam (minimal; fused, like the agent's), on one pre-sampled batch;
-  * sample + update: the same, each with a fresh batch from its buffer — ours: :func:`replay.uniform_buffer`
+  * sample + update: the same, each with a fresh batch from its buffer — ours: :func:`replay.window_buffer` over a `WindowSampler`
     (``uniform``, windows of 1 transition, seeded); minimal: torchrl's ``TensorDictReplayBuffer`` with its default
     ``RandomSampler``, both over the same 100k rows.
 The overhead is ours / minimal − 1 (the target: under 10 %).
@@ -104,11 +104,11 @@ def _paired_rates(fa, fb, seconds: float) -> tuple[float, float]:
 def measure(name: str, rounds: int, seconds: float) -> dict:
     from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
 
-    from replay import uniform_buffer
+    from replay import WindowSampler, window_buffer
 
     agent, obs_dim, discrete, batch = _make(name)
     data = _data(obs_dim, discrete, ROWS)
-    ours_rb = uniform_buffer(ROWS, batch, slice_len=1, seed=0)
+    ours_rb = window_buffer(WindowSampler(1), ROWS, batch, seed=0)
     ours_rb.extend(data)
     min_rb = TensorDictReplayBuffer(storage=LazyTensorStorage(ROWS), batch_size=batch)
     min_rb.extend(data)

@@ -92,11 +92,18 @@ def _pressure() -> str:
 
 
 def _load_yaml(path: pathlib.Path) -> dict:
+    """A ``conf/<group>/<option>.yaml`` node with its schema's defaults (the signature's: the file sets only what
+    differs), as the training app composes it."""
+    from hydra import compose, initialize_config_dir
     from omegaconf import OmegaConf
 
-    cfg = OmegaConf.to_container(OmegaConf.load(path), resolve=True)
-    cfg.pop("defaults", None)  # its schema (training.configs); the file's own values are what the benchmark uses
-    return cfg
+    import training  # noqa: F401  (registers the schemas)
+
+    group, option = path.parent.name, path.stem
+    with initialize_config_dir(config_dir=str(path.parents[1]), version_base="1.3"):
+        cfg = compose(config_name="train", overrides=[f"{group}={option}"])
+    node = cfg if group == "agent" else cfg[group]   # agent files are global (they set training keys too)
+    return OmegaConf.to_container(node["agent"] if group == "agent" else node, resolve=True, enum_to_str=True)
 
 
 def make_batch(b: int, h: int, seed: int = 0):
@@ -131,16 +138,18 @@ def build_ours(model: dict, agent: dict, value: dict | None, seed: int = 0):
     import torch
     from torchrl.data import Bounded, Composite, Unbounded
 
-    from losses.value_estimators import TDTarget, VariancePenalty
+    from functools import partial
+
+    from losses import VariancePenalizedTarget
     from training.agents.base import RunContext
     from training.intrinsic import NoIntrinsic
-    from training.setup import bind, build
+    from training.setup import build
 
     env = SimpleNamespace(observation_spec=Composite(observation=Unbounded((OBS_DIM,))),
                           action_spec=Bounded(torch.zeros(ACTION_DIM), torch.ones(ACTION_DIM), (ACTION_DIM,)))
     run = RunContext(discount=DISCOUNT, seed=seed, device=torch.device("cpu"), total_steps=0,
-                     value=TDTarget() if value is None else VariancePenalty(**value), intrinsic=NoIntrinsic(),
-                     model=bind(model))
+                     value=None if value is None else partial(VariancePenalizedTarget, **value),
+                     intrinsic=NoIntrinsic(), model=build(model, _partial_=True))
     return build(agent, env=env, run=run)
 
 
@@ -359,12 +368,8 @@ def before_vp_target(agent):
             var = variance_over(torch.cat(values, 1), self.variance).clamp(0.0, self.max_variance)
             return self.alpha * var.reshape(*next_z.shape[:-1], 1)
 
-    from dataclasses import asdict
-
-    from losses.value_estimators import VariancePenalty
-
     target = BeforeVP(agent.world_model, gamma=agent.loss.discount, generator=agent.loss.generator,
-                      **{**asdict(VariancePenalty()), **VP_VARIANTS["vp grid 20 (exact)"]})
+                      **VP_VARIANTS["vp grid 20 (exact)"])   # the other options: the class's defaults
     agent.loss.make_value_estimator(target)
     return agent
 

@@ -8,8 +8,10 @@ from cellworld.mouse import load_mouse
 from cellworld import BotEvadeEnv
 from cellworld.trajectory import record_episodes
 from cellworld.world import World
-import replay
+from buffers import per_buffer, tisb_buffer, uniform_buffer
 from replay.offline import build_offline_dataset, cell_view
+
+BUILDERS = {"uniform": uniform_buffer, "per": per_buffer, "tisb": tisb_buffer}
 
 
 def test_shipped_mouse_episodes_become_transitions():
@@ -58,7 +60,7 @@ def test_rollouts_get_the_mouse_data_view(tmp_path):
 def test_dataset_feeds_the_replay_buffers():
     data = build_offline_dataset(None)
     for kind in ("uniform", "per", "tisb"):
-        rb = getattr(replay, f"{kind}_buffer")(data.shape[0], 16, slice_len=1, seed=0)
+        rb = BUILDERS[kind](data.shape[0], 16, slice_len=1, seed=0)
         rb.extend(data)
         assert rb.sample().shape[0] == 16
 
@@ -81,7 +83,7 @@ def test_data_config_builds_the_dataset_through_its_target(tmp_path):
     from training.setup import make_dataset
 
     conf = pathlib.Path(__file__).resolve().parents[1] / "conf"
-    episode = sorted((pathlib.Path(replay.offline.__file__).resolve().parents[1] / "cellworld" / "data" / "mice")
+    episode = sorted((pathlib.Path(build_offline_dataset.__code__.co_filename).resolve().parents[1] / "cellworld" / "data" / "mice")
                      .glob("*.json*"))[0]
     with initialize_config_dir(config_dir=str(conf), version_base="1.3"):
         cfg = OmegaConf.to_container(compose(config_name="train", overrides=[

@@ -243,7 +243,7 @@ def check_spelling(overrides: list[str]) -> None:
         for old, new in RENAMED.items():
             if key == old or (old.endswith(".") and key.startswith(old)):
                 hint = new + key[len(old):] if old.endswith(".") else new
-                raise SystemExit(f"error: {key} was renamed: use {hint} (docs/TRAINING.md §Config layout)")
+                raise SystemExit(f"error: {key} was renamed: use {hint} (docs/TRAINING.md, Config layout)")
 
 
 def load_plugins(argv: list[str] | None = None) -> list[str]:

@@ -55,7 +55,7 @@ def check_run(cfg: dict) -> None:
 
     old = [".".join(k) for k in OLD_LAYOUT if isinstance(cfg.get(k[0]), dict) and k[1] in cfg[k[0]]]
     need(not old, f"this config has keys of an earlier layout ({', '.join(old)}): a run directory made before the "
-                  "buffer, value and agent nodes named their classes (docs/TRAINING.md §Config layout); finish it "
+                  "buffer, value and agent nodes named their classes (docs/TRAINING.md, Config layout); finish it "
                   "with the micebench version that started it, or start a new run")
     for key in ("total_steps", "num_envs", "batch_size", "segment_len"):
         need(int(cfg[key]) >= 1, f"{key} must be >= 1, got {cfg[key]}")
