@@ -149,6 +149,15 @@ class TDMPC2Loss(LossModule):
         return self.rho ** torch.arange(h, device=device, dtype=torch.float32)
 
     def forward(self, batch: TensorDictBase) -> TensorDict:
+        """Both parts (:meth:`model_loss`, then :meth:`actor_loss_from_latents` on its latents): one backward of
+        their sum gives the model and the policy optimisers their gradients (see the module docstring)."""
+        model, latents = self.model_loss(batch)
+        return model.update(self.actor_loss_from_latents(latents))
+
+    def model_loss(self, batch: TensorDictBase) -> tuple[TensorDict, torch.Tensor]:
+        """The world model's terms (``loss_consistency``, ``loss_reward``, ``loss_value``, weighted, with the
+        TD target's diagnostics) of a [B, H] batch, and the latent rollout z_0..z_H [B, H+1, Z] for the policy part
+        (as torchrl's ``TDMPC2Loss.model_loss``). Writes the window's |TD error| under ``priority``."""
         wm = self.world_model
         if batch.batch_dims != 2:
             raise ValueError(f"TDMPC2Loss expects a [B, H] batch of windows, got batch_size {tuple(batch.shape)}")
@@ -207,18 +216,6 @@ class TDMPC2Loss(LossModule):
         if weight is not None:
             per_sample = {k: v * weight for k, v in per_sample.items()}
 
-        # policy prior on the detached latents of all H+1 steps
-        pol = wm.policy(TensorDict({LATENT: zs.detach()}, [b, h + 1]), generator=self.generator)
-        q_pi = wm.q_value(pol, reduce=self.policy_q, detach=True, generator=self.generator).get(Q_VALUE)
-        self.scale.update(q_pi[:, 0])                                                # [B, H+1, 1] above
-        q_pi = self.scale(q_pi)
-        if self.policy_loss == "official":
-            pi_obj = -(self.entropy_coef * pol.get(POLICY_KEYS["scaled_entropy"]) + q_pi)
-        else:
-            pi_obj = self.entropy_coef * pol.get(POLICY_KEYS["log_prob"]) - q_pi
-        rho_pi = self._weights(h + 1, obs.device)
-        loss_pi = (pi_obj.squeeze(-1).mean(0) * rho_pi).mean()
-
         with torch.no_grad():
             q0 = wm.twohot.decode(q_logits[:, :, 0])                                # [K, B, 1]
             td_error = (q0.mean(0) - y[:, 0]).abs().squeeze(-1)                     # [B]
@@ -227,12 +224,28 @@ class TDMPC2Loss(LossModule):
             "loss_consistency": self.consistency_coef * per_sample["consistency"].mean(),
             "loss_reward": self.reward_coef * per_sample["reward"].mean(),
             "loss_value": self.value_coef * per_sample["value"].mean(),
-            "loss_pi": loss_pi,
             "td_target": y.mean().detach(),
+        }, batch_size=[])
+        if surprise is not None:
+            out["surprise"] = surprise.mean()
+        return out, zs
+
+    def actor_loss_from_latents(self, zs: torch.Tensor) -> TensorDict:
+        """The policy prior's term ``loss_pi`` on the detached latents [B, H+1, Z] of :meth:`model_loss` (Q heads
+        detached: its gradients reach the policy only), with the running Q scale updated."""
+        wm, h = self.world_model, zs.shape[1] - 1
+        pol = wm.policy(TensorDict({LATENT: zs.detach()}, zs.shape[:2]), generator=self.generator)
+        q_pi = wm.q_value(pol, reduce=self.policy_q, detach=True, generator=self.generator).get(Q_VALUE)
+        self.scale.update(q_pi[:, 0])                                                # [B, H+1, 1] above
+        q_pi = self.scale(q_pi)
+        if self.policy_loss == "official":
+            pi_obj = -(self.entropy_coef * pol.get(POLICY_KEYS["scaled_entropy"]) + q_pi)
+        else:
+            pi_obj = self.entropy_coef * pol.get(POLICY_KEYS["log_prob"]) - q_pi
+        rho_pi = self._weights(h + 1, zs.device)
+        return TensorDict({
+            "loss_pi": (pi_obj.squeeze(-1).mean(0) * rho_pi).mean(),
             "q_scale": self.scale.value[0].detach(),
             "pi_entropy": pol.get(POLICY_KEYS["entropy"]).mean().detach(),
             "pi_log_std": pol.get(POLICY_KEYS["log_std"]).mean().detach(),
         }, batch_size=[])
-        if surprise is not None:
-            out["surprise"] = surprise.mean()
-        return out

@@ -40,6 +40,7 @@ from torchrl.objectives.value import TD0Estimator, ValueEstimatorBase
 from modules.world_model import LATENT, OBSERVATION, Q_VALUE
 
 VARIANCE_MODES = ("joint", "ensemble", "actions")
+ALPHA, MAX_VARIANCE = 0.2, 1000.0   # the authors' penalty coefficient and variance clamp (both VP estimators)
 
 
 def variance_over(values: torch.Tensor, mode: str = "joint") -> torch.Tensor:
@@ -145,7 +146,7 @@ class VariancePenalizedTarget(LatentTDTarget):
     """
 
     def __init__(self, world_model, gamma: float = 0.9833, generator: torch.Generator | None = None,
-                 alpha: float = 0.2, max_variance: float = 1000.0, grid_size: int = 20, wait: float = 1.0,
+                 alpha: float = ALPHA, max_variance: float = MAX_VARIANCE, grid_size: int = 20, wait: float = 1.0,
                  actions: Literal["grid", "sample"] = "grid", variance: Literal["joint", "ensemble", "actions"] = "joint",
                  chunk_rows: int | None = None):
         super().__init__(world_model, gamma, generator)
@@ -207,7 +208,7 @@ class VariancePenalizedTD0Estimator(TD0Estimator):
     ignores too, so there the target (stock or penalised) is computed with the online network.
     """
 
-    def __init__(self, *, gamma: float, value_network, alpha: float = 0.2, max_variance: float = 1000.0,
+    def __init__(self, *, gamma: float, value_network, alpha: float = ALPHA, max_variance: float = MAX_VARIANCE,
                  action_value_key="action_value", **kwargs):
         super().__init__(gamma=gamma, value_network=value_network, **kwargs)
         self.set_keys(value="chosen_action_value")  # what a QValueActor writes; DQNLoss may override
