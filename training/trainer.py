@@ -208,10 +208,8 @@ class Trainer:
         h = self.agent.slice_len
         batch, info = self.rb.sample(return_info=True)
         batch = batch.reshape(-1, h) if h > 1 else batch  # [B, H] windows; [B] transitions for H = 1
-        metrics, priority = self.agent.update(batch)
-        if priority is not None:  # |δ| per window, at the batch's "index"; a no-op unless the sampler keeps priorities
-            self.rb.update_tensordict_priority(batch.set(self.rb.priority_key, priority.reshape(
-                -1, *[1] * (batch.batch_dims - 1)).expand(batch.shape).detach()))
+        metrics, _ = self.agent.update(batch)
+        self.rb.update_tensordict_priority(batch)  # the |δ| the update left under "td_error"; PER only (else a no-op)
         if "negative_share" in info:
             metrics["negative_share"] = float(info["negative_share"])
         self.counters["updates"] += 1

@@ -6,7 +6,8 @@ An agent is anything with
 * ``eval_policy(mpc=True)``: a context manager yielding a deterministic policy callable for
   :func:`cellworld.trajectory.record_episodes` (it restores the agent's acting state afterwards);
 * ``update(batch)`` → ``(metrics: dict[str, float], priority: Tensor[B] | None)`` on a [B, H] window batch,
-  ``priority`` = |δ| per window (PER adds ε);
+  ``priority`` = |δ| per window (PER adds ε), also left in the batch under ``"td_error"`` for
+  ``rb.update_tensordict_priority(batch)`` (torchrl's route);
 * ``slice_len`` (H, transitions per replay window), ``offline`` (trained from a fixed dataset),
   ``state_dict()`` / ``load_state_dict()`` (everything needed to resume exactly);
 * ``check_buffer(rb)``: raise ``ValueError`` with the reason if it cannot learn from the built replay buffer (e.g.
@@ -183,7 +184,10 @@ class TorchRLAgent:
             self.updater.step()
         metrics.update({k: float(v.detach().mean()) for k, v in out.items() if v.numel() == 1})
         metrics["loss_total"] = float(total.detach())
-        return metrics, self.priority(batch)
+        priority = self.priority(batch)
+        if priority is not None:     # |δ| in the batch, where the buffer's update_tensordict_priority reads it
+            batch.set("td_error", priority)
+        return metrics, priority
 
     def priority(self, batch: TensorDictBase) -> torch.Tensor | None:
         """|δ| per transition [B] from the loss's ``"td_error"`` (None when the loss writes none, e.g. BC).
