@@ -1,8 +1,9 @@
-"""Agents of the training loop (the contract is documented in :mod:`training.agents.base`; their config schemas are
-in :mod:`training.agents.configs`). ``conf/agent/<name>.yaml`` names the class in ``agent._target_``.
+"""Agents of the training loop (the contract is documented in :mod:`training.agents.base`). ``conf/agent/<name>.yaml``
+names the class in ``agent._target_``; the class's keywords are its options (the schema is derived from them,
+:func:`training.configs.schema_of`).
 
 =========  ==========================================  ==========  =======  ==========================
-name       class                                       action      data     losses
+file       class                                       action      data     losses
 =========  ==========================================  ==========  =======  ==========================
 tdmpc2     :class:`~.tdmpc2.TDMPC2Agent`               continuous  online   ours (:mod:`losses`)
 sac        :class:`~.sac.SACAgent`                     continuous  online   torchrl SACLoss

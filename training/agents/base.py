@@ -14,7 +14,8 @@ An agent is anything with
   a sampler that keeps priorities when its loss writes no TD error); value targets and intrinsic rewards it cannot
   take are refused, with the reason, by its constructor (it checks the built objects, not option names);
 * a constructor ``Agent(env, run, **options)``: ``env`` gives the specs, ``run`` is the :class:`RunContext` and the
-  options are the keys of its ``conf/agent`` file (typed by its schema in :mod:`training.agents.configs`);
+  options are the keys of its ``conf/agent`` file (typed by the schema :func:`training.configs.schema_of` derives
+  from this signature);
   ``agent._target_`` names the class and :func:`training.setup.make_agent` builds it with ``hydra.utils.instantiate``.
 
 ``TorchRLAgent`` implements it for one torchrl ``LossModule`` with one (fused) Adam optimiser over all of the loss's
