@@ -32,7 +32,7 @@ def measure(run_dir, grids, states: int, seed: int = 0) -> dict:
     from training.trainer import Trainer
 
     cfg = stored_config(run_dir)
-    if cfg is None or cfg["value"]["name"] != "variance_penalized":
+    if cfg is None or (cfg.get("value") or {}).get("_target_") != "losses.VariancePenalizedTarget":
         raise SystemExit(f"{run_dir}: not a variance-penalised run")
     t = Trainer(cfg, run_dir)
     t.load()
@@ -41,7 +41,7 @@ def measure(run_dir, grids, states: int, seed: int = 0) -> dict:
     n = len(t.rb)
     idx = torch.randint(n, (min(states, n),), generator=g)
     obs = t.rb.storage[idx]["next", "observation"]
-    opts = {k: v for k, v in cfg["value"].items() if k not in ("name", "grid_size", "_target_")}
+    opts = {k: v for k, v in cfg["value"].items() if k not in ("grid_size", "_target_", "_partial_")}
     with torch.no_grad():
         z = wm.encode(obs)
         pen = {G: VariancePenalizedTarget(wm, grid_size=int(G), **opts).penalty(z).flatten().double()

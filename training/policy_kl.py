@@ -64,7 +64,7 @@ def kl_table(reference: str, agents, states=None, samples: int = 64, smoothing: 
     rows = [dict(_row("uniform (baseline)", "-", p_ref, uniform, *args), experiment="uniform", run=None)]
     for run in agents:
         cfg, agent = load_agent(run, device)
-        exp = cfg.get("experiment_name", cfg["agent"]["name"])
+        exp = cfg.get("experiment_name") or cfg["agent"]["_target_"].rsplit(".", 1)[-1]
         layout = cfg["env"].get("observation", "paper10")
         p = cell_distribution(agent, obs11, layout, world, samples).cpu()
         rows.append(dict(_row(f"{exp} ({pathlib.Path(run).name})", layout, p_ref, p, *args), experiment=exp,
