@@ -135,3 +135,15 @@ def test_a_run_directory_of_the_earlier_layout_is_refused_with_the_reason():
     cfg["buffer"] = {"_target_": "replay.buffers.tisb_buffer", "kind": "tisb", "options": {"fraction": 0.5}}
     with pytest.raises(ValueError, match=r"earlier layout \(buffer.options, buffer.kind\)"):
         check_run(cfg)
+
+
+def test_the_train_command_refuses_an_old_spelling_before_composing():
+    import os
+    import subprocess
+    import sys
+
+    root = CONF.parent
+    res = subprocess.run([sys.executable, "-m", "training.train", "buffer=tisb", "buffer.options.fraction=0.3"],
+                         cwd=root, env={**os.environ, "PYTHONPATH": str(root)}, capture_output=True, text=True,
+                         timeout=300)
+    assert res.returncode != 0 and "use buffer.sampler.fraction" in res.stderr
