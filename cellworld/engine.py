@@ -31,8 +31,8 @@ import torch
 
 from . import geometry as geo
 from .config import BotEvadeConfig
-from .constants import (DEST_WAIT, DT, ENV_STEP_S, GOAL_XY, MOUSE_BODY, PREDATOR_SPAWN_HEADING, ROBOT_BODY,  # noqa: F401
-                        START_POSE, WAYPOINT_THRESHOLD, _DEG, _RAD)
+from .constants import (DEST_WAIT, DT, ENV_STEP_S, GOAL_XY, MOUSE_BODY,  # noqa: F401  (re-exported)
+                        PREDATOR_SPAWN_HEADING, ROBOT_BODY, START_POSE, WAYPOINT_THRESHOLD, _DEG, _RAD)
 from .rng import PythonRNG, counter_keys, counter_uniform
 from .world import World
 

@@ -108,8 +108,10 @@ class TDMPC2Loss(LossModule):
         self.discount, self.rho = float(discount), float(rho)
         self.consistency_coef, self.reward_coef, self.value_coef = consistency_coef, reward_coef, value_coef
         self.entropy_coef, self.policy_q, self.policy_loss = float(entropy_coef), policy_q, policy_loss
-        self.set_keys(reward=tuple(reward_key) if isinstance(reward_key, list) else reward_key,
-                      target_reward=tuple(target_reward_key) if isinstance(target_reward_key, list) else target_reward_key)
+        def key(k):                                  # YAML lists -> nested keys
+            return tuple(k) if isinstance(k, list) else k
+
+        self.set_keys(reward=key(reward_key), target_reward=key(target_reward_key))
         self.surprise_coef, self.surprise_target = float(surprise_coef), surprise_target
         self.scale = RunningScale(scale_tau)
         self.generator = torch.Generator(device=world_model.action_low.device).manual_seed(int(seed))
@@ -120,8 +122,8 @@ class TDMPC2Loss(LossModule):
 
     # ------------------------------------------------------------------ value estimator
     def make_value_estimator(self, value_type=None, **hyperparams):
-        """Set the TD target (torchrl's convention): a :class:`LatentTDTarget` instance (what a ``value`` config
-        builds, e.g. ``VariancePenalty(alpha=0.1).for_world_model(world_model, gamma, generator)``), a
+        """Set the TD target (torchrl's convention): a :class:`LatentTDTarget` instance (what the agent builds from
+        a ``value`` node, e.g. ``VariancePenalizedTarget(world_model, gamma, generator, alpha=0.1)``), a
         :class:`LatentTDTarget` subclass (built on the loss's world model and generator with ``hyperparams``,
         ``gamma`` defaulting to the loss's discount) or ``None``: the plain :class:`LatentTDTarget`."""
         if isinstance(value_type, LatentTDTarget):
@@ -132,8 +134,7 @@ class TDMPC2Loss(LossModule):
         cls = LatentTDTarget if value_type is None else value_type
         if not (isinstance(cls, type) and issubclass(cls, LatentTDTarget)):
             raise TypeError(f"TDMPC2Loss.make_value_estimator takes a LatentTDTarget instance or subclass, got "
-                            f"{value_type!r} (a value config builds one: losses.value_estimators.TDTarget, "
-                            "VariancePenalty)")
+                            f"{value_type!r} (e.g. losses.VariancePenalizedTarget)")
         hyperparams.setdefault("gamma", self.discount)
         self._value_estimator = cls(self.world_model, generator=self.generator, **hyperparams)
         return self

@@ -21,8 +21,8 @@ For stock torchrl losses with a discrete Q network (DQN, double DQN, discrete CQ
 ``value_estimate``:
 
 * :class:`VariancePenalizedTD0Estimator` (``value=variance_penalized_q``): TD(0) with the next state's value
-  reduced by α·clamp(Var_a Q(s', a)); use it with ``DQNLoss(...).make_value_estimator(VariancePenalizedTD0Estimator, gamma=0.99,
-  value_network=qnet, alpha=0.2)`` (``DiscreteCQLLoss`` alike). (SAC and continuous CQL reduce their Q ensemble
+  reduced by α·clamp(Var_a Q(s', a)); use it with
+  ``DQNLoss(...).make_value_estimator(VariancePenalizedTD0Estimator, gamma=0.99, value_network=qnet, alpha=0.2)`` (``DiscreteCQLLoss`` alike). (SAC and continuous CQL reduce their Q ensemble
   with ``min`` *inside* the loss before calling the estimator, so a variance over heads cannot be added by
   swapping the estimator there.)
 """
@@ -147,8 +147,8 @@ class VariancePenalizedTarget(LatentTDTarget):
 
     def __init__(self, world_model, gamma: float = 0.9833, generator: torch.Generator | None = None,
                  alpha: float = ALPHA, max_variance: float = MAX_VARIANCE, grid_size: int = 20, wait: float = 1.0,
-                 actions: Literal["grid", "sample"] = "grid", variance: Literal["joint", "ensemble", "actions"] = "joint",
-                 chunk_rows: int | None = None):
+                 actions: Literal["grid", "sample"] = "grid",
+                 variance: Literal["joint", "ensemble", "actions"] = "joint", chunk_rows: int | None = None):
         super().__init__(world_model, gamma, generator)
         if grid_size < 1 or (grid_size < 2 and variance != "ensemble"):
             raise ValueError(f"grid_size must be >= 2 (>= 1 for variance='ensemble'), got {grid_size}")

@@ -60,8 +60,8 @@ def test_the_documented_commands_train_with_the_plugin(plugin_runs):
     import yaml
 
     thinned = yaml.safe_load((work / "runs/thinned/.hydra/config.yaml").read_text())
-    assert thinned["buffer"]["sampler"] == {**thinned["buffer"]["sampler"], "_target_": "myplugins.mypkg.ThinnedSampler",
-                                            "stride": 3}
+    sampler = thinned["buffer"]["sampler"]
+    assert sampler["_target_"] == "myplugins.mypkg.ThinnedSampler" and sampler["stride"] == 3
     assert thinned["plugins"] == ["myplugins.mypkg"]
     clipped = yaml.safe_load((work / "runs/clipped/.hydra/config.yaml").read_text())
     assert clipped["value"]["_target_"] == "myplugins.mypkg.ClippedTDTarget" and clipped["value"]["high"] == 0.5

@@ -50,8 +50,8 @@ class TDMPC2Agent:
         check_parts(self, run)
         value = run.value
         if value is not None and not (isinstance(value.func, type) and issubclass(value.func, LatentTDTarget)):
-            raise ValueError(f"TD-MPC2 takes a LatentTDTarget (it bootstraps in its latent space); {value.func.__name__}"
-                             " is a torchrl estimator for Q networks: use value=variance_penalized")
+            raise ValueError(f"TD-MPC2 takes a LatentTDTarget (it bootstraps in its latent space); "
+                             f"{value.func.__name__} is a torchrl estimator for Q networks: use value=variance_penalized")
         spec, seed, discount = env.action_spec, int(run.seed), run.discount
         self.device = torch.device(run.device)
         self.horizon = int(horizon)
