@@ -31,6 +31,10 @@ from typing import Any
 import torch
 from tensordict import TensorDictBase
 from torchrl.envs.utils import ExplorationType, set_exploration_type
+from torchrl.objectives import ValueEstimators
+from torchrl.objectives.value import TD0Estimator
+
+from replay import keeps_priorities
 
 
 class RunContext:
@@ -88,9 +92,6 @@ def no_value(agent, run: RunContext, why: str) -> None:
 def q_value_estimator(loss, run: RunContext) -> None:
     """The TD target of a stock Q-learning loss (DQN, discrete CQL): torchrl's TD(0) (``value=td``) or the value
     node's torchrl estimator, bound to the loss's Q network and γ."""
-    from torchrl.objectives import ValueEstimators
-    from torchrl.objectives.value import TD0Estimator
-
     if run.value is None:
         loss.make_value_estimator(ValueEstimators.TD0, gamma=float(run.discount))
         return
@@ -129,8 +130,6 @@ class TorchRLAgent:
 
     def check_buffer(self, rb) -> None:
         """Refuse a buffer this agent cannot learn from: windows of another length, priorities it never updates."""
-        from replay import keeps_priorities
-
         if rb.sampler.slice_len != self.slice_len:
             raise ValueError(f"the buffer draws windows of {rb.sampler.slice_len} transitions; "
                              f"{type(self).__name__} learns from {self.slice_len} (buffer.sampler.slice_len)")

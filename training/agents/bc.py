@@ -17,6 +17,7 @@ from tensordict import TensorDictBase
 from torchrl.objectives import BCLoss
 
 from modules.model_free import categorical_actor
+from replay import TISBSampler
 
 from .base import RunContext, check_env, check_parts, no_value
 from .offline import OfflineAgent
@@ -39,8 +40,6 @@ class BCAgent(OfflineAgent):
 
     def check_buffer(self, rb) -> None:
         """BC has no TD error for PER and no reward for TISB to balance or amplify."""
-        from replay import TISBSampler
-
         super().check_buffer(rb)
         if isinstance(rb.sampler, TISBSampler) or len(rb._transform):
             raise ValueError("behaviour cloning reads no reward: TISB's rebalancing and amplification would change "
