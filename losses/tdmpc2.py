@@ -29,6 +29,7 @@ paper's latent-surprise intrinsic reward −β·MSE(d(z_t, a_t), sg(z')) to the 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Literal
 
 import torch
 from tensordict import NestedKey, TensorDict, TensorDictBase
@@ -92,9 +93,10 @@ class TDMPC2Loss(LossModule):
 
     def __init__(self, world_model, discount: float = 0.9833, rho: float = 0.5, consistency_coef: float = 20.0,
                  reward_coef: float = 0.1, value_coef: float = 0.1, entropy_coef: float = 1e-4,
-                 policy_q: str = "avg", policy_loss: str = "official", scale_tau: float = 0.01,
+                 policy_q: Literal["avg", "min"] = "avg", policy_loss: Literal["official", "fork"] = "official",
+                 scale_tau: float = 0.01,
                  reward_key=("next", "reward"), target_reward_key=("next", "reward"), surprise_coef: float = 0.0,
-                 surprise_target: str = "next", seed: int = 0):
+                 surprise_target: Literal["next", "current"] = "next", seed: int = 0):
         super().__init__()
         if policy_q not in ("avg", "min"):
             raise ValueError(f"policy_q must be 'avg' or 'min', got {policy_q!r}")
@@ -106,7 +108,10 @@ class TDMPC2Loss(LossModule):
         self.discount, self.rho = float(discount), float(rho)
         self.consistency_coef, self.reward_coef, self.value_coef = consistency_coef, reward_coef, value_coef
         self.entropy_coef, self.policy_q, self.policy_loss = float(entropy_coef), policy_q, policy_loss
-        self.set_keys(reward=reward_key, target_reward=target_reward_key)
+        def key(k):                                  # YAML lists -> nested keys
+            return tuple(k) if isinstance(k, list) else k
+
+        self.set_keys(reward=key(reward_key), target_reward=key(target_reward_key))
         self.surprise_coef, self.surprise_target = float(surprise_coef), surprise_target
         self.scale = RunningScale(scale_tau)
         self.generator = torch.Generator(device=world_model.action_low.device).manual_seed(int(seed))
@@ -117,8 +122,8 @@ class TDMPC2Loss(LossModule):
 
     # ------------------------------------------------------------------ value estimator
     def make_value_estimator(self, value_type=None, **hyperparams):
-        """Set the TD target (torchrl's convention): a :class:`LatentTDTarget` instance (what a ``value`` config
-        builds, e.g. ``VariancePenalty(alpha=0.1).for_world_model(world_model, gamma, generator)``), a
+        """Set the TD target (torchrl's convention): a :class:`LatentTDTarget` instance (what the agent builds from
+        a ``value`` node, e.g. ``VariancePenalizedTarget(world_model, gamma, generator, alpha=0.1)``), a
         :class:`LatentTDTarget` subclass (built on the loss's world model and generator with ``hyperparams``,
         ``gamma`` defaulting to the loss's discount) or ``None``: the plain :class:`LatentTDTarget`."""
         if isinstance(value_type, LatentTDTarget):
@@ -129,8 +134,7 @@ class TDMPC2Loss(LossModule):
         cls = LatentTDTarget if value_type is None else value_type
         if not (isinstance(cls, type) and issubclass(cls, LatentTDTarget)):
             raise TypeError(f"TDMPC2Loss.make_value_estimator takes a LatentTDTarget instance or subclass, got "
-                            f"{value_type!r} (a value config builds one: losses.value_estimators.TDTarget, "
-                            "VariancePenalty)")
+                            f"{value_type!r} (e.g. losses.VariancePenalizedTarget)")
         hyperparams.setdefault("gamma", self.discount)
         self._value_estimator = cls(self.world_model, generator=self.generator, **hyperparams)
         return self
@@ -146,6 +150,15 @@ class TDMPC2Loss(LossModule):
         return self.rho ** torch.arange(h, device=device, dtype=torch.float32)
 
     def forward(self, batch: TensorDictBase) -> TensorDict:
+        """Both parts (:meth:`model_loss`, then :meth:`actor_loss_from_latents` on its latents): one backward of
+        their sum gives the model and the policy optimisers their gradients (see the module docstring)."""
+        model, latents = self.model_loss(batch)
+        return model.update(self.actor_loss_from_latents(latents))
+
+    def model_loss(self, batch: TensorDictBase) -> tuple[TensorDict, torch.Tensor]:
+        """The world model's terms (``loss_consistency``, ``loss_reward``, ``loss_value``, weighted, with the
+        TD target's diagnostics) of a [B, H] batch, and the latent rollout z_0..z_H [B, H+1, Z] for the policy part
+        (as torchrl's ``TDMPC2Loss.model_loss``). Writes the window's |TD error| under ``priority``."""
         wm = self.world_model
         if batch.batch_dims != 2:
             raise ValueError(f"TDMPC2Loss expects a [B, H] batch of windows, got batch_size {tuple(batch.shape)}")
@@ -204,18 +217,6 @@ class TDMPC2Loss(LossModule):
         if weight is not None:
             per_sample = {k: v * weight for k, v in per_sample.items()}
 
-        # policy prior on the detached latents of all H+1 steps
-        pol = wm.policy(TensorDict({LATENT: zs.detach()}, [b, h + 1]), generator=self.generator)
-        q_pi = wm.q_value(pol, reduce=self.policy_q, detach=True, generator=self.generator).get(Q_VALUE)
-        self.scale.update(q_pi[:, 0])                                                # [B, H+1, 1] above
-        q_pi = self.scale(q_pi)
-        if self.policy_loss == "official":
-            pi_obj = -(self.entropy_coef * pol.get(POLICY_KEYS["scaled_entropy"]) + q_pi)
-        else:
-            pi_obj = self.entropy_coef * pol.get(POLICY_KEYS["log_prob"]) - q_pi
-        rho_pi = self._weights(h + 1, obs.device)
-        loss_pi = (pi_obj.squeeze(-1).mean(0) * rho_pi).mean()
-
         with torch.no_grad():
             q0 = wm.twohot.decode(q_logits[:, :, 0])                                # [K, B, 1]
             td_error = (q0.mean(0) - y[:, 0]).abs().squeeze(-1)                     # [B]
@@ -224,12 +225,28 @@ class TDMPC2Loss(LossModule):
             "loss_consistency": self.consistency_coef * per_sample["consistency"].mean(),
             "loss_reward": self.reward_coef * per_sample["reward"].mean(),
             "loss_value": self.value_coef * per_sample["value"].mean(),
-            "loss_pi": loss_pi,
             "td_target": y.mean().detach(),
+        }, batch_size=[])
+        if surprise is not None:
+            out["surprise"] = surprise.mean()
+        return out, zs
+
+    def actor_loss_from_latents(self, zs: torch.Tensor) -> TensorDict:
+        """The policy prior's term ``loss_pi`` on the detached latents [B, H+1, Z] of :meth:`model_loss` (Q heads
+        detached: its gradients reach the policy only), with the running Q scale updated."""
+        wm, h = self.world_model, zs.shape[1] - 1
+        pol = wm.policy(TensorDict({LATENT: zs.detach()}, zs.shape[:2]), generator=self.generator)
+        q_pi = wm.q_value(pol, reduce=self.policy_q, detach=True, generator=self.generator).get(Q_VALUE)
+        self.scale.update(q_pi[:, 0])                                                # [B, H+1, 1] above
+        q_pi = self.scale(q_pi)
+        if self.policy_loss == "official":
+            pi_obj = -(self.entropy_coef * pol.get(POLICY_KEYS["scaled_entropy"]) + q_pi)
+        else:
+            pi_obj = self.entropy_coef * pol.get(POLICY_KEYS["log_prob"]) - q_pi
+        rho_pi = self._weights(h + 1, zs.device)
+        return TensorDict({
+            "loss_pi": (pi_obj.squeeze(-1).mean(0) * rho_pi).mean(),
             "q_scale": self.scale.value[0].detach(),
             "pi_entropy": pol.get(POLICY_KEYS["entropy"]).mean().detach(),
             "pi_log_std": pol.get(POLICY_KEYS["log_std"]).mean().detach(),
         }, batch_size=[])
-        if surprise is not None:
-            out["surprise"] = surprise.mean()
-        return out

@@ -48,7 +48,7 @@ def _strict_json(path):
 LONG = ["debug=tiny", "total_steps=1200", "checkpoint.every=120", "eval.every=400"]
 
 
-@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
+@pytest.mark.parametrize("sig", [pytest.param(signal.SIGTERM, marks=pytest.mark.slow), signal.SIGINT])  # ~50 s each
 def test_signal_checkpoints_and_resume_joins_the_curves(tmp_path, sig):
     """SIGTERM / Ctrl-C: a checkpoint at the step the signal arrived, exit 128+signal without a traceback; the
     resumed run's CSVs join the first part's without a gap or a duplicate and equal an uninterrupted run's."""
@@ -82,7 +82,7 @@ def test_resume_refuses_a_different_config_and_keeps_the_record(tmp_path):
     res = _train(run, "seed=1", check=False)
     assert res.returncode == 2 and "seed: 0 (stored) -> 1 (this launch)" in res.stderr
     res = _train(run, "experiment=per", check=False)
-    assert res.returncode == 2 and "buffer.kind: 'tisb' (stored) -> 'per'" in res.stderr
+    assert res.returncode == 2 and "buffer.sampler._target_: 'replay.TISBSampler' (stored) -> 'replay.PrioritizedWindowSampler'" in res.stderr
     res = _train(run, "resume=false", check=False)
     assert res.returncode == 2 and "resume=false" in res.stderr
     assert {p: (run / ".hydra" / p).read_bytes() for p in record} == record

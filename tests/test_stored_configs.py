@@ -55,11 +55,11 @@ def test_allow_list_is_the_projects_own_classes():
     assert "training.agents.tdmpc2.TDMPC2Agent" in allowed["agent"] and "cellworld.BotEvadeEnv" in allowed["env"]
     assert all(t.split(".")[0] in {"training", "losses", "replay", "modules", "cellworld", "llm_agent"}
                for ts in allowed.values() for t in ts)
-    check_targets({"value": {"_target_": "losses.value_estimators.TDTarget"}})
-    with pytest.raises(TargetError, match=r"agent\._target_='losses.value_estimators.TDTarget' .* for agent"):
-        check_targets({"_target_": "losses.value_estimators.TDTarget"}, "agent")   # another group's class
+    check_targets({"value": {"_target_": "losses.VariancePenalizedTarget"}})
+    with pytest.raises(TargetError, match=r"agent\._target_='losses.VariancePenalizedTarget' .* for agent"):
+        check_targets({"_target_": "losses.VariancePenalizedTarget"}, "agent")   # another group's class
     with pytest.raises(TargetError, match=r"value\.nested\._target_='os.system'"):
-        check_targets({"value": {"_target_": "losses.value_estimators.TDTarget", "nested": {"_target_": "os.system"}}})
+        check_targets({"value": {"_target_": "losses.VariancePenalizedTarget", "nested": {"_target_": "os.system"}}})
     with pytest.raises(TargetError, match="interpolation"):
         check_targets({"value": {"alpha": "${oc.env:OPENAI_API_KEY}"}})
 
@@ -105,13 +105,13 @@ def test_command_line_targets_and_new_keys_are_refused(tmp_path):
 
 
 def test_setup_refuses_an_undeclared_target_wherever_a_node_is_built(tmp_path):
-    from training.setup import bind
+    from training.setup import build
 
     marker = tmp_path / "ran"
     with pytest.raises(TargetError):
-        bind(_evil(marker))
+        build(_evil(marker))
     assert not marker.exists()
-    assert callable(bind({"_target_": "losses.value_estimators.TDTarget"}))
+    assert callable(build({"_target_": "losses.VariancePenalizedTarget", "_partial_": True}))
 
 
 def test_llm_backend_and_env_targets_are_checked():

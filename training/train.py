@@ -50,7 +50,7 @@ if not OmegaConf.has_resolver("run_id"):
 def _compose(overrides: list[str]) -> dict:
     from hydra import compose
 
-    return OmegaConf.to_container(compose(config_name="train", overrides=overrides), resolve=True)
+    return OmegaConf.to_container(compose(config_name="train", overrides=overrides), resolve=True, enum_to_str=True)
 
 
 class LaunchError(ValueError):
@@ -61,21 +61,24 @@ def run(cfg: DictConfig, run_dir: str, overrides: list[str] = ()) -> dict:
     """Open (or resume) the run in ``run_dir`` and train it; see the module docstring. A new run's config is
     validated before its directory is written to (:class:`LaunchError`)."""
     from .run_dir import RunLock, open_run, stored_config
-    from .setup import validate
     from .targets import check_new_keys, check_targets
     from .trainer import Trainer
 
-    resolved = OmegaConf.to_container(cfg, resolve=True)
-    if stored_config(run_dir) is None:
+    resolved = OmegaConf.to_container(cfg, resolve=True, enum_to_str=True)
+    trainer = None
+    if stored_config(run_dir) is None:   # a new run: a bad config is refused before anything of it is written
         try:
             check_new_keys(overrides, cfg)
             check_targets(resolved, source="this launch's config")
-            validate(resolved)
+            trainer = Trainer(resolved, run_dir)  # builds env, agent and buffer: the parts check each other here
         except ValueError as e:
             raise LaunchError(str(e)) from None
     print(f"run directory: {run_dir}", flush=True)
     with RunLock(run_dir):
-        return Trainer(open_run(run_dir, resolved, list(overrides), _compose), run_dir).run()
+        run_cfg = open_run(run_dir, resolved, list(overrides), _compose)
+        if trainer is None or run_cfg != resolved:   # resumed, or another launch wrote the run meanwhile
+            trainer = Trainer(run_cfg, run_dir)
+        return trainer.run()
 
 
 @hydra.main(version_base="1.3", config_path="../conf", config_name="train")
@@ -104,4 +107,7 @@ def main(cfg: DictConfig) -> float:
 
 
 if __name__ == "__main__":
+    from .configs import load_plugins
+
+    load_plugins()      # plugins=[mypkg]: imported (their schemas registered) before Hydra composes
     main()

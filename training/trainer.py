@@ -48,7 +48,7 @@ from cellworld.trajectory import record_episodes
 from .checkpoint import check_fits, load_checkpoint, mismatch, save_checkpoint
 from .logger import RunLogger
 from .segment_writer import SegmentWriter
-from .setup import base_env, build, default_device, make_agent, make_buffer, make_dataset, make_env, validate
+from .setup import base_env, build, check_run, default_device, make_agent, make_buffer, make_dataset, make_env
 
 CHECKPOINT = "checkpoint.pt"
 BEST = "best.pt"
@@ -119,7 +119,7 @@ def episode_stats(traj) -> dict[str, float]:
 
 class Trainer:
     def __init__(self, cfg: dict, run_dir):
-        validate(cfg)
+        check_run(cfg)
         self.cfg = cfg
         self.dir = pathlib.Path(run_dir)
         self.dir.mkdir(parents=True, exist_ok=True)
@@ -139,15 +139,20 @@ class Trainer:
         if self.offline:  # no collection: pretraining and random steps do not apply
             self.seed_steps, self.pretrain_updates, self.td = 0, 0, None
             data = make_dataset(cfg, self.device)
-            self.rb = make_buffer({**cfg, "buffer_capacity": data.shape[0]}, self.agent.slice_len, self.device,
-                                  planned_updates=int(cfg["total_steps"]))
+            self.rb = make_buffer(cfg, self.device, capacity=data.shape[0])
+            self.agent.check_buffer(self.rb)
+            self._plan(int(cfg["total_steps"]))
             self.rb.extend(data)
             self.env, self.n, self.writer = None, 1, None
         else:
             self.env = make_env(cfg["env"], int(cfg["num_envs"]), self.device, cfg["intrinsic"])
             self.n = base_env(self.env).num_envs
-            self.rb = make_buffer(cfg, self.agent.slice_len, self.device,
-                                  planned_updates(cfg, self.n, self.seed_steps, self.pretrain_updates))
+            self.rb = make_buffer(cfg, self.device)
+            self.agent.check_buffer(self.rb)
+            if not self.agent.slice_len <= int(cfg["segment_len"]) <= int(cfg["buffer_capacity"]):
+                raise ValueError(f"bad config: need window ({self.agent.slice_len}) <= segment_len "
+                                 f"({cfg['segment_len']}) <= buffer_capacity ({cfg['buffer_capacity']})")
+            self._plan(planned_updates(cfg, self.n, self.seed_steps, self.pretrain_updates))
             extra = list(build(cfg["intrinsic"]).replay_keys)   # e.g. SMiRL's bonus, stored with each transition
             self.writer = SegmentWriter(self.n, int(cfg["segment_len"]), self.rb, self.device, extra_keys=extra)
             self.env.set_seed(seed)
@@ -160,6 +165,12 @@ class Trainer:
         self._stop: int | None = None  # the signal that asked the loop to stop
         self._deadline: threading.Timer | None = None
         self.saved_step = 0  # the step of the checkpoint on disk (0: none)
+
+    def _plan(self, updates: int) -> None:
+        """Tell a sampler with a schedule (PER's β with ``beta_steps: null``) the run's number of updates."""
+        plan = getattr(self.rb.sampler, "plan_updates", None)
+        if plan is not None:
+            plan(updates)
 
     # ------------------------------------------------------------------ checkpoint
     @property
@@ -236,11 +247,8 @@ class Trainer:
         h = self.agent.slice_len
         batch, info = self.rb.sample(return_info=True)
         batch = batch.reshape(-1, h) if h > 1 else batch  # [B, H] windows; [B] transitions for H = 1
-        metrics, priority = self.agent.update(batch)
-        if priority is not None:  # a no-op unless the buffer keeps priorities (PER)
-            starts = batch.get("index").reshape(-1, h)[:, 0]
-            self.rb.update_tensordict_priority(
-                TensorDict({"index": starts, self.rb.priority_key: priority.detach()}, batch_size=starts.shape))
+        metrics, _ = self.agent.update(batch)
+        self.rb.update_tensordict_priority(batch)  # the |δ| the update left under "td_error"; PER only (else a no-op)
         if "negative_share" in info:
             metrics["negative_share"] = float(info["negative_share"])
         self.counters["updates"] += 1
@@ -364,8 +372,8 @@ class Trainer:
             print(f"resuming {self.dir} from step {c['step']}", flush=True)
         else:
             self._start_fresh()
-        self.logger: RunLogger = build(cfg["logger"], run_dir=self.dir, config=cfg,
-                                       resume_step=c["step"] if resumed else None)
+        self.logger: RunLogger = build(cfg["logger"], _partial_=True)(run_dir=self.dir, config=cfg,
+                                                                      resume_step=c["step"] if resumed else None)
         previous = self._install_signal_handlers()
         try:
             self._loop()
