@@ -320,7 +320,7 @@ def eval_setup(overrides: list[str]) -> tuple[dict, dict]:
 
     conf = pathlib.Path(__file__).resolve().parents[1] / "conf"
     with initialize_config_dir(config_dir=str(conf), version_base="1.3"):
-        cfg = OmegaConf.to_container(compose(config_name="train", overrides=list(overrides)), resolve=True)
+        cfg = OmegaConf.to_container(compose(config_name="train", overrides=list(overrides)), resolve=True, enum_to_str=True)
     return cfg["env"], cfg["eval"]
 
 

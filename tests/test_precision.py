@@ -129,7 +129,7 @@ def test_auto_precision_is_recorded_in_the_run_summary(tmp_path):
     with initialize_config_dir(config_dir=conf, version_base="1.3"):
         cfg = OmegaConf.to_container(compose(config_name="train", overrides=["debug=tiny", "agent.precision=auto",
                                                                              "total_steps=24", "eval.episodes=1"]),
-                                     resolve=True)
+                                     resolve=True, enum_to_str=True)
     Trainer(cfg, tmp_path).run()
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert (summary["precision"], summary["precision_reason"]) == resolve_precision("auto", "cpu")

@@ -46,8 +46,8 @@ RUN = sys.argv[1]
 import training.trainer as T
 real, calls = T.save_checkpoint, []
 def save(path, state):
-    calls.append(1)
-    if len(calls) > 1:                       # the second save never ends
+    calls.append(pathlib.Path(path).name == "checkpoint.pt")   # best.pt saves do not count
+    if sum(calls) > 1 and calls[-1]:         # the second checkpoint save never ends
         pathlib.Path(RUN, "stuck").write_text("")
         while True:
             time.sleep(1)
@@ -84,7 +84,7 @@ def test_a_stop_during_an_evaluation_ends_it_at_the_next_env_step(tmp_path):
     from training.trainer import Trainer, _Abandoned
 
     with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
-        cfg = OmegaConf.to_container(compose(config_name="train", overrides=["debug=tiny", "agent=dqn"]), resolve=True)
+        cfg = OmegaConf.to_container(compose(config_name="train", overrides=["debug=tiny", "agent=dqn"]), resolve=True, enum_to_str=True)
     trainer = Trainer(cfg, tmp_path)
     trainer._stop = signal.SIGINT
     with pytest.raises(_Abandoned, match="an evaluation"):

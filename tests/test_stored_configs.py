@@ -36,7 +36,7 @@ def _evil(marker: pathlib.Path) -> dict:
 
 @pytest.fixture(scope="module")
 def tiny_cfg() -> dict:
-    return OmegaConf.to_container(_compose("debug=tiny", "agent=dqn"), resolve=True)
+    return OmegaConf.to_container(_compose("debug=tiny", "agent=dqn"), resolve=True, enum_to_str=True)
 
 
 def _crafted_run(tmp_path, cfg, marker, where="value") -> pathlib.Path:
@@ -51,9 +51,9 @@ def _crafted_run(tmp_path, cfg, marker, where="value") -> pathlib.Path:
 
 def test_allow_list_is_the_projects_own_classes():
     allowed = allowed_targets()
-    assert "losses.value_estimators.VariancePenalty" in allowed["value"]
+    assert "losses.VariancePenalizedTarget" in allowed["value"] and "replay.TISBSampler" in allowed["buffer"]
     assert "training.agents.tdmpc2.TDMPC2Agent" in allowed["agent"] and "cellworld.BotEvadeEnv" in allowed["env"]
-    assert all(t.split(".")[0] in {"training", "losses", "replay", "modules", "cellworld", "llm_agent"}
+    assert all(t.split(".")[0] in {"training", "losses", "replay", "modules", "cellworld", "llm_agent", "torchrl"}
                for ts in allowed.values() for t in ts)
     check_targets({"value": {"_target_": "losses.VariancePenalizedTarget"}})
     with pytest.raises(TargetError, match=r"agent\._target_='losses.VariancePenalizedTarget' .* for agent"):
@@ -91,14 +91,17 @@ def test_evaluate_and_policy_kl_of_a_crafted_checkpoint_call_nothing(tmp_path, t
 def test_command_line_targets_and_new_keys_are_refused(tmp_path):
     from training.train import LaunchError, run
 
-    cfg = _compose("debug=tiny", "value._target_=builtins.print")
-    with pytest.raises(LaunchError, match="value._target_='builtins.print'"):
-        run(cfg, str(tmp_path / "a"), ["value._target_=builtins.print"])
-    cfg = _compose("debug=tiny", "+value.a=1")
-    with pytest.raises(LaunchError, match=r"\+value\.a: value is typed by TDConfig, which has no option 'a'"):
-        run(cfg, str(tmp_path / "b"), ["+value.a=1"])
-    new = ["++agent.lr=0.1", "+new_top_key=1", "seed=2"]              # an existing option; an untyped node
+    for given in (["value=variance_penalized", "value._target_=builtins.print"],   # a typed node's target
+                  ["+value._target_=builtins.print"]):                              # the empty td node
+        with pytest.raises(LaunchError, match="value._target_='builtins.print'"):
+            run(_compose("debug=tiny", *given), str(tmp_path / "a"), given)
+    given = ["value=variance_penalized", "+value.a=1"]
+    with pytest.raises(LaunchError, match=r"\+value\.a: value is typed by .*, which has no option 'a'"):
+        run(_compose("debug=tiny", *given), str(tmp_path / "b"), given)
+    new = ["++agent.lr=0.1", "seed=2"]                                 # an existing option
     check_new_keys(new, _compose("debug=tiny", *new))
+    with pytest.raises(TargetError, match="the config is typed by TrainSchema, which has no option 'new_top_key'"):
+        check_new_keys(["+new_top_key=1"], _compose("debug=tiny", "+new_top_key=1"))   # the top level is typed too
     with pytest.raises(TargetError, match=r"agent\.loss is typed by .*, which has no option 'x'"):
         check_new_keys(["++agent.loss.x=1"], _compose("debug=tiny", "++agent.loss.x=1"))
     assert not (tmp_path / "a").exists() and not (tmp_path / "b").exists()
