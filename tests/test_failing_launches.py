@@ -49,3 +49,13 @@ def test_evaluate_without_run_dir_prints_one_clear_line(tmp_path):
     assert res.returncode == 1
     assert res.stderr.strip() == "error: pass run_dir=<a training run directory> (the folder holding checkpoint.pt)"
     assert not any(tmp_path.iterdir())
+
+
+def test_slurm_launcher_off_a_cluster_is_one_line_and_writes_nothing(tmp_path):
+    env = {**ENV, "PATH": os.path.dirname(sys.executable)}   # no sbatch on PATH
+    res = subprocess.run([sys.executable, "-m", "training.train", "-m", "hydra/launcher=slurm", "debug=tiny"],
+                         cwd=tmp_path, env=env, capture_output=True, text=True, timeout=120)
+    assert res.returncode != 0
+    lines = [ln for ln in res.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1 and "sbatch" in lines[0] and lines[0].startswith("error:"), res.stderr
+    assert not (tmp_path / "multirun").exists() and not (tmp_path / "outputs").exists()

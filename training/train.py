@@ -106,8 +106,19 @@ def main(cfg: DictConfig) -> float:
     return float(summary.get("eval_success", 0.0))
 
 
+def check_launcher(argv: list[str]) -> None:
+    """Refuse ``hydra/launcher=slurm`` in one line where it cannot submit (no ``sbatch`` on PATH), before Hydra
+    writes a sweep directory."""
+    import shutil
+
+    if "hydra/launcher=slurm" in argv and shutil.which("sbatch") is None:
+        sys.exit("error: hydra/launcher=slurm submits jobs with sbatch, which this machine does not have: launch from "
+                 "the cluster's login node, or use hydra/launcher=local here")
+
+
 if __name__ == "__main__":
     from .configs import load_plugins
 
+    check_launcher(sys.argv[1:])
     load_plugins()      # plugins=[mypkg]: imported (their schemas registered) before Hydra composes
     main()
