@@ -93,13 +93,17 @@ def _safe_dir(create: bool) -> pathlib.Path | None:
     elif st.st_mode & (stat.S_IWGRP | stat.S_IWOTH):
         problem = f"is writable by other users (mode {stat.S_IMODE(st.st_mode):o})"
     if problem is not None:
-        if str(path) not in _warned:
-            _warned.add(str(path))
-            warnings.warn(f"not using the world-table cache {path}: it {problem}; computing the tables instead "
-                          "(set MICEBENCH_CACHE_DIR to a private directory to cache them)", RuntimeWarning,
-                          stacklevel=4)
+        _warn_once(str(path), f"not using the world-table cache {path}: it {problem}; computing the tables instead "
+                              "(set MICEBENCH_CACHE_DIR to a private directory to cache them)")
         return None
     return path
+
+
+def _warn_once(key: str, message: str) -> None:
+    """One RuntimeWarning per ``key`` (a path) and process, pointing at the caller of the table loader."""
+    if key not in _warned:
+        _warned.add(key)
+        warnings.warn(message, RuntimeWarning, stacklevel=5)
 
 
 def published_entry_name(name: str) -> str:
@@ -137,11 +141,8 @@ def load_published(name: str, occluded: torch.Tensor) -> tuple[dict[str, torch.T
     except Exception:
         tables = None
     if tables is None or source.get("world") != name:
-        if str(file) not in _warned:
-            _warned.add(str(file))
-            warnings.warn(f"ignoring the imported tables {file}: the file is damaged or not world {name!r}'s; "
-                          "using computed tables (run python -m cellworld.import_tables again)", RuntimeWarning,
-                          stacklevel=4)
+        _warn_once(str(file), f"ignoring the imported tables {file}: the file is damaged or not world {name!r}'s; "
+                              "using computed tables (run python -m cellworld.import_tables again)")
         return None
     return tables, source
 
