@@ -19,7 +19,7 @@ from omegaconf import DictConfig, OmegaConf
 from cellworld.trajectory import SUFFIX, Trajectories
 
 from cellworld.mouse import load_mouse
-from training import run_dir as _run_dir  # noqa: F401  (registers the launch_id resolver of the output directory)
+from . import stored  # registers the launch_id resolver of the output directory; reads stored overrides
 from .report import write_report
 
 _SEED_KEYS = ("seed", "env.seed", "eval.seed", "train.seed")
@@ -45,7 +45,9 @@ def _overrides_name(path: pathlib.Path) -> str | None:
     for parent in list(path.parents)[:4]:
         f = parent / ".hydra" / "overrides.yaml"
         if f.is_file():
-            items = _run_dir.stored_overrides(parent)  # plain strings, never resolved
+            items = stored.load_yaml(f) or []  # plain strings, never resolved
+            if not (isinstance(items, list) and all(isinstance(x, str) for x in items)):
+                raise ValueError(f"{f}: stored overrides must be a list of strings")
             items = [x for x in items if x.split("=")[0].lstrip("+~") not in _SEED_KEYS]
             return ",".join(items) or parent.name
     return None

@@ -119,7 +119,7 @@ def compute_metrics(conditions: Mapping[str, Trajectories], reference: str | Non
     statistic of the study reports. The reference (the mice) is one population: its episodes pooled, no interval.
     ``reference`` names the condition the overlap metrics compare against (None or absent: no overlap rows);
     ``matched_n`` (episodes per side of the pooled and set measures) defaults to the smallest population."""
-    from .study import t_interval
+    from .statistics import t_interval
 
     names = list(conditions)
     worlds = {conditions[n].meta.get("world", "21_05") for n in names}

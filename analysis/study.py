@@ -28,7 +28,6 @@ from __future__ import annotations
 
 import csv
 import html
-import itertools
 import json
 import math
 import os
@@ -40,17 +39,16 @@ from collections import OrderedDict
 import numpy as np
 import torch
 import yaml
-from scipy import stats
 
 from cellworld.mouse import load_mouse
 from cellworld.trajectory import Trajectories
 from cellworld.world import World
 
 from . import metrics as M
+from .statistics import ALPHA, GATE, competence_gate, contrast, iqm_curve, seeds_needed, t_interval, verdict
 from .jsonio import write_json
 
 RUNTIME_KEYS = ("resume", "progress", "num_threads")
-ALPHA = 0.05
 
 #: metric key → (label, unit); per-seed values from :func:`analysis.metrics.population_metrics`
 METRICS = OrderedDict([
@@ -101,9 +99,6 @@ CLAIMS = {
                               "waiting": (+1, 0.324, "0 % → 32.4 %"),
                               "episode_length": (+1, 13.89 - 7.09, "7.09 → 13.89 steps")},
 }
-
-#: the competence gate: the paper's regime for the baseline (over its last ``GATE["evals"]`` evaluations)
-GATE = {"success": 0.70, "steps": 10.0, "evals": 3}
 
 #: fewer mouse episodes than this get a warning: a share's 95 % binomial half-width is ≤ 10 points from ~96 on
 MIN_MOUSE_EPISODES = 100
@@ -161,134 +156,6 @@ def finished(run: pathlib.Path | None) -> bool:
 
 
 # ---------------------------------------------------------------------------------------------- statistics
-def _finite(values) -> np.ndarray:
-    return np.asarray([x for x in values if x is not None and math.isfinite(x)], dtype=np.float64)
-
-
-def t_interval(values, level: float = 0.95, bounds: tuple[float, float] = (-math.inf, math.inf)) -> dict:
-    """{"mean", "ci" ([lo, hi] or None for fewer than 2 values), "n", "sd"} over the finite ``values`` (seeds):
-    the Student-t interval mean ± t · sd / √n, clipped to the quantity's ``bounds`` (a share's [0, 1]; clipping
-    cannot exclude the true mean, so coverage is unchanged)."""
-    v = _finite(values)
-    if v.size == 0:
-        return {"mean": math.nan, "ci": None, "n": 0, "sd": math.nan}
-    if v.size == 1:
-        return {"mean": float(v[0]), "ci": None, "n": 1, "sd": math.nan}
-    sd = float(v.std(ddof=1))
-    half = float(stats.t.ppf(0.5 + level / 2, v.size - 1)) * sd / math.sqrt(v.size)
-    lo, hi = max(float(v.mean() - half), bounds[0]), min(float(v.mean() + half), bounds[1])
-    return {"mean": float(v.mean()), "ci": [lo, hi], "n": int(v.size), "sd": sd}
-
-
-def permutation_p(a, b, max_exact: int = 50_000, n_random: int = 20_000, seed: int = 0) -> float:
-    """Two-sided permutation p of the difference of means of ``a`` and ``b``: the share of relabellings of the
-    pooled values whose |difference| is at least the observed one, over every relabelling (exact) when there are
-    at most ``max_exact``, else over ``n_random`` random ones with the observed labelling counted
-    ((k + 1) / (m + 1))."""
-    a, b = _finite(a), _finite(b)
-    pooled = np.concatenate([a, b])
-    na, n = a.size, pooled.size
-    obs = abs(a.mean() - b.mean())
-    if math.comb(n, na) <= max_exact:
-        idx = np.asarray(list(itertools.combinations(range(n), na)))
-        mask = np.zeros((len(idx), n), dtype=bool)
-        np.put_along_axis(mask, idx, True, axis=1)
-        exact = True
-    else:
-        rng = np.random.default_rng(seed)
-        mask = rng.random((n_random, n)).argsort(1) < na
-        exact = False
-    sa = (mask * pooled).sum(1) / na
-    sb = (~mask * pooled).sum(1) / (n - na)
-    hits = int((np.abs(sa - sb) >= obs - 1e-12).sum())
-    return hits / len(mask) if exact else (hits + 1) / (len(mask) + 1)
-
-
-def contrast(a, b, paper_effect: float | None = None, level: float = 0.95) -> dict:
-    """a − b over seed values: {"diff", "ci" (Welch t-interval), "p_permutation", "n", "paper_effect",
-    "paper_excluded" (the paper's effect outside the interval; None without an interval or a paper effect)}."""
-    a, b = _finite(a), _finite(b)
-    out = {"diff": float(a.mean() - b.mean()) if a.size and b.size else math.nan, "ci": None,
-           "p_permutation": math.nan, "n": [int(a.size), int(b.size)], "paper_effect": paper_effect,
-           "paper_excluded": None}
-    if a.size < 2 or b.size < 2:
-        return out
-    va, vb = a.var(ddof=1) / a.size, b.var(ddof=1) / b.size
-    se = math.sqrt(va + vb)
-    if se > 0:
-        df = (va + vb) ** 2 / (va ** 2 / (a.size - 1) + vb ** 2 / (b.size - 1))
-        half = float(stats.t.ppf(0.5 + level / 2, df)) * se
-    else:
-        half = 0.0
-    out["ci"] = [out["diff"] - half, out["diff"] + half]
-    out["p_permutation"] = permutation_p(a, b)
-    if paper_effect is not None:
-        out["paper_excluded"] = bool(not (out["ci"][0] <= paper_effect <= out["ci"][1]))
-    return out
-
-
-def verdict(c: dict, sign: int, gate_passed: bool | None) -> str:
-    """The verdict on a paper claim (module docstring); ``gate_passed``: the baseline's competence gate."""
-    if gate_passed is not True:
-        return "baseline not in the paper's regime"
-    p, d = c["p_permutation"], c["diff"]
-    if math.isfinite(p) and p < ALPHA and d * sign > 0:
-        return "reproduced"
-    if math.isfinite(p) and p < ALPHA and d * sign < 0:
-        return "contradicted"
-    if c.get("paper_excluded"):
-        return "paper's effect excluded"
-    return "inconclusive"
-
-
-def seeds_needed(sd_a: float, sd_b: float, effect: float, power: float = 0.8, alpha: float = ALPHA,
-                 max_n: int = 1000) -> int | None:
-    """Seeds per arm for ``power`` of a two-sided two-sample t-test at ``alpha`` to detect ``effect`` with the
-    given between-seed standard deviations (at least 4: the fewest per arm at which an exact permutation test can
-    reach p < 0.05). None if the effect is 0 or undefined; ``max_n + 1`` means "more than max_n"."""
-    if effect is None or not math.isfinite(effect) or effect == 0:
-        return None
-    sd = math.sqrt((np.nan_to_num(sd_a) ** 2 + np.nan_to_num(sd_b) ** 2) / 2)
-    if sd == 0:
-        return 4
-    for n in range(4, max_n + 1):
-        df = 2 * n - 2
-        ncp = abs(effect) / (sd * math.sqrt(2 / n))
-        crit = stats.t.ppf(1 - alpha / 2, df)
-        if stats.nct.sf(crit, df, ncp) + stats.nct.cdf(-crit, df, ncp) >= power:
-            return n
-    return max_n + 1
-
-
-def competence_gate(success: list[float], steps: list[float] | None) -> dict:
-    """The paper's regime: the baseline's success (mean over seeds, per evaluation) averaged over its last
-    ``GATE["evals"]`` evaluations ≥ 70 % and the median of their steps to the goal (mean over seeds) ≤ 10.
-    ``passed`` is None only when neither part can decide (missing data)."""
-    k = GATE["evals"]
-    s = float(np.mean(success[-k:])) if success else math.nan
-    st = [x for x in (steps or [])[-k:] if x is not None and math.isfinite(x)]
-    med = float(np.median(st)) if st else math.nan
-    ok_s = None if not math.isfinite(s) else s >= GATE["success"]
-    ok_t = None if not math.isfinite(med) else med <= GATE["steps"]
-    passed = False if (ok_s is False or ok_t is False) else (True if (ok_s and ok_t) else None)
-    return {"success": s, "median_steps": med, "evals": min(k, len(success)), "passed": passed}
-
-
-def iqm_curve(per_seed: list[dict[int, float]], n_resamples: int = 2000, seed: int = 0) -> dict:
-    """Interquartile mean over seeds at each evaluation step, with a 95 % bootstrap CI over seeds
-    (``scipy.stats.trim_mean(·, 0.25)``; with < 4 seeds nothing is trimmed and it is the mean)."""
-    steps = sorted(set.intersection(*(set(d) for d in per_seed))) if per_seed else []
-    rng = np.random.default_rng(seed)
-    out = {"step": steps, "iqm": [], "lo": [], "hi": []}
-    for s in steps:
-        v = np.asarray([d[s] for d in per_seed], dtype=np.float64)
-        out["iqm"].append(float(stats.trim_mean(v, 0.25)))
-        boots = stats.trim_mean(v[rng.integers(0, v.size, (n_resamples, v.size))], 0.25, axis=1)
-        out["lo"].append(float(np.quantile(boots, 0.025)))
-        out["hi"].append(float(np.quantile(boots, 0.975)))
-    return out
-
-
 # ---------------------------------------------------------------------------------------------- inputs
 def seeds_of(study: dict, name: str) -> list[int]:
     """The seeds of a condition: its own (``seeds_of`` in the study, e.g. the negative control) or the study's."""
@@ -312,37 +179,28 @@ def mouse_warning(n: int) -> str | None:
             f"mice (8 mice, about 1 000 trajectories; their published values are the 'mice, published' column)")
 
 
-def eval_setup(overrides: list[str]) -> tuple[dict, dict]:
-    """(env config, eval config) of a condition's runs, composed from ``conf/`` (the controls use them)."""
-    import training  # noqa: F401  (registers the config schemas)
-    from hydra import compose, initialize_config_dir
-    from omegaconf import OmegaConf
-
-    conf = pathlib.Path(__file__).resolve().parents[1] / "conf"
-    with initialize_config_dir(config_dir=str(conf), version_base="1.3"):
-        cfg = OmegaConf.to_container(compose(config_name="train", overrides=list(overrides)), resolve=True, enum_to_str=True)
-    return cfg["env"], cfg["eval"]
-
-
 def control_rollouts(env_cfg: dict, eval_cfg: dict, seeds) -> OrderedDict[str, dict[int, Trajectories]]:
     """The controls (:data:`CONTROLS`) on the runs' evaluation episodes (same env options, ``episode_mode=
     terminate``, the same eval seed and episode count); the random control once per study seed (its policy's
-    generator), the deterministic ones once (one sample: their episodes would be identical for every seed)."""
+    generator), the deterministic ones once (one sample: their episodes would be identical for every seed).
+    ``env_cfg``/``eval_cfg``: the runs' ``env`` and ``eval`` config nodes (:func:`training.reproduce.eval_setup`)."""
     from omegaconf import OmegaConf
 
+    from cellworld import BotEvadeEnv
     from cellworld.demo import make_policy
     from cellworld.policies import SCHEMAS
     from cellworld.trajectory import record_episodes
-    from training.setup import make_env
-    from training.trainer import eval_num_envs
+
+    options = {k: v for k, v in env_cfg.items() if k != "_target_"}
+    n = int(eval_cfg["episodes"] if eval_cfg.get("num_envs") is None else eval_cfg["num_envs"])  # as the trainer
 
     out: OrderedDict[str, dict[int, Trajectories]] = OrderedDict()
     for name in CONTROLS:
         node = OmegaConf.structured(SCHEMAS[("policy", name)])
         out[name] = {}
         for s in ([int(eval_cfg["seed"])] if name in DETERMINISTIC else [int(x) for x in seeds]):
-            env = make_env(env_cfg, eval_num_envs(eval_cfg), "cpu", None, episode_mode="terminate")
-            act = make_policy(node, eval_num_envs(eval_cfg), torch.Generator().manual_seed(s))
+            env = BotEvadeEnv(**options, num_envs=n, device="cpu", episode_mode="terminate")
+            act = make_policy(node, n, torch.Generator().manual_seed(s))
 
             def policy(td, act=act):
                 td.set("action", act(td.get("observation")))
@@ -601,9 +459,10 @@ def learning_curves_figure(curves: dict, path: pathlib.Path) -> None:
 
 def write_study(study: dict, conditions: dict[str, list[str]], sweep_dir, out_dir, command: str = "",
                 preset: str = "", wall_s: float | None = None, report: bool = True, load_log=None,
-                runs_commit: str | None = None, mice_paths=None) -> dict:
+                runs_commit: str | None = None, mice_paths=None, eval_cfgs: tuple[dict, dict] | None = None) -> dict:
     """Write ``out_dir`` (module docstring) from the finished runs of ``study``; conditions or seeds whose runs
-    have not finished are listed as missing. Both checkpoints are analysed where the runs hold them (``last``:
+    have not finished are listed as missing. ``eval_cfgs``: the runs' (env, eval) config nodes, on whose
+    episodes the controls are evaluated (None: no controls). Both checkpoints are analysed where the runs hold them (``last``:
     ``rollouts.traj.pt``, the final evaluation; ``best``: ``rollouts_best.traj.pt``, the evaluation with the best
     validation success); tables and figures use ``last`` and say so. Returns {"expected", "complete", "missing",
     "summary"}."""
@@ -635,7 +494,7 @@ def write_study(study: dict, conditions: dict[str, list[str]], sweep_dir, out_di
             timing.append({"condition": name, "seed": s, "train_s": float(info.get("wall_s", 0.0)),
                            "total_s": end - cfg_time, "start": cfg_time, "end": end, "run": run.name})
         loaded[name] = entry
-    controls = control_rollouts(*eval_setup(next(iter(conditions.values()))), study["seeds"]) if loaded else {}
+    controls = control_rollouts(*eval_cfgs, study["seeds"]) if loaded and eval_cfgs else {}
     sizes = [len(t) for e in loaded.values() for t in e["last"].values()] + \
             [len(t) for c in controls.values() for t in c.values()]
     matched_n = min([len(mice), *sizes])
@@ -697,7 +556,8 @@ NOT_RECOMPUTABLE = {
     "overlap_mice_cells": "as overlap_jaccard", "overlap_agent_cells": "as overlap_jaccard"}
 
 
-def remake_study(study: dict, old_summary: dict, out_dir, command: str = "", mice_paths=None) -> dict:
+def remake_study(study: dict, old_summary: dict, out_dir, eval_cfgs: tuple[dict, dict], command: str = "",
+                 mice_paths=None) -> dict:
     """Re-make ``out_dir`` from a committed ``summary.json`` written before this yardstick, whose runs' trajectories
     are not committed: the per-seed values of the metrics whose definition did not change are carried over (under
     their new names, :data:`OLD_KEYS`), the rest are listed as not recomputable (:data:`NOT_RECOMPUTABLE`); the
@@ -707,8 +567,7 @@ def remake_study(study: dict, old_summary: dict, out_dir, command: str = "", mic
     mice, mice_desc = mouse_reference(mice_paths)
     world = World.load(mice.meta.get("world", "21_05"))
     mice_ref = M.reference(mice, world)
-    first = next(iter(old_summary["conditions"].values()))
-    env_cfg, eval_cfg = eval_setup(first["overrides"])
+    env_cfg, eval_cfg = eval_cfgs
     controls = control_rollouts(env_cfg, eval_cfg, study["seeds"])
     matched_n = min(len(mice), int(eval_cfg["episodes"]))
     summary = _new_summary(study, old_summary.get("preset", ""), matched_n, mice, mice_desc, mice_ref, world)

@@ -149,8 +149,8 @@ def build_ours(model: dict, agent: dict, value: dict | None, seed: int = 0):
                           action_spec=Bounded(torch.zeros(ACTION_DIM), torch.ones(ACTION_DIM), (ACTION_DIM,)))
     run = RunContext(discount=DISCOUNT, seed=seed, device=torch.device("cpu"), total_steps=0,
                      value=None if value is None else partial(VariancePenalizedTarget, **value),
-                     intrinsic=NoIntrinsic(), model=build(model, _partial_=True))
-    return build(agent, env=env, run=run)
+                     intrinsic=NoIntrinsic(), model=build(model, "model", _partial_=True))
+    return build(agent, "agent", env=env, run=run)
 
 
 def _swap_activation(module, new_cls) -> int:

@@ -41,7 +41,7 @@ from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 
 import training  # noqa: F401  (registers the config schemas that conf/env extends)
-import training.run_dir  # noqa: F401  (registers the launch_id resolver of the output directory)
+import analysis.stored  # noqa: F401  (registers the launch_id resolver of the output directory)
 from analysis.jsonio import write_json
 from training.configs import register_configs
 from training.targets import check_targets

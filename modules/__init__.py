@@ -9,4 +9,4 @@ from .twohot import TwoHot, symexp, symlog
 from .world_model import ModelConfig, WorldModel
 
 __all__ = ["ModelConfig", "WorldModel", "MPPIPlanner", "QEnsemble", "PolicyPrior", "SimNorm", "NormedLinear",
-           "MishComposed", "mlp", "TwoHot", "symlog", "symexp", "autocast", "PRECISIONS"]
+           "MishComposed", "mlp", "TwoHot", "symlog", "symexp", "autocast", "resolve_precision", "PRECISIONS"]

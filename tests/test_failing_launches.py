@@ -29,7 +29,7 @@ def test_train_refused_by_validation_prints_one_line_and_writes_nothing(tmp_path
     ("env.reward_puff=-1e308", "BotEvadeConfig.reward_puff must be a finite number"),
     ("env.reward_puff=nan", "BotEvadeConfig.reward_puff must be a finite number"),
     ("eval.episodes=-2", "eval.episodes >= 1"),
-    ("value=variance_penalized", "agent sac supports value=td"),
+    ("value=variance_penalized", "SACAgent cannot take the value target VariancePenalizedTarget"),
 ])
 def test_every_validation_failure_is_a_launch_error_before_the_directory_is_written(tmp_path, override, message):
     from hydra import compose, initialize_config_dir

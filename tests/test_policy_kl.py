@@ -7,7 +7,6 @@ import sys
 
 import pytest
 import torch
-from tensordict import TensorDict
 
 from analysis.policy_kl import (actions_to_cells, cell_distribution, counts_to_probs, episode_folds, heldout_kl,
                                 heldout_mixture, kl, marginal_kl, mix_grid, mix_uniform, policy_kl, smooth, to_layout)

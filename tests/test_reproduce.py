@@ -3,7 +3,6 @@ second launch, and results/<study>/ in the documented form; plus the seed-level 
 from __future__ import annotations
 
 import json
-import math
 import pathlib
 import subprocess
 import sys

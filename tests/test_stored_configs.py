@@ -112,9 +112,9 @@ def test_setup_refuses_an_undeclared_target_wherever_a_node_is_built(tmp_path):
 
     marker = tmp_path / "ran"
     with pytest.raises(TargetError):
-        build(_evil(marker))
+        build(_evil(marker), "value")
     assert not marker.exists()
-    assert callable(build({"_target_": "losses.VariancePenalizedTarget", "_partial_": True}))
+    assert callable(build({"_target_": "losses.VariancePenalizedTarget", "_partial_": True}, "value"))
 
 
 def test_llm_backend_and_env_targets_are_checked():
@@ -135,7 +135,7 @@ def test_analyze_reads_stored_overrides_as_plain_strings(tmp_path, monkeypatch):
     assert _overrides_name(run / "rollouts.traj.pt") == "x=${oc.env:MICEBENCH_SECRET_PROBE}"   # never resolved
     (run / ".hydra" / "overrides.yaml").write_text(BOMB)
     t0 = time.perf_counter()
-    with pytest.raises(RunDirError, match="more than .* nodes once YAML aliases are expanded"):
+    with pytest.raises(ValueError, match="more than .* nodes once YAML aliases are expanded"):
         _overrides_name(run / "rollouts.traj.pt")
     assert time.perf_counter() - t0 < 2
 

@@ -1,4 +1,4 @@
-"""The seed-level statistics of :mod:`analysis.study` on synthetic seeds: the interval's coverage, the exact
+"""The seed-level statistics (:mod:`analysis.statistics`, read by :mod:`analysis.study`) on synthetic seeds: the interval's coverage, the exact
 permutation test, the verdict's false-positive rate under no effect (measured by simulation), the power table, the
 competence gate and the control flags."""
 from __future__ import annotations
@@ -8,8 +8,8 @@ import math
 import numpy as np
 import pytest
 
-from analysis.study import (analyse, competence_gate, contrast, permutation_p, seeds_needed, summarize, t_interval,
-                            verdict)
+from analysis.statistics import competence_gate, contrast, permutation_p, seeds_needed, t_interval, verdict
+from analysis.study import analyse, summarize
 
 
 @pytest.mark.parametrize("n", [3, 10])

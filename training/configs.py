@@ -35,7 +35,7 @@ from cellworld.config import BotEvadeEnvConfig
 from losses import TDMPC2Loss, VariancePenalizedTarget, VariancePenalizedTD0Estimator
 from modules import MPPIPlanner
 from modules.world_model import ModelConfig
-from replay import NegativeRewardAmplifier, PrioritizedWindowSampler, TISBSampler, WindowReplayBuffer, WindowSampler
+from replay import NegativeRewardAmplifier, PrioritizedWindowSampler, TISBSampler, WindowSampler
 from replay.offline import OfflineDataConfig
 
 from .agents import BCAgent, CQLAgent, DQNAgent, IQLAgent, SACAgent, TDMPC2Agent

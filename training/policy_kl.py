@@ -124,7 +124,7 @@ def format_table(rows: list[dict], reference: str, meta: dict) -> str:
             x = torch.tensor([r[key] for r in v if r.get(key) is not None], dtype=torch.float64)
             return "–" if x.numel() == 0 else f"{float(x.mean()):.4f} ± {float(x.std()):.4f}"
         out += ["", "Mean ± s.d. over runs:", "", "| experiment | runs | KL (held-out w*) | CV log-lik/step | "
-                f"KL fixed ε | " + " | ".join(f"ε = {e}" for e in eps) + " |", "|---|---|---|---|---|" + "---|" * len(eps)]
+                "KL fixed ε | " + " | ".join(f"ε = {e}" for e in eps) + " |", "|---|---|---|---|---|" + "---|" * len(eps)]
         for k, v in multi.items():
             sens = " | ".join(ms([{"x": r["kl_fixed_sensitivity"][e]} for r in v], "x") for e in eps)
             out.append(f"| {k} | {len(v)} | {ms(v, 'kl_heldout')} | {ms(v, 'cv_loglik')} | {ms(v, 'kl_fixed')} | {sens} |")

@@ -48,6 +48,18 @@ PRESETS = {
 }
 
 
+def eval_setup(overrides: list[str]) -> tuple[dict, dict]:
+    """(env config, eval config) of a condition's runs, composed from ``conf/``: the study's controls are
+    evaluated on the same episodes (:func:`analysis.study.control_rollouts`)."""
+    from hydra import compose, initialize_config_dir
+    from omegaconf import OmegaConf
+
+    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
+        cfg = OmegaConf.to_container(compose(config_name="train", overrides=list(overrides)), resolve=True,
+                                     enum_to_str=True)
+    return cfg["env"], cfg["eval"]
+
+
 def load_study(name: str) -> dict:
     path = STUDIES / f"{name}.yaml"
     if not path.exists():
@@ -212,7 +224,8 @@ def main(argv=None) -> int:
         for study in studies:
             out = pathlib.Path(args.results) / study["name"]
             old = json.loads((out / "summary.json").read_text())
-            remake_study(study, old, out, command=command, mice_paths=args.mice_paths)
+            first = next(iter(old["conditions"].values()))["overrides"]
+            remake_study(study, old, out, eval_setup(first), command=command, mice_paths=args.mice_paths)
             print(f"{study['name']}: re-made {out} from its committed summary.json", flush=True)
         return 0
     if not args.analyze_only:
@@ -233,7 +246,8 @@ def main(argv=None) -> int:
         out = results_dir(pathlib.Path(args.results), study["name"], label, sweep_dir, args.overwrite_results)
         res = write_study(study, conds, sweep_dir, out, command=command, preset=label,
                           wall_s=None if args.analyze_only else time.time() - t0,
-                          runs_commit=args.runs_commit, load_log=args.load_log, mice_paths=args.mice_paths)
+                          runs_commit=args.runs_commit, load_log=args.load_log, mice_paths=args.mice_paths,
+                          eval_cfgs=eval_setup(next(iter(conds.values()))))
         print(f"{study['name']}: {res['complete']}/{res['expected']} runs finished -> {out}", flush=True)
     return 1 if failed else 0
 

@@ -22,11 +22,11 @@ from __future__ import annotations
 import fcntl
 import os
 import pathlib
-import secrets
 from collections.abc import Callable
 
 import yaml
-from omegaconf import OmegaConf
+
+from analysis.stored import launch_id  # noqa: F401  (registers the ${launch_id:} resolver)
 
 from .targets import TargetError, check_targets, load_yaml
 
@@ -40,18 +40,6 @@ class RunDirError(RuntimeError):
     """A launch that would mix two runs in one directory."""
 
 
-_LAUNCH_IDS: dict[int, str] = {}  # pid -> its launch id (a forked child gets its own)
-
-
-def launch_id() -> str:
-    """This launch's part of an output directory name: the pid and 4 random hex digits (``12345-a3f9``), the same
-    for every use within one process. The apps that write a new directory per launch (evaluate, policy_kl,
-    analyze, llm_agent) name it ``${now:...}-${launch_id:}``, so two launches in the same second never share one."""
-    return _LAUNCH_IDS.setdefault(os.getpid(), f"{os.getpid()}-{secrets.token_hex(2)}")
-
-
-if not OmegaConf.has_resolver("launch_id"):
-    OmegaConf.register_new_resolver("launch_id", launch_id)
 
 
 def override_key(override: str) -> str:

@@ -18,13 +18,14 @@ from .agents.base import RunContext
 from .targets import check_targets
 
 
-def build(node: dict | None, **run):
-    """The object of a config node (``None`` for an empty node): its ``_target_`` called with its options and the
-    run's values ``run`` (merged into the node: ``storage={"device": "cpu"}`` reaches the nested storage node).
-    A ``_target_`` the project does not declare is refused (:func:`training.targets.check_targets`)."""
+def build(node: dict | None, group: str, **run):
+    """The object of config group ``group``'s node (``None`` for an empty node): its ``_target_`` called with its
+    options and the run's values ``run`` (merged into the node: ``storage={"device": "cpu"}`` reaches the nested
+    storage node). A ``_target_`` the project does not declare under ``group`` is refused
+    (:func:`training.targets.check_targets`)."""
     if not node:
         return None
-    check_targets(node)  # every _target_ in it is one the project's config tree declares, before anything is called
+    check_targets(node, group)  # every _target_ in it is one the config tree declares there, before anything is called
     try:
         return instantiate(node, _convert_="all", **run)
     except InstantiationException as e:   # the component's own error (its reason), not Hydra's wrapper
@@ -71,8 +72,8 @@ def make_env(env_cfg: dict, num_envs: int, device, intrinsic: dict | None = None
     """The batched BotEvade env of ``env`` (its ``_target_``), with the intrinsic reward's env transform if it has
     one (SMiRL: the reward stays the task reward; the bonus travels under ``("next", "smirl_bonus")`` and is added
     to the sampled rewards by the replay buffer, :func:`make_buffer`, so TISB never reads a bonus as a puff)."""
-    env = build(env_cfg, num_envs=num_envs, device=device, **overrides)
-    part = build(intrinsic)
+    env = build(env_cfg, "env", num_envs=num_envs, device=device, **overrides)
+    part = build(intrinsic, "intrinsic")
     transform = part.env_transform() if part is not None else None
     return env if transform is None else TransformedEnv(env, transform)
 
@@ -84,10 +85,10 @@ def base_env(env):
 def make_agent(cfg: dict, env, device):
     """The agent of ``agent._target_``, sized from ``env``'s specs, with the run's :class:`RunContext`."""
     run = RunContext(discount=resolve_discount(cfg), seed=int(cfg["seed"]), device=torch.device(device),
-                     total_steps=int(cfg["total_steps"]), value=build(cfg.get("value")),
-                     intrinsic=build(cfg["intrinsic"]), model=build(cfg.get("model"), _partial_=True),
+                     total_steps=int(cfg["total_steps"]), value=build(cfg.get("value"), "value"),
+                     intrinsic=build(cfg["intrinsic"], "intrinsic"), model=build(cfg.get("model"), "model", _partial_=True),
                      offline_data=cfg.get("data") is not None)
-    return build(cfg["agent"], env=env, run=run)
+    return build(cfg["agent"], "agent", env=env, run=run)
 
 
 def make_buffer(cfg: dict, device, capacity: int | None = None):
@@ -95,10 +96,10 @@ def make_buffer(cfg: dict, device, capacity: int | None = None):
     replay transform over every reward the sample carries (after TISB's amplifier: puffs are amplified, the
     bonus is not). ``capacity`` replaces ``buffer.storage.max_size`` (offline: the dataset's size)."""
     storage = {"device": str(device)} | ({"max_size": int(capacity)} if capacity is not None else {})
-    rb = build(cfg["buffer"], storage=storage, seed=int(cfg["seed"]) + 3)
+    rb = build(cfg["buffer"], "buffer", storage=storage, seed=int(cfg["seed"]) + 3)
     amp = rb._transform[0] if len(rb._transform) else None
     keys = [("next", "reward")] + ([amp.out_keys[0]] if amp is not None and amp.out_keys[0] != amp.in_keys[0] else [])
-    transform = build(cfg["intrinsic"]).replay_transform(keys)
+    transform = build(cfg["intrinsic"], "intrinsic").replay_transform(keys)
     if transform is not None:
         rb.append_transform(transform)
     return rb
@@ -113,5 +114,5 @@ def default_device(name: str) -> torch.device:
 def make_dataset(cfg: dict, device):
     """The offline dataset of ``data`` (its ``_target_``, e.g. ``data.paths``; null: the shipped mouse episodes) in
     the env's observation layout and world."""
-    return build(cfg["data"], observation=cfg["env"].get("observation", "paper10"),
+    return build(cfg["data"], "data", observation=cfg["env"].get("observation", "paper10"),
                  world=cfg["env"].get("world", "21_05"), device=device)

@@ -9,8 +9,7 @@ way). :func:`check_targets` refuses a node holding any other ``_target_`` (or on
 key; it runs before every ``hydra.utils.instantiate`` / ``get_class`` of a config node, so a command-line
 ``value._target_=os.system`` is refused as well.
 
-:func:`load_yaml` reads a stored YAML file with the safe loader and a bound on its size *with aliases expanded*
-(:data:`MAX_NODES`): a few hundred bytes of nested anchors cannot make a later walk take minutes.
+Stored YAML is read with :func:`analysis.stored.load_yaml` (safe loader, size bounded with aliases expanded).
 """
 from __future__ import annotations
 
@@ -19,42 +18,11 @@ import pathlib
 
 import yaml
 
+from analysis.stored import MAX_NODES, load_yaml, walk  # noqa: F401  (the bounded reading of stored configs)
+
 CONF = pathlib.Path(__file__).resolve().parents[1] / "conf"
-#: containers + leaves of a stored config with aliases expanded (a training config has ~300)
-MAX_NODES = 100_000
-
-
 class TargetError(ValueError):
     """A config node names a ``_target_`` that the project's config tree does not declare."""
-
-
-def walk(obj, limit: int = MAX_NODES, where: str = "config"):
-    """Yield ``(key path, value)`` for every node of ``obj`` (dicts and lists), aliases expanded, iteratively
-    (no recursion limit); raise :class:`ValueError` after ``limit`` nodes (an alias bomb or absurd input)."""
-    stack, n = [("", obj)], 0
-    while stack:
-        path, node = stack.pop()
-        n += 1
-        if n > limit:
-            raise ValueError(f"{where}: more than {limit} nodes once YAML aliases are expanded; a stored config is a "
-                             "few hundred (refusing a file built to make every walk over it explode)")
-        yield path, node
-        if isinstance(node, dict):
-            stack += [(f"{path}.{k}" if path else str(k), v) for k, v in reversed(list(node.items()))]
-        elif isinstance(node, (list, tuple)):
-            stack += [(f"{path}[{i}]", v) for i, v in reversed(list(enumerate(node)))]
-
-
-def load_yaml(path, limit: int = MAX_NODES):
-    """A stored YAML file (safe loader: plain data only) whose alias-expanded size is at most ``limit`` nodes."""
-    path = pathlib.Path(path)
-    try:
-        data = yaml.safe_load(path.read_text())
-    except yaml.YAMLError as e:
-        raise ValueError(f"{path}: not a valid YAML file ({type(e).__name__}: {str(e)[:200]})") from None
-    for _ in walk(data, limit, str(path)):
-        pass
-    return data
 
 
 def _declared_in(data, prefix: str, out: dict[str, set]) -> None:

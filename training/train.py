@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import hashlib
 import os
+import pathlib
 import re
 import sys
 
@@ -67,11 +68,14 @@ def run(cfg: DictConfig, run_dir: str, overrides: list[str] = ()) -> dict:
     resolved = OmegaConf.to_container(cfg, resolve=True, enum_to_str=True)
     trainer = None
     if stored_config(run_dir) is None:   # a new run: a bad config is refused before anything of it is written
+        existed = pathlib.Path(run_dir).exists()
         try:
             check_new_keys(overrides, cfg)
             check_targets(resolved, source="this launch's config")
             trainer = Trainer(resolved, run_dir)  # builds env, agent and buffer: the parts check each other here
         except ValueError as e:
+            if not existed and pathlib.Path(run_dir).is_dir() and not any(pathlib.Path(run_dir).iterdir()):
+                pathlib.Path(run_dir).rmdir()     # the empty folder the trainer made
             raise LaunchError(str(e)) from None
     print(f"run directory: {run_dir}", flush=True)
     with RunLock(run_dir):

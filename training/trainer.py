@@ -153,7 +153,7 @@ class Trainer:
                 raise ValueError(f"bad config: need window ({self.agent.slice_len}) <= segment_len "
                                  f"({cfg['segment_len']}) <= buffer_capacity ({cfg['buffer_capacity']})")
             self._plan(planned_updates(cfg, self.n, self.seed_steps, self.pretrain_updates))
-            extra = list(build(cfg["intrinsic"]).replay_keys)   # e.g. SMiRL's bonus, stored with each transition
+            extra = list(build(cfg["intrinsic"], "intrinsic").replay_keys)   # e.g. SMiRL's bonus, stored with each transition
             self.writer = SegmentWriter(self.n, int(cfg["segment_len"]), self.rb, self.device, extra_keys=extra)
             self.env.set_seed(seed)
             self.td = self.env.reset()
@@ -372,7 +372,7 @@ class Trainer:
             print(f"resuming {self.dir} from step {c['step']}", flush=True)
         else:
             self._start_fresh()
-        self.logger: RunLogger = build(cfg["logger"], _partial_=True)(run_dir=self.dir, config=cfg,
+        self.logger: RunLogger = build(cfg["logger"], "logger", _partial_=True)(run_dir=self.dir, config=cfg,
                                                                       resume_step=c["step"] if resumed else None)
         previous = self._install_signal_handlers()
         try:

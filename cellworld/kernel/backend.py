@@ -199,7 +199,7 @@ class CKernel:
         tensors = [state[k] for k in STATE_ORDER]
         bound = self._bound
         if bound is None or any(a is not b for a, b in zip(tensors, bound)):
-            n, init = self.engine.n, self.engine._initial_state()  # the layout the kernel expects
+            init = self.engine._initial_state()  # the layout the kernel expects
             for j, (k, t) in enumerate(zip(STATE_ORDER, tensors)):
                 want = init[k]
                 if t.dtype != want.dtype or t.shape != want.shape or t.device.type != "cpu":
