@@ -199,7 +199,7 @@ def control_rollouts(env_cfg: dict, eval_cfg: dict, seeds) -> OrderedDict[str, d
         node = OmegaConf.structured(SCHEMAS[("policy", name)])
         out[name] = {}
         for s in ([int(eval_cfg["seed"])] if name in DETERMINISTIC else [int(x) for x in seeds]):
-            env = BotEvadeEnv(**options, num_envs=n, device="cpu", episode_mode="terminate")
+            env = BotEvadeEnv(**{**options, "num_envs": n, "device": "cpu", "episode_mode": "terminate"})
             act = make_policy(node, n, torch.Generator().manual_seed(s))
 
             def policy(td, act=act):

@@ -1,0 +1,4 @@
+- preset=cpu
+- experiment=tdmpc2
+- seed=0
+- progress=False
