@@ -45,10 +45,7 @@ def _overrides_name(path: pathlib.Path) -> str | None:
     for parent in list(path.parents)[:4]:
         f = parent / ".hydra" / "overrides.yaml"
         if f.is_file():
-            items = stored.load_yaml(f) or []  # plain strings, never resolved
-            if not (isinstance(items, list) and all(isinstance(x, str) for x in items)):
-                raise ValueError(f"{f}: stored overrides must be a list of strings")
-            items = [x for x in items if x.split("=")[0].lstrip("+~") not in _SEED_KEYS]
+            items = [x for x in stored.load_overrides(f) if x.split("=")[0].lstrip("+~") not in _SEED_KEYS]
             return ",".join(items) or parent.name
     return None
 

@@ -47,6 +47,14 @@ def load_yaml(path, limit: int = MAX_NODES):
     return data
 
 
+
+def load_overrides(path) -> list[str]:
+    """A stored ``overrides.yaml`` (bounded, as :func:`load_yaml`): a list of plain strings, never resolved."""
+    items = load_yaml(path) or []
+    if not (isinstance(items, list) and all(isinstance(x, str) for x in items)):
+        raise ValueError(f"{path}: stored overrides must be a list of strings")
+    return items
+
 _LAUNCH_IDS: dict[int, str] = {}  # pid -> its launch id (a forked child gets its own)
 
 

@@ -26,7 +26,7 @@ from collections.abc import Callable
 
 import yaml
 
-from analysis.stored import launch_id  # noqa: F401  (registers the ${launch_id:} resolver)
+from analysis.stored import launch_id, load_overrides  # noqa: F401  (launch_id: registers the ${launch_id:} resolver)
 
 from .targets import TargetError, check_targets, load_yaml
 
@@ -87,10 +87,12 @@ def stored_config(run_dir) -> dict | None:
 def stored_overrides(run_dir) -> list[str]:
     """The run's ``.hydra/overrides.yaml`` (a list of strings; missing: none)."""
     path = pathlib.Path(run_dir) / OVERRIDES
-    old = (_load(path) or []) if path.exists() else []
-    if not (isinstance(old, list) and all(isinstance(o, str) for o in old)):
-        raise RunDirError(f"{path}: stored overrides must be a list of strings")
-    return old
+    if not path.exists():
+        return []
+    try:
+        return load_overrides(path)
+    except (OSError, ValueError) as e:
+        raise RunDirError(str(e)) from None
 
 
 def open_run(run_dir, cfg: dict, overrides: list[str], compose: Callable[[list[str]], dict]) -> dict:
