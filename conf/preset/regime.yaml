@@ -1,0 +1,25 @@
+# @package _global_
+# The paper's regime on a CPU (python -m training.reproduce paper_regime --preset regime): 100k env steps and the
+# paper text's hyperparameters (gamma 0.995, lr 1e-4, batch 512, 1,000 seed steps and 1,000 pretraining updates,
+# horizon 3) on a model and planner that fit 2 CPU cores: model=regime (tiny widths, 5 Q heads) and the lite
+# planner (agent=tdmpc2_lite: 128 samples, 3 iterations). Deviation from the text: 0.5 updates per env step (the
+# text: 1), which halves the cost of a run. 100 evaluation episodes for the reported checkpoints (best and last).
+defaults:
+  - override /model: regime
+  - override /agent: tdmpc2_lite
+total_steps: 100000
+discount: 0.995
+batch_size: 512
+seed_steps: 1000
+pretrain_updates: null    # = seed_steps, as the original
+utd_ratio: 0.5
+num_threads: 1
+agent:
+  lr: 1.0e-4
+  horizon: 3
+eval:
+  every: 10000
+  episodes: 100
+  num_envs: 100
+checkpoint:
+  every: 10000
