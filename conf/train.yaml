@@ -37,12 +37,14 @@ time_limit_s: null        # stop (evaluate, checkpoint) after this much training
 progress: true
 plugins: []              # modules imported before composition, e.g. plugins=[mypkg] (docs/EXTENDING.md)
 
-eval:
-  every: 2000             # env steps (the authors' release: 4000)
-  episodes: 20            # (the authors' release: 100; official TD-MPC2: 10)
+eval:                     # docs/TRAINING.md §Evaluation: validation passes while training, the reported evaluation at the end
+  every: 2000             # env steps between validation passes (the learning curve, eval.csv; the best-checkpoint selection)
+  validation_episodes: 10 # episodes per validation pass
+  validation_seed: 54321  # the validation episodes (the same every pass); must differ from seed
+  episodes: 20            # the reported evaluation of the last and the best checkpoint, at the end (the authors' release: 100)
   num_envs: null          # null = eval.episodes: all episodes in one batch (planning stops for envs whose episode ended)
   mpc: true               # plan at evaluation (false: policy prior mean)
-  seed: 12345             # the same eval episodes every time
+  seed: 12345             # the reported episodes, the same for every run (held out from the selection)
 
 checkpoint:
   every: 5000

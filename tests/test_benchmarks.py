@@ -82,6 +82,14 @@ def test_main_job_speed_smoke():
     assert "ratio this / base" in proc.stdout
 
 
+def test_run_cpu_seconds_smoke(tmp_path):
+    proc = subprocess.run([sys.executable, "benchmarks/run_cpu_seconds.py", "--base", "HEAD", "--keep", str(tmp_path),
+                           "--", "experiment=tdmpc2", "debug=tiny"], cwd=ROOT, check=True, capture_output=True,
+                          text=True, timeout=900)
+    assert "ratio this / base" in proc.stdout and "flags:" in proc.stdout.splitlines()[0]
+    assert (tmp_path / "this0" / "summary.json").exists() and (tmp_path / "base0" / "summary.json").exists()
+
+
 def test_gym_speed_smoke():
     proc = subprocess.run([sys.executable, "benchmarks/gym_speed.py", "--rounds", "1", "--seconds", "0.1",
                            "--baseline", str(ROOT)], cwd=ROOT, check=True, capture_output=True, text=True)

@@ -152,8 +152,10 @@ SCHEMAS = {
 
 @dataclasses.dataclass
 class EvalSchema:
-    every: int = MISSING              # env steps (updates for offline agents) between evaluations
-    episodes: int = MISSING
+    every: int = MISSING              # env steps (updates for offline agents) between validation passes
+    episodes: int = MISSING           # the reported evaluation (last and best checkpoint, at the end)
+    validation_episodes: int = MISSING
+    validation_seed: int = MISSING
     num_envs: Optional[int] = None    # None: one env per episode
     mpc: bool = True
     seed: int = MISSING

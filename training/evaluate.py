@@ -100,7 +100,7 @@ def run(cfg: DictConfig, out_dir) -> dict:
                    episode_mode=cfg.episode_mode)
     plans = hasattr(agent, "planner")              # TD-MPC2 plans; the model-free agents act directly
     how = ("MPC" if cfg.mpc else "policy prior") if plans else "deterministic"
-    with agent.eval_policy(mpc=bool(cfg.mpc)) as policy:
+    with agent.eval_policy(mpc=bool(cfg.mpc), seed=int(cfg.seed)) as policy:
         traj = record_episodes(env, policy, int(cfg.episodes), seed=int(cfg.seed),
                                condition=train_cfg.get("experiment_name"), source="agent", progress=bool(cfg.progress),
                                notes=f"{how} rollouts of the {cfg.checkpoint} checkpoint of {cfg.run_dir}")

@@ -66,6 +66,10 @@ def check_run(cfg: dict) -> None:
     ev = cfg["eval"]
     need(int(ev["episodes"]) >= 1 and (ev.get("num_envs") is None or int(ev["num_envs"]) >= 1),
          "eval.episodes >= 1 and eval.num_envs >= 1 (or null: one env per episode)")
+    need(int(ev["validation_episodes"]) >= 1, f"eval.validation_episodes must be >= 1, got {ev['validation_episodes']}")
+    need(int(ev["validation_seed"]) != int(ev["seed"]),
+         f"eval.validation_seed ({ev['validation_seed']}) must differ from eval.seed: the reported episodes are held "
+         "out from the best-checkpoint selection")
 
 
 def make_env(env_cfg: dict, num_envs: int, device, intrinsic: dict | None = None, **overrides):

@@ -5,8 +5,10 @@ Schedule (env steps = transitions summed over the N envs):
 1. ``seed_steps`` steps with uniformly random actions (default max(1000, 5·episode length), as TD-MPC2);
 2. once the seed steps are in the buffer, ``pretrain_updates`` updates at once (default = seed_steps);
 3. then ``utd_ratio`` updates per env step (fractional ratios accumulate), acting with the agent's policy;
-4. every ``eval.every`` env steps: ``eval.episodes`` episodes on a separate eval env (same options, but
-   ``episode_mode=terminate`` so an episode ends at the goal), without exploration noise; logged to eval.csv;
+4. every ``eval.every`` env steps (and at the last step) a **validation pass**: ``eval.validation_episodes``
+   episodes on a separate eval env (same options, but ``episode_mode=terminate`` so an episode ends at the goal)
+   from ``eval.validation_seed``, without exploration noise; logged to eval.csv (the learning curve) and used to
+   select the best checkpoint;
 5. every ``checkpoint.every`` env steps, at the end, and on SIGINT / SIGTERM (and submitit's preemption signal):
    ``checkpoint.pt`` in the run directory with everything needed to continue exactly — model, optimisers, replay
    buffer, writer, env and planner state, all generators, counters. Starting again with the same run directory
@@ -14,11 +16,16 @@ Schedule (env steps = transitions summed over the N envs):
    without a checkpoint starts from scratch (leftover logs removed); a finished run (``summary.json`` with
    ``"finished": true``) is left untouched.
 
-Every evaluation's episodes are saved as ``rollouts.traj.pt`` (the analysis format); the evaluation with the best
-validation score (success, then goal rate; the paper evaluates "the best-performing checkpoint (as measured by
-validation performance)") also as ``rollouts_best.traj.pt``, with that agent's weights in ``best.pt``; at the end
-``rollouts.traj.pt`` holds the
-final evaluation.
+6. at the end, the **reported evaluation**: ``eval.episodes`` episodes from ``eval.seed`` (held out from the
+   selection) of the last agent → ``rollouts.traj.pt`` and ``summary.json`` (``eval_*``), and of the best
+   checkpoint → ``rollouts_best.traj.pt`` (``best_*``; the same episodes as the last when the best is the last).
+
+Why two kinds of evaluation: a full MPC evaluation of an untrained agent runs every episode to the step limit and
+was half of a run's CPU; the learning curve and the selection need only a few episodes, the reported numbers need
+many. The best checkpoint is the validation pass with the best score (success, then goal rate; the paper evaluates
+"the best-performing checkpoint (as measured by validation performance)"), its weights in ``best.pt``; reporting it
+on other episodes than those that selected it keeps the selection's luck out of the reported number.
+``summary.json`` also records the CPU seconds of training (``train_cpu_s``) and of evaluation (``eval_cpu_s``).
 
 Offline agents (``agent=bc|cql|iql``) skip collection: the replay buffer holds the ``data`` transitions, a "step"
 is one update (``total_steps``, ``eval.every`` and ``checkpoint.every`` count updates) and evaluation runs in the
@@ -27,6 +34,7 @@ samplers) is seeded with ``seed`` at start-up and its state is checkpointed.
 """
 from __future__ import annotations
 
+import copy
 import json
 import math
 import os
@@ -159,7 +167,8 @@ class Trainer:
             self.td = self.env.reset()
         self.is_init = torch.ones(self.n, 1, dtype=torch.bool, device=self.device)
         self.counters = {"step": 0, "updates": 0, "pretrained": False, "update_credit": 0.0, "episodes": 0,
-                         "evals": 0, "wall_s": 0.0}
+                         "evals": 0, "wall_s": 0.0,
+                         "train_cpu_s": 0.0, "eval_cpu_s": 0.0}
         self.last_eval: dict = {}
         self.last_train: dict = {}
         self._stop: int | None = None  # the signal that asked the loop to stop
@@ -274,33 +283,58 @@ class Trainer:
     @torch.no_grad()
     def rollouts(self, episodes: int, mpc: bool, seed: int):
         """Episodes of the current agent on the eval env (no exploration), in the shared trajectory format."""
-        with self.agent.eval_policy(mpc=bool(mpc)) as policy:
+        with self.agent.eval_policy(mpc=bool(mpc), seed=seed) as policy:
             return record_episodes(self.eval_env, policy, episodes, seed=seed,
                                    condition=self.cfg.get("experiment_name"), source="agent",
                                    on_step=lambda *_: self._check_stop("an evaluation"))
 
-    def evaluate(self) -> dict:
-        ev = self.cfg["eval"]
-        t0 = time.perf_counter()
-        traj = self.rollouts(int(ev["episodes"]), bool(ev["mpc"]), int(ev["seed"]))
+    def _timed_rollouts(self, episodes: int, seed: int):
+        """Rollouts whose wall-clock and CPU seconds are counted as evaluation (``eval_cpu_s``) → (traj, stats)."""
+        t0, c0 = time.perf_counter(), time.process_time()
+        traj = self.rollouts(episodes, bool(self.cfg["eval"]["mpc"]), seed)
         stats = episode_stats(traj)
         stats["eval_s"] = time.perf_counter() - t0
-        stats["wall_s"] = self.counters["wall_s"]
-        stats["updates"] = self.counters["updates"]
-        stats["step"] = self.counters["step"]
-        self.counters["evals"] += 1
+        self.counters["eval_cpu_s"] += time.process_time() - c0
+        return traj, stats
+
+    def validate(self) -> dict:
+        """A validation pass: one learning-curve point (eval.csv) and the best-checkpoint selection (``best.pt``)."""
+        ev, c = self.cfg["eval"], self.counters
+        _, stats = self._timed_rollouts(int(ev["validation_episodes"]), int(ev["validation_seed"]))
+        stats.update(episodes=int(ev["validation_episodes"]), wall_s=c["wall_s"], updates=c["updates"], step=c["step"])
+        c["evals"] += 1
         self.last_eval = stats
-        self.logger.log("eval", self.counters["step"], stats)
-        traj.meta.update(seed=int(self.cfg["seed"]), notes=f"evaluation after {self.counters['step']} env steps")
-        traj.save(self.dir / "rollouts.traj.pt")
+        self.logger.log("eval", c["step"], stats)
         score = [stats["success"], stats["goal_rate"]]
-        if score > self.counters.get("best_score", [-1.0, -1.0]):   # the best checkpoint by validation score
-            self.counters.update(best_score=score, best_step=self.counters["step"])
-            traj.meta["notes"] += " (the best validation score so far)"
-            traj.save(self.dir / "rollouts_best.traj.pt")
+        if score > c.get("best_score", [-1.0, -1.0]):   # the best checkpoint by validation score
+            c.update(best_score=score, best_step=c["step"])
             save_checkpoint(self.dir / BEST, {"agent": self.agent.state_dict(), "config": self.cfg,
-                                              "step": self.counters["step"], "score": score})
+                                              "step": c["step"], "score": score})
         return stats
+
+    def evaluate(self) -> dict:
+        """The reported evaluation (``eval.episodes`` from ``eval.seed``) of the last agent and of the best
+        checkpoint: ``rollouts.traj.pt``, ``rollouts_best.traj.pt`` → {"last": stats, "best": stats}."""
+        ev, c = self.cfg["eval"], self.counters
+        episodes, seed = int(ev["episodes"]), int(ev["seed"])
+        traj, last = self._timed_rollouts(episodes, seed)
+        last.update(step=c["step"], episodes=episodes)
+        traj.meta.update(seed=int(self.cfg["seed"]), notes=f"evaluation of the last agent, {c['step']} env steps")
+        traj.save(self.dir / "rollouts.traj.pt")
+        best_step = int(c.get("best_step", c["step"]))
+        if best_step != c["step"] and (self.dir / BEST).exists():
+            current = copy.deepcopy(self.agent.state_dict())
+            self.agent.load_state_dict(load_checkpoint(self.dir / BEST, map_location=self.device)["agent"])
+            try:
+                traj, best = self._timed_rollouts(episodes, seed)
+            finally:
+                self.agent.load_state_dict(current)
+        else:
+            best = dict(last)
+        traj.meta.update(seed=int(self.cfg["seed"]), notes=f"evaluation of the best checkpoint ({best_step} env "
+                                                           "steps, by validation score)")
+        traj.save(self.dir / "rollouts_best.traj.pt")
+        return {"last": last, "best": {**best, "step": best_step, "episodes": episodes}}
 
     # ------------------------------------------------------------------ main
     def _summary_path(self) -> pathlib.Path:
@@ -378,8 +412,9 @@ class Trainer:
         try:
             self._loop()
             if self._stop is None and self.last_eval.get("step") != c["step"]:  # stopped by the time limit
-                self.evaluate()                                                   # between evaluations
+                self.validate()                                                   # between validation passes
                 self.save()
+            report = self.evaluate() if self._stop is None else None
         except _Abandoned as e:
             self.logger.close()
             if self._deadline is not None:
@@ -402,7 +437,11 @@ class Trainer:
                    "tables_source": getattr(getattr(base_env(self.eval_env), "world", None), "tables_source", None),
                    **({"precision": self.agent.precision, "precision_reason": self.agent.precision_reason}
                       if hasattr(self.agent, "precision_reason") else {}),
-                   **{f"eval_{k}": v for k, v in self.last_eval.items()}}
+                   "train_cpu_s": round(c["train_cpu_s"], 2), "eval_cpu_s": round(c["eval_cpu_s"], 2),
+                   "best_step": report["best"]["step"],
+                   **{f"eval_{k}": v for k, v in report["last"].items()},
+                   **{f"best_{k}": v for k, v in report["best"].items() if k != "step"},
+                   **{f"validation_{k}": self.last_eval[k] for k in ("success", "goal_rate", "episodes")}}
         write_json(self._summary_path(), summary)
         self.logger.close()
         return summary
@@ -414,7 +453,7 @@ class Trainer:
         bar = tqdm(total=total, initial=c["step"], desc=cfg.get("experiment_name") or "train",
                    unit="update" if self.offline else "step",
                    disable=not cfg["progress"], mininterval=2.0, dynamic_ncols=True)
-        t_last = time.perf_counter()
+        t_last, cpu_last = time.perf_counter(), time.process_time()
         next_eval = (c["step"] // every_eval + 1) * every_eval
         next_ckpt = (c["step"] // every_ckpt + 1) * every_ckpt
         next_log = (c["step"] // every_log + 1) * every_log
@@ -429,9 +468,10 @@ class Trainer:
                 else:
                     self.collect()
                     self.update()
-                now = time.perf_counter()
+                now, cpu = time.perf_counter(), time.process_time()
                 c["wall_s"] += now - t_last
-                t_last = now
+                c["train_cpu_s"] += cpu - cpu_last
+                t_last, cpu_last = now, cpu
                 bar.update(self.n)
                 if c["step"] >= next_log:
                     next_log += every_log
@@ -440,8 +480,8 @@ class Trainer:
                                                              "episodes": c["episodes"], "wall_s": c["wall_s"]})
                 if c["step"] >= next_eval or c["step"] >= total:
                     next_eval += every_eval
-                    stats = self.evaluate()
-                    t_last = time.perf_counter()  # evaluation time is not training time
+                    stats = self.validate()
+                    t_last, cpu_last = time.perf_counter(), time.process_time()  # evaluation is not training
                     loss = self.last_train.get("loss_model", self.last_train.get("loss_total", float("nan")))
                     bar.set_postfix(success=f"{stats['success']:.2f}", puffs=f"{stats['puffs']:.2f}",
                                     loss=f"{loss:.3f}", upd=c["updates"])

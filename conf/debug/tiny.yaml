@@ -14,6 +14,7 @@ env:
   max_steps: 30
 eval:
   every: 120
+  validation_episodes: 2
   episodes: 2
   num_envs: 2
 checkpoint:

@@ -16,6 +16,7 @@ utd_ratio: 1.0
 pretrain_updates: null
 eval:
   every: 4000
+  validation_episodes: 100   # the release evaluates 100 episodes every time and keeps the best
   episodes: 100
 model:
   action_space: unit

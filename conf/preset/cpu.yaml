@@ -1,7 +1,8 @@
 # @package _global_
 # The CPU preset of the paper's comparison (python -m training.reproduce --preset cpu): every run fits in a few
 # minutes of one core on a 2-core laptop (measured per study in results/<study>/README.md). Smaller model
-# (model=cpu), 10k env steps instead of 100k, 30 evaluation episodes every 2500 steps. The VP grid is 4 x 4 here
+# (model=cpu), 10k env steps instead of 100k, a 10-episode validation pass every 2500 steps,
+# 30 episodes for the reported evaluation (last and best checkpoint). The VP grid is 4 x 4 here
 # (set by training.reproduce for variance-penalised conditions); its fidelity to the exact 20 x 20 grid is
 # measured in results/ablation/README.md.
 defaults:
@@ -11,6 +12,7 @@ batch_size: 64
 num_threads: 1
 eval:
   every: 2500
+  validation_episodes: 10
   episodes: 30
   num_envs: 30
 checkpoint:

@@ -19,6 +19,7 @@ agent:
   horizon: 3
 eval:
   every: 5000
+  validation_episodes: 20 # per validation pass (the learning curve and the best-checkpoint selection)
   episodes: 100           # per seed; the best and the last checkpoint are both evaluated on them
   num_envs: 50
 checkpoint:

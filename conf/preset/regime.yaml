@@ -19,6 +19,7 @@ agent:
   horizon: 3
 eval:
   every: 10000
+  validation_episodes: 20
   episodes: 100
   num_envs: 100
 checkpoint:

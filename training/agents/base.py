@@ -3,8 +3,9 @@
 An agent is anything with
 
 * ``act(td, explore=True)``: write ``"action"`` into the batched env TensorDict (exploring while collecting);
-* ``eval_policy(mpc=True)``: a context manager yielding a deterministic policy callable for
-  :func:`cellworld.trajectory.record_episodes` (it restores the agent's acting state afterwards);
+* ``eval_policy(mpc=True, seed=None)``: a context manager yielding a deterministic policy callable for
+  :func:`cellworld.trajectory.record_episodes` (it restores the agent's acting state afterwards; ``seed`` seeds
+  any draw the policy makes, e.g. MPPI's samples, so an evaluation depends on the weights and its seeds only);
 * ``update(batch)`` → ``(metrics: dict[str, float], priority: Tensor[B] | None)`` on a [B, H] window batch,
   ``priority`` = |δ| per window (PER adds ε), also left in the batch under ``"td_error"`` for
   ``rb.update_tensordict_priority(batch)`` (torchrl's route);
@@ -166,8 +167,8 @@ class TorchRLAgent:
         return self.actor(td.select(*self.actor.in_keys, strict=False).clone()).get("logits").softmax(-1)
 
     @contextlib.contextmanager
-    def eval_policy(self, mpc: bool = True):
-        """The deterministic policy (``mpc`` is ignored: model-free agents do not plan)."""
+    def eval_policy(self, mpc: bool = True, seed: int | None = None):
+        """The deterministic policy (``mpc`` and ``seed`` are ignored: model-free agents do not plan or draw)."""
         yield lambda td: self.act(td, explore=False)
 
     # ------------------------------------------------------------------ learning

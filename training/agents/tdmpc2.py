@@ -107,17 +107,21 @@ class TDMPC2Agent:
         return None
 
     @contextlib.contextmanager
-    def eval_policy(self, mpc: bool = True):
-        """The planner without exploration (``mpc=False``: the policy prior's mean); its warm-start state and
-        flags are restored afterwards, so evaluation does not disturb collection."""
+    def eval_policy(self, mpc: bool = True, seed: int | None = None):
+        """The planner without exploration (``mpc=False``: the policy prior's mean); its warm-start state, flags
+        and generator are restored afterwards, so evaluation does not disturb collection. ``seed``: plan with a
+        generator seeded so (an evaluation is then a function of the weights and its seeds alone)."""
         p = self.planner
-        saved = (p.prev_mean, p.mpc, p.exploration)
+        saved = (p.prev_mean, p.mpc, p.exploration, p.generator.get_state())
         p.reset()
         p.mpc, p.exploration = bool(mpc), False
+        if seed is not None:
+            p.generator.manual_seed(int(seed))
         try:
             yield p
         finally:
-            p.prev_mean, p.mpc, p.exploration = saved
+            p.prev_mean, p.mpc, p.exploration = saved[:3]
+            p.generator.set_state(saved[3])
 
     def update(self, batch: TensorDictBase) -> tuple[dict[str, float], torch.Tensor]:
         """One gradient step on a [B, H] window batch → (scalar metrics, per-window |TD error| [B])."""

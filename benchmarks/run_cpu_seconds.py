@@ -1,0 +1,110 @@
+"""CPU seconds of one study run, side by side with an earlier commit: the run ``training.reproduce`` launches.
+
+    python benchmarks/run_cpu_seconds.py                                   # CPU preset, tdmpc2 seed 0, vs 44bc15c
+    python benchmarks/run_cpu_seconds.py --base 44bc15c --rounds 2 -- experiment=vp_tdmpc2 value.grid_size=4
+
+Each round runs ``python -m training.train preset=<preset> <overrides> seed=<seed>`` (what ``training.reproduce``
+runs for one condition and seed, its evaluation schedule included) once from a ``git worktree`` of ``--base`` and
+once from this checkout, alternating which goes first, each in a fresh run directory, and measures the CPU seconds
+(user + system) of the run's process with ``os.wait4``. Prints the CPU model and its vector/matrix flags, the
+1-minute load average around each run, per side the CPU seconds per round, and for this checkout the split into
+training and evaluation that its ``summary.json`` records; then the ratio of the medians. Both sides report the
+final evaluation on the same ``eval.seed`` episodes (``eval_success``, ``eval_goal_rate`` are printed as a check
+that the runs are the same kind of run, not as a comparison: one seed is noise).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import pathlib
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+FLAGS = ("avx2", "avx512f", "avx512_vnni", "avx512_bf16", "amx_tile", "amx_bf16")
+
+
+def cpu_line() -> str:
+    """``<model name> (flags: ...)`` from /proc/cpuinfo: the CPU every figure of this script depends on."""
+    model, flags = "unknown CPU", set()
+    try:
+        for line in pathlib.Path("/proc/cpuinfo").read_text().splitlines():
+            key, _, value = line.partition(":")
+            if key.strip() == "model name":
+                model = value.strip()
+            elif key.strip() == "flags":
+                flags = set(value.split())
+    except OSError:
+        pass
+    have = [f for f in FLAGS if f in flags]
+    return f"{model}, {os.cpu_count()} logical cores (flags: {', '.join(have) or 'none of ' + ', '.join(FLAGS)})"
+
+
+def run_cpu_seconds(code_dir: pathlib.Path, run_dir: pathlib.Path, args: list[str]) -> float:
+    """CPU seconds (user + system) of one ``training.train`` process run from ``code_dir``."""
+    cmd = [sys.executable, "-m", "training.train", *args, "progress=false", f"hydra.run.dir={run_dir}"]
+    env = {**os.environ, "PYTHONPATH": str(code_dir), "RL_WARNINGS": "0"}
+    with open(run_dir.parent / f"{run_dir.name}.log", "w") as log:
+        proc = subprocess.Popen(cmd, cwd=code_dir, env=env, stdout=log, stderr=subprocess.STDOUT)
+        _, status, usage = os.wait4(proc.pid, 0)
+    if os.waitstatus_to_exitcode(status) != 0:
+        raise RuntimeError(f"{' '.join(cmd)} failed: see {run_dir.parent / (run_dir.name + '.log')}")
+    return usage.ru_utime + usage.ru_stime
+
+
+def main(argv=None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--base", default="44bc15c", help="the commit to compare with")
+    ap.add_argument("--rounds", type=int, default=1)
+    ap.add_argument("--preset", default="cpu")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--keep", default=None, help="keep the run directories here (default: a temporary folder)")
+    args, overrides = ap.parse_known_args(argv)
+    overrides = [o for o in overrides if o != "--"] or ["experiment=tdmpc2"]
+    run_args = [f"preset={args.preset}", *overrides, f"seed={args.seed}"]
+    print(cpu_line(), flush=True)
+    cpu: dict[str, list[float]] = {"base": [], "this": []}
+    summaries: dict[str, list[dict]] = {"base": [], "this": []}
+    loads: list[float] = []
+    with tempfile.TemporaryDirectory(prefix="run-cpu-seconds-") as tmp:
+        tmp = pathlib.Path(args.keep or tmp)
+        tmp.mkdir(parents=True, exist_ok=True)
+        base_dir = pathlib.Path(tempfile.mkdtemp(prefix="base-")) / "code"
+        subprocess.run(["git", "worktree", "add", "--detach", str(base_dir), args.base], cwd=ROOT, check=True,
+                       stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        try:
+            sides = {"base": base_dir, "this": ROOT}
+            for r in range(args.rounds):
+                for side in (("base", "this") if r % 2 == 0 else ("this", "base")):
+                    run_dir = tmp / f"{side}{r}"
+                    loads.append(os.getloadavg()[0])
+                    t0 = time.time()
+                    cpu[side].append(run_cpu_seconds(sides[side], run_dir, run_args))
+                    loads.append(os.getloadavg()[0])
+                    summaries[side].append(json.loads((run_dir / "summary.json").read_text()))
+                    print(f"round {r} {side}: {cpu[side][-1]:.0f} CPU s ({time.time() - t0:.0f} s wall)", flush=True)
+        finally:
+            subprocess.run(["git", "worktree", "remove", "--force", str(base_dir)], cwd=ROOT,
+                           stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True).stdout
+    med = {k: statistics.median(v) for k, v in cpu.items()}
+    print(f"\n{' '.join(run_args)}: CPU seconds of the whole run (training and every evaluation); {cpu_line()}; "
+          f"1-min load average {min(loads):.2f}–{max(loads):.2f}\n")
+    print("| side | commit | CPU s per round | median | training / evaluation CPU s (summary.json) | "
+          "final eval success, goal rate |")
+    print("|---|---|---|---:|---|---|")
+    for side, commit in (("base", args.base), ("this", head.strip())):
+        split = ", ".join(f"{s['train_cpu_s']:.0f} / {s['eval_cpu_s']:.0f}" if "eval_cpu_s" in s else "not recorded"
+                          for s in summaries[side])
+        final = ", ".join(f"{s['eval_success']:.2f}, {s['eval_goal_rate']:.2f}" for s in summaries[side])
+        print(f"| {side} | {commit} | {', '.join(f'{x:.0f}' for x in cpu[side])} | {med[side]:.0f} | {split} | "
+              f"{final} |")
+    print(f"\nratio this / base: **{med['this'] / med['base']:.2f}×** (target ≤ 0.33)")
+
+
+if __name__ == "__main__":
+    main()
