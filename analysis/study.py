@@ -38,7 +38,6 @@ from collections import OrderedDict
 
 import numpy as np
 import torch
-import yaml
 
 from cellworld.mouse import load_mouse
 from cellworld.trajectory import Trajectories
@@ -47,6 +46,7 @@ from cellworld.world import World
 from . import metrics as M
 from .statistics import ALPHA, GATE, competence_gate, contrast, iqm_curve, seeds_needed, t_interval, verdict
 from .jsonio import write_json
+from .stored import load_overrides
 
 RUNTIME_KEYS = ("resume", "progress", "num_threads")
 
@@ -130,19 +130,24 @@ def override_map(overrides) -> dict:
     return out
 
 
-def find_runs(conditions: dict[str, list[str]], seeds, sweep_dir) -> dict[str, dict[int, pathlib.Path | None]]:
+def find_runs(conditions: dict[str, list[str]], seeds, *dirs) -> dict[str, dict[int, pathlib.Path | None]]:
     """condition → seed → the run directory whose stored overrides are the condition's plus ``seed=<s>``
-    (``seeds``: one list for every condition, or condition → its seeds)."""
-    index = {}
-    for f in pathlib.Path(sweep_dir).glob("*/.hydra/overrides.yaml"):
-        key = tuple(sorted(override_map(yaml.safe_load(f.read_text()) or []).items(), key=str))
-        index[key] = f.parent.parent
+    (``seeds``: one list for every condition, or condition → its seeds), looked up in ``dirs`` (a sweep
+    directory, then e.g. a study's committed-run store): the first one where that run finished, else the first
+    that holds it. Stored overrides are read as data (:func:`analysis.stored.load_overrides`)."""
+    indexes = []
+    for d in dirs:
+        index = {}
+        for f in pathlib.Path(d).glob("*/.hydra/overrides.yaml"):
+            index[tuple(sorted(override_map(load_overrides(f)).items(), key=str))] = f.parent.parent
+        indexes.append(index)
     out = {}
     for name, ovr in conditions.items():
         out[name] = {}
         for s in (seeds[name] if isinstance(seeds, dict) else seeds):
             key = tuple(sorted({**override_map(ovr), "seed": float(s)}.items(), key=str))
-            out[name][int(s)] = index.get(key)
+            found = [i[key] for i in indexes if key in i]
+            out[name][int(s)] = next((r for r in found if finished(r)), found[0] if found else None)
     return out
 
 
@@ -459,16 +464,18 @@ def learning_curves_figure(curves: dict, path: pathlib.Path) -> None:
 
 def write_study(study: dict, conditions: dict[str, list[str]], sweep_dir, out_dir, command: str = "",
                 preset: str = "", wall_s: float | None = None, report: bool = True, load_log=None,
-                runs_commit: str | None = None, mice_paths=None, eval_cfgs: tuple[dict, dict] | None = None) -> dict:
+                runs_commit: str | None = None, mice_paths=None, eval_cfgs: tuple[dict, dict] | None = None,
+                store=None) -> dict:
     """Write ``out_dir`` (module docstring) from the finished runs of ``study``; conditions or seeds whose runs
     have not finished are listed as missing. ``eval_cfgs``: the runs' (env, eval) config nodes, on whose
     episodes the controls are evaluated (None: no controls). Both checkpoints are analysed where the runs hold them (``last``:
     ``rollouts.traj.pt``, the final evaluation; ``best``: ``rollouts_best.traj.pt``, the evaluation with the best
-    validation success); tables and figures use ``last`` and say so. Returns {"expected", "complete", "missing",
-    "summary"}."""
+    validation success); tables and figures use ``last`` and say so. ``store``: the study's committed-run store
+    (:mod:`training.run_store`), read for the runs the sweep directory lacks (a fresh clone has no sweep).
+    Returns {"expected", "complete", "missing", "summary"}."""
     out_dir = pathlib.Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    runs = find_runs(conditions, {n: seeds_of(study, n) for n in conditions}, sweep_dir)
+    runs = find_runs(conditions, {n: seeds_of(study, n) for n in conditions}, sweep_dir, *([store] if store else []))
     mice, mice_desc = mouse_reference(mice_paths)
     world = World.load(mice.meta.get("world", "21_05"))
     mice_ref = M.reference(mice, world)

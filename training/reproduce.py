@@ -4,6 +4,7 @@
     python -m training.reproduce ablation --preset paper --launcher slurm hydra.launcher.partition=gpu device=cuda
     python -m training.reproduce ablation --analyze-only             # re-make results/ablation from finished runs
     python -m training.reproduce ablation --remake                   # re-make it from its committed summary.json
+    python -m training.reproduce paper_regime                        # its own preset (regime); continues the study
 
 A **study** (``conf/study/<name>.yaml``) names its conditions (each a list of overrides), seeds and contrasts.
 For each study this command
@@ -18,9 +19,18 @@ For each study this command
    the mouse reference, the power table), ``report.html`` and ``README.md`` with the same tables, figures, and the
    command, commit, machine, wall-clock and CPU load.
 
+A study may name its own ``preset`` (the default of ``--preset``) and set ``store: true``: then every finished run's
+light outputs are committed with the study, in ``results/<study>/runs/<run id>/`` (:mod:`training.run_store`;
+``--store DIR`` elsewhere, ``--no-store`` off). Before launching, every (condition, seed) whose stored run
+finished is skipped (printed, not launched) and only the rest is trained; each run is copied into the store when
+its job ends (a Hydra callback in the job's process), and the report reads a run from the store where the sweep
+directory lacks it. So a fresh clone continues the study where the committed runs stop, and re-makes its report
+from them (``--analyze-only``).
+
 A committed ``results/<study>/`` is never overwritten by a run of another setting: when its ``summary.json`` names a
-different preset (the preset plus the extra overrides, e.g. ``cpu debug=tiny``), the report goes to
-``outputs/reproduce/<preset>/results/<study>/`` instead, unless ``--overwrite-results`` is given.
+different preset (the preset plus the extra overrides, e.g. ``cpu debug=tiny``), or the study names its own preset
+and this is another setting, the report (and the store) go to ``outputs/reproduce/<preset>/results/<study>/``
+instead, unless ``--overwrite-results`` is given.
 
 Extra ``key=value`` arguments are passed to every training run (and become part of the run directories' names).
 """
@@ -43,6 +53,11 @@ STUDIES = ROOT / "conf" / "study"
 #: per preset: overrides of every run, extra overrides of variance-penalised runs, default launcher
 PRESETS = {
     "cpu": {"overrides": ["preset=cpu"], "vp": ["value.grid_size=4"], "launcher": "local"},
+    # the paper's regime on a CPU (conf/preset/regime.yaml). VP with the 4 x 4 grid: an update costs 89 ms of CPU
+    # against 1.30 s with the authors' 20 x 20 grid and 1.32 s with 400 sampled actions (plain TD-MPC2: 34 ms;
+    # benchmarks/vp_update_cost.py, Intel Xeon Ice Lake @ 2.60 GHz, 1 thread, load 3-5 on 2 cores): 50k updates
+    # take ~1.2 h with it and ~18 h with 400 actions.
+    "regime": {"overrides": ["preset=regime"], "vp": ["value.grid_size=4"], "launcher": "local"},
     "paper": {"overrides": ["preset=paper"], "vp": ["value.actions=sample"], "launcher": "slurm"},   # the text's
     "paper_release": {"overrides": ["preset=paper_release"], "vp": [], "launcher": "slurm"},      # the code's
 }
@@ -61,7 +76,9 @@ def eval_setup(overrides: list[str]) -> tuple[dict, dict]:
 
 
 def load_study(name: str) -> dict:
-    path = STUDIES / f"{name}.yaml"
+    """``conf/study/<name>.yaml``, or a study file given by its path (``path/to/<name>.yaml``: study ``<name>``)."""
+    path = pathlib.Path(name) if name.endswith((".yaml", ".yml")) else STUDIES / f"{name}.yaml"
+    name = path.stem
     if not path.exists():
         known = ", ".join(sorted(p.stem for p in STUDIES.glob("*.yaml")))
         raise SystemExit(f"unknown study {name!r} (known: {known})")
@@ -80,6 +97,13 @@ def load_study(name: str) -> dict:
     pair = study.get("negative_control")
     if pair and (len(pair) != 2 or not set(pair) <= set(study["conditions"])):
         raise SystemExit(f"{path}: negative_control must name two of its conditions, got {pair!r}")
+    chunk = study.get("seeds_per_launch")
+    if chunk is not None and not (isinstance(chunk, int) and chunk >= 1):
+        raise SystemExit(f"{path}: seeds_per_launch must be a positive integer, got {chunk!r}")
+    if not isinstance(study.get("store", False), bool):
+        raise SystemExit(f"{path}: store must be true or false, got {study['store']!r}")
+    if study.get("preset") is not None and study["preset"] not in PRESETS:
+        raise SystemExit(f"{path}: unknown preset {study['preset']!r} (known: {', '.join(sorted(PRESETS))})")
     study["name"] = name
     return study
 
@@ -114,15 +138,21 @@ def condition_overrides(study: dict, preset: str, extra: list[str]) -> dict[str,
     return out
 
 
-def sweep_commands(conditions: dict[str, list[str]], seeds, sweep_dir, launcher: str) -> list[list[str]]:
+def sweep_commands(conditions: dict[str, list[str]], seeds, sweep_dir, launcher: str,
+                   store: pathlib.Path | None = None, seeds_per_launch: int | None = None) -> list[list[str]]:
     """Multirun command lines covering every (condition, seed): conditions with the same seeds whose overrides
     differ in the value of one key are joined into one sweep (``key=a,b,c``), the others get one each. ``seeds``:
-    one list, or condition → its seeds."""
+    one list, or condition → its seeds. ``store``: every job copies its light outputs there when it ends
+    (:class:`training.run_store.StoreRuns`). ``seeds_per_launch``: each multirun takes that many of its group's
+    seeds, and the launches go seed-chunk by seed-chunk through the groups, so that a study stopped half-way has
+    every condition at about the same number of seeds (None: one multirun per group, all its seeds)."""
+    callback = [] if store is None else ["++hydra.callbacks.store_runs._target_=training.run_store.StoreRuns",
+                                         f"++hydra.callbacks.store_runs.dir={store}"]
     groups: dict[tuple, list[list[str]]] = {}
     for name, ovr in conditions.items():
         own = tuple(seeds[name] if isinstance(seeds, dict) else seeds)
         groups.setdefault((own, tuple(_split(o)[0] for o in ovr)), []).append(ovr)
-    cmds = []
+    launches = []   # (seed chunk, overrides, seeds)
     for (group_seeds, keys), members in groups.items():
         fixed, varying = [], []
         for i, key in enumerate(keys):
@@ -132,12 +162,14 @@ def sweep_commands(conditions: dict[str, list[str]], seeds, sweep_dir, launcher:
             batches = [[(k, [_split(o)[1]]) for k, o in zip(keys, m)] for m in members]
         else:
             batches = [fixed + varying]
+        step = seeds_per_launch or len(group_seeds)
         for batch in batches:
             args = [f"{k}={','.join(v)}" for k, v in batch]
-            cmds.append([sys.executable, "-m", "training.train", "-m", f"hydra/launcher={launcher}", *args,
-                         f"seed={','.join(str(s) for s in group_seeds)}", "progress=false",
-                         f"hydra.sweep.dir={sweep_dir}"])
-    return cmds
+            launches += [(i // step, args, group_seeds[i:i + step]) for i in range(0, len(group_seeds), step)]
+    launches.sort(key=lambda x: x[0])   # stable: within a seed chunk, the groups in order
+    return [[sys.executable, "-m", "training.train", "-m", f"hydra/launcher={launcher}", *args,
+             f"seed={','.join(str(s) for s in chunk)}", "progress=false", f"hydra.sweep.dir={sweep_dir}", *callback]
+            for _, args, chunk in launches]
 
 
 def launch(cmds: list[list[str]], log_path: pathlib.Path, dry_run: bool = False) -> list[int]:
@@ -162,21 +194,69 @@ def launch(cmds: list[list[str]], log_path: pathlib.Path, dry_run: bool = False)
     return codes
 
 
-def results_dir(results: pathlib.Path, study: str, label: str, sweep_dir: pathlib.Path,
+def results_dir(results: pathlib.Path, study: dict, label: str, sweep_dir: pathlib.Path,
                 overwrite: bool) -> pathlib.Path:
-    """``results/<study>`` unless it holds a summary of another preset ``label`` (then the sweep directory's
-    ``results/<study>``, with a message), or ``overwrite``."""
-    out = results / study
+    """``results/<study>``, unless it holds a summary of another setting than ``label`` or the study names its own
+    preset and ``label`` is not it: then the sweep directory's ``results/<study>``, with a message (``overwrite``:
+    ``results/<study>`` always)."""
+    out, alt = results / study["name"], sweep_dir / "results" / study["name"]
+    own = study.get("preset")
+    if overwrite:
+        return out
+    if own is not None and label != own:
+        print(f"{study['name']} is a study of preset {own!r}, not {label!r}: its report (and store) go to {alt} "
+              "(--overwrite-results for results/)", flush=True)
+        return alt
     summary = out / "summary.json"
-    if overwrite or not summary.exists():
+    if not summary.exists():
         return out
     committed = json.loads(summary.read_text()).get("preset")
     if committed == label:
         return out
-    alt = sweep_dir / "results" / study
     print(f"{out} holds results of preset {committed!r}, not {label!r}: writing to {alt} instead "
           "(--overwrite-results to replace them)", flush=True)
     return alt
+
+
+def store_dir(study: dict, out: pathlib.Path, store: str | None, no_store: bool) -> pathlib.Path | None:
+    """The study's committed-run store: ``store`` if given, else ``<out>/runs`` where the study sets ``store:
+    true`` (``out``: its results directory, :func:`results_dir`); None without one or with ``no_store``."""
+    if no_store:
+        return None
+    if store is not None:
+        return pathlib.Path(store).resolve()
+    return out.resolve() / "runs" if study.get("store") else None
+
+
+def to_train(conditions: dict[str, list[str]], seeds: dict[str, list[int]], store: pathlib.Path | None
+             ) -> tuple[dict[str, list[int]], list[str]]:
+    """condition → its seeds whose run has not finished in ``store`` (None: every seed), conditions with none
+    left dropped; and one line per skipped (condition, seed)."""
+    if store is None:
+        return seeds, []
+    from analysis.study import find_runs, finished
+
+    todo, skipped = {}, []
+    for name, by_seed in find_runs(conditions, seeds, store).items():
+        left = [s for s, run in by_seed.items() if not finished(run)]
+        skipped += [f"  skipped, committed in the store: {name} seed {s} ({run.name})"
+                    for s, run in by_seed.items() if s not in left]
+        if left:
+            todo[name] = left
+    return todo, skipped
+
+
+def store_finished(conditions: dict[str, list[str]], seeds: dict[str, list[int]], sweep_dir: pathlib.Path,
+                   store: pathlib.Path) -> list[pathlib.Path]:
+    """Export every finished run of the sweep directory that the store lacks (runs finished before the store
+    existed, or whose copy at their end failed); returns the new store directories."""
+    from analysis.study import find_runs, finished
+
+    from .run_store import export
+
+    stored = find_runs(conditions, seeds, store)
+    return [export(run, store) for name, by_seed in find_runs(conditions, seeds, sweep_dir).items()
+            for s, run in by_seed.items() if finished(run) and not finished(stored[name][s])]
 
 
 def main(argv=None) -> int:
@@ -184,11 +264,16 @@ def main(argv=None) -> int:
     ap.add_argument("studies", nargs="+", metavar="study|key=value",
                     help=f"study names ({', '.join(sorted(p.stem for p in STUDIES.glob('*.yaml')))}) and overrides "
                          "passed to every run")
-    ap.add_argument("--preset", default="cpu", choices=sorted(PRESETS))
+    ap.add_argument("--preset", default=None, choices=sorted(PRESETS),
+                    help="default: the studies' own (their 'preset' key), else cpu")
     ap.add_argument("--launcher", default=None, help="hydra/launcher: local (joblib), slurm (submitit), basic "
                                                      "(one run at a time); default: the preset's")
     ap.add_argument("--sweep-dir", default=None, help="where the runs live (default outputs/reproduce/<preset>)")
     ap.add_argument("--results", default=str(ROOT / "results"), help="where results/<study>/ is written")
+    ap.add_argument("--store", default=None, help="the committed-run store: skip runs finished there, copy each run "
+                                                  "there as it ends (default: results/<study>/runs for a study "
+                                                  "with store: true)")
+    ap.add_argument("--no-store", action="store_true", help="no store, even for a study with store: true")
     ap.add_argument("--analyze-only", action="store_true", help="skip training; report on the finished runs")
     ap.add_argument("--no-analyze", action="store_true", help="train only")
     ap.add_argument("--dry-run", action="store_true", help="print the multirun commands and stop")
@@ -211,10 +296,13 @@ def main(argv=None) -> int:
     extra = [s for s in args.studies if "=" in s]
     if not names:
         ap.error("name at least one study")
-    preset = args.preset
+    studies = [load_study(n) for n in names]
+    own = {s["preset"] for s in studies if s.get("preset")}
+    if args.preset is None and len(own) > 1:
+        ap.error(f"the studies name different presets ({', '.join(sorted(own))}): choose one with --preset")
+    preset = args.preset or (own.pop() if own else "cpu")
     launcher = args.launcher or PRESETS[preset]["launcher"]
     sweep_dir = pathlib.Path(args.sweep_dir or ROOT / "outputs" / "reproduce" / preset).resolve()
-    studies = [load_study(n) for n in names]
     command = shlex.join(["python", "-m", "training.reproduce", *(sys.argv[1:] if argv is None else argv)])
     t0 = time.time()
     failed = []
@@ -228,23 +316,35 @@ def main(argv=None) -> int:
             remake_study(study, old, out, eval_setup(first), command=command, mice_paths=args.mice_paths)
             print(f"{study['name']}: re-made {out} from its committed summary.json", flush=True)
         return 0
+    label = " ".join([preset, *extra])
+    outs = {s["name"]: results_dir(pathlib.Path(args.results), s, label, sweep_dir, args.overwrite_results)
+            for s in studies}
+    stores = {s["name"]: store_dir(s, outs[s["name"]], args.store, args.no_store) for s in studies}
     if not args.analyze_only:
         for study in studies:
-            conds = condition_overrides(study, preset, extra)
-            cmds = sweep_commands(conds, condition_seeds(study), sweep_dir, launcher)
-            print(f"{study['name']}: {len(conds)} conditions x {len(study['seeds'])} seeds in {sweep_dir}",
-                  flush=True)
+            conds, seeds = condition_overrides(study, preset, extra), condition_seeds(study)
+            store = stores[study["name"]]
+            todo, skipped = to_train(conds, seeds, store)
+            n_all, n_todo = sum(map(len, seeds.values())), sum(map(len, todo.values()))
+            print(f"{study['name']}: {len(conds)} conditions, {n_all} runs in {sweep_dir}"
+                  + (f"; store {store}: {n_all - n_todo} committed, {n_todo} to train" if store else ""), flush=True)
+            for line in skipped:
+                print(line, flush=True)
+            cmds = sweep_commands({n: conds[n] for n in todo}, todo, sweep_dir, launcher, store,
+                                  study.get("seeds_per_launch"))
             codes = launch(cmds, sweep_dir / "reproduce.log", dry_run=args.dry_run)
             failed += [c for c in codes if c != 0]
+            if store is not None and not args.dry_run:
+                for dest in store_finished(conds, seeds, sweep_dir, store):
+                    print(f"  stored {dest}", flush=True)
     if args.dry_run or args.no_analyze:
         return 0
     from analysis.study import write_study
 
-    label = " ".join([preset, *extra])
     for study in studies:
         conds = condition_overrides(study, preset, extra)
-        out = results_dir(pathlib.Path(args.results), study["name"], label, sweep_dir, args.overwrite_results)
-        res = write_study(study, conds, sweep_dir, out, command=command, preset=label,
+        out = outs[study["name"]]
+        res = write_study(study, conds, sweep_dir, out, command=command, preset=label, store=stores[study["name"]],
                           wall_s=None if args.analyze_only else time.time() - t0,
                           runs_commit=args.runs_commit, load_log=args.load_log, mice_paths=args.mice_paths,
                           eval_cfgs=eval_setup(next(iter(conds.values()))))

@@ -1,0 +1,97 @@
+"""CPU seconds of one TD-MPC2 update with the variance-penalised target, per VP action set, at a preset.
+
+    python benchmarks/vp_update_cost.py                        # preset=regime, 1 thread, 3 rounds of 10 updates
+    python benchmarks/vp_update_cost.py --preset cpu --rounds 5
+
+Builds ``experiment=vp_tdmpc2 preset=<preset>`` agents with the VP action sets of :data:`VARIANTS` (the authors'
+20 x 20 grid, the CPU preset's 4 x 4 grid, 400 and 16 uniformly sampled actions) and times ``agent.update`` on
+one random window batch of the preset's size in process CPU seconds (``time.process_time``: other jobs on the
+machine cost wall-clock, not this process's CPU time). The variants alternate round by round so load drifts hit
+them alike; the table gives the mean per update over all rounds and the ratio to plain TD-MPC2's target. The line
+above the table names the CPU, its flags and the load.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import pathlib
+import sys
+import time
+
+import torch
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+#: name -> overrides of the value node ("tdmpc2": the standard target, for the ratio)
+VARIANTS = {"tdmpc2 (no penalty)": None,
+            "grid 20 x 20 (400 actions)": ["value.grid_size=20"],
+            "grid 4 x 4 (16 actions)": ["value.grid_size=4"],
+            "sample 400 actions": ["value.actions=sample", "value.grid_size=20"],
+            "sample 16 actions": ["value.actions=sample", "value.grid_size=4"]}
+
+
+def make(preset: str, value: list[str] | None):
+    from hydra import compose, initialize_config_dir
+    from omegaconf import OmegaConf
+
+    from training.setup import make_agent, make_env
+
+    overrides = [f"preset={preset}", "experiment=tdmpc2" if value is None else "experiment=vp_tdmpc2",
+                 *(value or [])]
+    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
+        cfg = OmegaConf.to_container(compose(config_name="train", overrides=overrides), resolve=True,
+                                     enum_to_str=True)
+    env = make_env(cfg["env"], 2, "cpu", cfg["intrinsic"])
+    return cfg, env, make_agent(cfg, env, "cpu")
+
+
+def window_batch(b: int, h: int, obs_dim: int, act_dim: int, seed: int = 0):
+    from tensordict import TensorDict
+
+    g = torch.Generator().manual_seed(seed)
+    return TensorDict({"observation": torch.rand(b, h, obs_dim, generator=g),
+                       "action": torch.rand(b, h, act_dim, generator=g) * 2 - 1,
+                       "next": {"observation": torch.rand(b, h, obs_dim, generator=g),
+                                "reward": -torch.rand(b, h, 1, generator=g),
+                                "terminated": torch.zeros(b, h, 1, dtype=torch.bool),
+                                "done": torch.zeros(b, h, 1, dtype=torch.bool)}}, [b, h])
+
+
+def main(argv=None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--preset", default="regime")
+    ap.add_argument("--rounds", type=int, default=3)
+    ap.add_argument("--updates", type=int, default=10, help="updates per variant per round")
+    args = ap.parse_args(argv)
+    torch.set_num_threads(1)
+    agents = {}
+    for name, value in VARIANTS.items():
+        cfg, env, agent = make(args.preset, value)
+        obs_dim = env.observation_spec["observation"].shape[-1]
+        batch = window_batch(int(cfg["batch_size"]), agent.slice_len, obs_dim, 3)
+        agent.update(batch.clone())  # warm-up
+        agents[name] = (agent, batch)
+    load0 = os.getloadavg()[0]
+    cpu_s = dict.fromkeys(agents, 0.0)
+    for _ in range(args.rounds):
+        for name, (agent, batch) in agents.items():
+            t = time.process_time()
+            for _ in range(args.updates):
+                agent.update(batch.clone())
+            cpu_s[name] += time.process_time() - t
+    n = args.rounds * args.updates
+    base = cpu_s["tdmpc2 (no penalty)"] / n
+    from benchmarks.precision_speed import cpu_line
+
+    print(f"{cpu_line()}; 1 thread; preset={args.preset}, batch {cfg['batch_size']} x {agent.slice_len}; "
+          f"{n} updates per variant; 1-min load average {load0:.2f} -> {os.getloadavg()[0]:.2f} on "
+          f"{os.cpu_count()} cores\n")
+    print("| VP action set | CPU ms per update | x plain TD-MPC2 |\n|---|---:|---:|")
+    for name in agents:
+        ms = cpu_s[name] / n * 1e3
+        print(f"| {name} | {ms:.1f} | {ms / 1e3 / base:.2f} |")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,122 @@
+"""The committed-run store of ``python -m training.reproduce`` end to end on ``debug=tiny`` (two arms x two seeds):
+each run's light outputs are stored as it ends and never a checkpoint; a fresh clone (an empty sweep directory,
+the store kept) re-trains nothing and re-makes the report from the store; a run missing from the store is the
+only one trained."""
+from __future__ import annotations
+
+import json
+import pathlib
+import shutil
+import subprocess
+import sys
+
+import pytest
+
+from training.reproduce import main
+from training.run_store import light_files
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+STUDY = """title: "store test: TD-MPC2 vs TISB"
+store: true
+seeds: [0, 1]
+conditions:
+  tdmpc2: [experiment=tdmpc2]
+  tisb: [experiment=tisb]
+contrasts:
+  - [tisb, tdmpc2]
+"""
+LIGHT = {"eval.csv", "train.csv", "summary.json", "rollouts.traj.pt", "rollouts_best.traj.pt",
+         ".hydra/config.yaml", ".hydra/overrides.yaml"}
+
+
+def reproduce(study, sweep, results, *args) -> str:
+    """``python -m training.reproduce <study file> debug=tiny ...`` as a user runs it; returns its output."""
+    cmd = [sys.executable, "-m", "training.reproduce", str(study), "debug=tiny", f"--sweep-dir={sweep}",
+           f"--results={results}", *args]
+    done = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, check=False)
+    assert done.returncode == 0, done.stdout + done.stderr
+    return done.stdout
+
+
+def reproduce_here(capsys, study, sweep, results, *args) -> str:
+    """The same command in this process (no interpreter start-up: the default suite's budget)."""
+    capsys.readouterr()
+    assert main([str(study), "debug=tiny", f"--sweep-dir={sweep}", f"--results={results}", *args]) == 0
+    return capsys.readouterr().out
+
+
+def run_dirs(d: pathlib.Path) -> set[str]:
+    return {p.parent.name for p in d.glob("*/summary.json")}
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory):
+    """The study trained once, without its report (made in the fresh-clone test): (tmp dir, study file, results
+    dir, sweep dir)."""
+    tmp = tmp_path_factory.mktemp("store")
+    study = tmp / "store_test.yaml"
+    study.write_text(STUDY)
+    out = reproduce(study, tmp / "sweep", tmp / "results", "--no-analyze")
+    assert "0 committed, 4 to train" in out
+    return tmp, study, tmp / "results", tmp / "sweep"
+
+
+def copy_results(trained, dest: pathlib.Path) -> pathlib.Path:
+    """A copy of the trained study's results (report + store), as a fresh clone has them."""
+    shutil.copytree(trained[2], dest, copy_function=shutil.copy2)
+    return dest
+
+
+def test_store_holds_each_runs_light_outputs_and_no_checkpoint(trained):
+    _, _, results, sweep = trained
+    store = results / "store_test" / "runs"
+    assert run_dirs(store) == run_dirs(sweep) and len(run_dirs(store)) == 4
+    for run in run_dirs(store):
+        assert (sweep / run / "checkpoint.pt").exists()           # the sweep has them; the store must not
+        assert {str(p) for p in light_files(store / run)} == LIGHT
+        assert {str(p.relative_to(store / run)) for p in (store / run).rglob("*") if p.is_file()} == LIGHT
+        assert (store / run / "summary.json").read_bytes() == (sweep / run / "summary.json").read_bytes()
+    assert not list(store.glob(".*.tmp"))                           # no half-copied run left behind
+
+
+def test_fresh_clone_retrains_nothing_and_remakes_the_report_from_the_store(trained, tmp_path, capsys):
+    results = copy_results(trained, tmp_path / "results")
+    fresh = tmp_path / "sweep"                                       # a fresh clone has no outputs/
+    out = reproduce_here(capsys, trained[1], fresh, results)
+    assert "4 committed, 0 to train" in out and out.count("skipped, committed in the store") == 4
+    assert "$ python" not in out and run_dirs(fresh) == set()        # nothing launched
+    summary = json.loads((results / "store_test" / "summary.json").read_text())
+    assert summary["missing"] == [] and (results / "store_test" / "report.html").exists()
+    assert summary["preset"] == "cpu debug=tiny"
+    for name in ("tdmpc2", "tisb"):
+        cond = summary["conditions"][name]
+        assert cond["seeds"] == [0, 1] and cond["env_steps"] == 240 and len(cond["metrics"]["success"]["per_seed"]) == 2
+        assert set(cond["runs"]) <= run_dirs(results / "store_test" / "runs")
+
+
+def _drop_one(trained, tmp_path) -> tuple[pathlib.Path, str]:
+    results = copy_results(trained, tmp_path / "results")
+    store = results / "store_test" / "runs"
+    gone = next(r for r in sorted(run_dirs(store)) if "experiment=tisb" in r and "seed=1" in r)
+    shutil.rmtree(store / gone)
+    return results, gone
+
+
+def test_only_the_run_missing_from_the_store_is_launched(trained, tmp_path, capsys):
+    results, _ = _drop_one(trained, tmp_path)
+    out = reproduce_here(capsys, trained[1], tmp_path / "sweep", results, "--dry-run")
+    launched = [line for line in out.splitlines() if line.startswith("$ python")]
+    assert "3 committed, 1 to train" in out and out.count("skipped, committed in the store") == 3
+    assert len(launched) == 1 and " experiment=tisb debug=tiny seed=1 " in launched[0]
+    assert "hydra.callbacks.store_runs.dir=" in launched[0]
+
+
+@pytest.mark.slow
+def test_only_the_run_missing_from_the_store_is_trained(trained, tmp_path):
+    results, gone = _drop_one(trained, tmp_path)
+    fresh = tmp_path / "sweep"
+    reproduce(trained[1], fresh, results, "--no-analyze")
+    assert run_dirs(fresh) == {gone}                                 # trained: only the missing run
+    store = results / "store_test" / "runs"
+    assert run_dirs(store) == run_dirs(trained[3])
+    assert {str(p) for p in light_files(store / gone)} == LIGHT and not (store / gone / "checkpoint.pt").exists()
