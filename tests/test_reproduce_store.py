@@ -120,3 +120,40 @@ def test_only_the_run_missing_from_the_store_is_trained(trained, tmp_path):
     store = results / "store_test" / "runs"
     assert run_dirs(store) == run_dirs(trained[3])
     assert {str(p) for p in light_files(store / gone)} == LIGHT and not (store / gone / "checkpoint.pt").exists()
+
+
+def test_export_copies_a_finished_runs_light_files_only(tmp_path):
+    from training.run_store import export
+
+    run = tmp_path / "sweep" / "experiment=tdmpc2,seed=0"
+    (run / ".hydra").mkdir(parents=True)
+    for f in ("eval.csv", "train.csv", "rollouts.traj.pt", "checkpoint.pt", "best.pt", "run.lock", "train.log",
+              ".hydra/config.yaml", ".hydra/overrides.yaml"):
+        (run / f).write_text("x")
+    (run / "buffer").mkdir()
+    (run / "buffer" / "storage.pt").write_text("x")
+    (run / "summary.json").write_text(json.dumps({"finished": False, "step": 10}))
+    assert export(run, tmp_path / "store") is None and not (tmp_path / "store").exists()   # still training
+    (run / "summary.json").write_text(json.dumps({"finished": True, "step": 20}))
+    dest = export(run, tmp_path / "store")
+    assert dest == tmp_path / "store" / run.name
+    assert {str(p.relative_to(dest)) for p in dest.rglob("*") if p.is_file()} == {
+        "eval.csv", "train.csv", "rollouts.traj.pt", "summary.json", ".hydra/config.yaml", ".hydra/overrides.yaml"}
+    assert light_files(run)[-1] == pathlib.Path("summary.json")    # copied last
+    assert export(run, tmp_path / "store") == dest                 # a second export replaces the first
+
+
+def test_paper_regime_study_launches_balanced_chunks_into_its_store():
+    from training.reproduce import condition_overrides, condition_seeds, load_study, sweep_commands
+
+    study = load_study("paper_regime")
+    assert study["preset"] == "regime" and study["store"] is True
+    seeds = condition_seeds(study)
+    assert all(seeds[n] == list(range(10)) for n in ("tdmpc2", "vp_tdmpc2", "tisb", "vp"))
+    assert seeds["tdmpc2_seeds10_19"] == list(range(10, 20)) and study["negative_control"][1] == "tdmpc2"
+    conds = condition_overrides(study, "regime", [])
+    assert "value.grid_size=4" in conds["vp"] and "value.grid_size=4" not in conds["tisb"]
+    cmds = [" ".join(c[3:]) for c in sweep_commands(conds, seeds, "/x", "local", pathlib.Path("/s"), 2)]
+    assert len(cmds) == 15 and all(c.endswith("++hydra.callbacks.store_runs.dir=/s") for c in cmds)
+    assert "experiment=tdmpc2,tisb seed=0,1 " in cmds[0] and "experiment=vp_tdmpc2,vp seed=0,1 " in cmds[1]
+    assert "experiment=tdmpc2 seed=10,11 " in cmds[2] and "seed=8,9 " in cmds[12]   # seed-chunk by seed-chunk
