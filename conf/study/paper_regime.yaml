@@ -5,10 +5,11 @@
 # 50 runs, long: every finished run's light outputs are committed in results/paper_regime/runs/ as it ends
 # (store: true), and the same command continues the study on any machine, training only the runs not committed:
 #   python -m training.reproduce paper_regime
-# Cost per run (Intel Xeon Ice Lake @ 2.60 GHz, 1 thread per run, 2 runs on the 2 cores): plain TD-MPC2 trains
-# 10k env steps in ~375 s of wall-clock (the pilot's first 10k steps), so ~1 h per 100k-step run before its
-# evaluations; the VP arms add ~55 ms of CPU per update with the 4 x 4 VP grid (benchmarks/vp_update_cost.py),
-# ~46 min per run over its 50k updates. The whole study: roughly 40 h with 2 workers on such a machine.
+# Cost per run (estimates from the pilot's first 17.5k env steps: 2 runs, 1 thread each, on a 2-core Intel Xeon Ice
+# Lake @ 2.60 GHz that other jobs shared): plain TD-MPC2 ~59 ms of wall-clock per env step with its evaluations
+# (10k steps of training in ~375 s, a 100-episode evaluation of the untrained agent 150-175 s), ~1.6 h per run; the
+# VP arms' updates cost ~55 ms of CPU more with the 4 x 4 VP grid (benchmarks/vp_update_cost.py), ~0.8 h more per
+# run over its 50k updates. The whole study: about two days with 2 workers on such a machine.
 title: "The paper's regime: TD-MPC2, VP, TISB and VP-TD-MPC2 at 100k env steps, 10 seeds"
 preset: regime
 store: true
