@@ -262,8 +262,8 @@ def store_finished(conditions: dict[str, list[str]], seeds: dict[str, list[int]]
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], formatter_class=argparse.RawTextHelpFormatter)
     ap.add_argument("studies", nargs="+", metavar="study|key=value",
-                    help=f"study names ({', '.join(sorted(p.stem for p in STUDIES.glob('*.yaml')))}) and overrides "
-                         "passed to every run")
+                    help=f"study names ({', '.join(sorted(p.stem for p in STUDIES.glob('*.yaml')))}) or study "
+                         "files (path/to/<name>.yaml), and overrides passed to every run")
     ap.add_argument("--preset", default=None, choices=sorted(PRESETS),
                     help="default: the studies' own (their 'preset' key), else cpu")
     ap.add_argument("--launcher", default=None, help="hydra/launcher: local (joblib), slurm (submitit), basic "
