@@ -45,7 +45,7 @@ class TwoHot(nn.Module):
         pos = (x - self.vmin) / self.bin_size
         lo = pos.floor().long().clamp(0, self.num_bins - 1)
         frac = (pos - lo).unsqueeze(-1)
-        out = torch.zeros(*x.shape, self.num_bins, dtype=x.dtype, device=x.device)
+        out = x.new_zeros(*x.shape, self.num_bins)  # (new_zeros: batched under torch.vmap, like x)
         out.scatter_(-1, lo.unsqueeze(-1), 1 - frac)
         out.scatter_add_(-1, (lo + 1).clamp(max=self.num_bins - 1).unsqueeze(-1), frac)
         return out
