@@ -41,8 +41,9 @@ from benchmarks.precision_speed import cpu_line  # noqa: E402
 RATIO = {"cpu": 5500 / 1250, "regime": 51000 / 12500}   # updates per plan of 8 envs over a run of the preset
 
 
-def build_agents(preset: str, members: int):
-    """M agents of ``preset`` (seeds 0..M-1) on one 8-env BotEvade, and the preset's batch size."""
+def build_agents(preset: str, members: int, overrides: tuple = ()):
+    """M agents of ``preset`` (seeds 0..M-1, more config ``overrides``) on one 8-env BotEvade, and the preset's
+    batch size."""
     from hydra import compose, initialize_config_dir
     from omegaconf import OmegaConf
 
@@ -50,8 +51,8 @@ def build_agents(preset: str, members: int):
     agents = []
     for seed in range(members):
         with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
-            cfg = OmegaConf.to_container(compose(config_name="train", overrides=[f"preset={preset}", f"seed={seed}"]),
-                                         resolve=True, enum_to_str=True)
+            cfg = compose(config_name="train", overrides=[f"preset={preset}", f"seed={seed}", *overrides])
+        cfg = OmegaConf.to_container(cfg, resolve=True, enum_to_str=True)
         env = make_env(cfg["env"], 8, "cpu", cfg["intrinsic"])
         agents.append(make_agent(cfg, env, "cpu"))
     return agents, env, int(cfg["batch_size"])

@@ -1,23 +1,27 @@
-"""torch.compile of TD-MPC2's networks at a preset: compile time (cold, then warm from the on-disk cache) and
-update / plan time, eager vs compiled.
+"""torch.compile at a preset: compile time (cold, then warm from the on-disk cache) and update / plan time,
+eager vs compiled.
 
-    python benchmarks/compile_speed.py                          # presets cpu and regime
+    python benchmarks/compile_speed.py --mode whole             # agent.compile: the loss compiled whole
+    python benchmarks/compile_speed.py --mode networks          # each network compiled alone
     python benchmarks/compile_speed.py --presets cpu --repeats 5
 
-What is compiled: every network of the world model in place (``nn.Module.compile``, so the state dict keys do
-not change): the encoder, dynamics and reward MLPs, the policy prior's MLP and the online and target Q
-ensembles (``torch.compile`` defaults: inductor, C++ codegen with the system gcc). The TensorDict plumbing, the
-loss's reductions, the optimiser and the planner's MPPI loop stay eager.
+Two granularities:
+
+* ``--mode whole`` (what ``agent.compile=true`` ships): :class:`losses.CompiledTDMPC2Loss`, the loss's maths as
+  one graph. Times ``TDMPC2Agent.update`` with ``agent.compile`` false and true, and the compiled loss's two
+  parts run eagerly (what the TensorDict plumbing alone costs), and projects the CPU saved over ``--updates``.
+* ``--mode networks``: every network of the world model compiled in place (``nn.Module.compile``: the encoder,
+  dynamics, reward and policy MLPs, the online and target Q ensembles), the loss and planner left eager; times
+  the update, a collection plan of 8 envs and an evaluation plan of ``eval.num_envs`` envs, and projects a run
+  of ``--updates`` updates and ``--plans`` plans (the CPU preset: ≈ 5,500 and 1,250).
 
 For each preset the script runs two child processes on one fresh inductor cache directory
 (``TORCHINDUCTOR_CACHE_DIR`` under a temporary folder, ``TORCHINDUCTOR_COMPILE_THREADS=1`` so that the
-compile's CPU is this process's and its gcc children's): **cold** (empty cache) and **warm** (the cache the cold child wrote, as a
-second run of a study would find it). Each child builds an eager and a compiled agent with the same seed,
-times the compiled agent's first calls (an update at the preset's batch, a collection plan of 8 envs, an
-evaluation plan of ``eval.num_envs`` envs: every shape a run meets; this CPU time minus the steady-state
-calls' is the compile time), then alternates eager and compiled updates and plans (process CPU seconds, best of
-``--repeats``) and checks that the two agents' first updates agree. The table projects a CPU-preset run
-(``--updates``, ``--plans``: ≈ 5,500 updates and 1,250 plans of 8 envs) with and without compiling.
+compile's CPU is the child's and its gcc children's): **cold** (empty cache) and **warm** (the cache the cold
+child wrote, as a second run on the machine finds it). Compile time = the CPU of the compiled agent's first
+calls minus as many steady-state calls. Steady-state times come from the warm child: process CPU seconds, the
+sides alternating, best of ``--repeats``. The last column compares the compiled agent's first update with the
+eager agent's (same seed and batch).
 """
 from __future__ import annotations
 
@@ -46,90 +50,24 @@ def compile_networks(wm, dynamic: bool | None = None) -> None:
         net.compile(dynamic=dynamic)
 
 
-def tensor_loss(wm, scale, x: dict, draws: dict, discount: float, rho: float, tau: float):
-    """``TDMPC2Loss`` (TD target, no PER weights, official policy loss, ``avg`` policy Q) written on the world
-    model's tensor methods with the random draws passed in: a function torch.compile can take whole (the loss
-    itself goes through TensorDicts and generators, where dynamo breaks the graph ~20 times).
-    → (total loss, the new running Q scale)."""
-    obs, next_obs, reward = x["observation"], x["next_observation"], x["reward"]
-    b, h = obs.shape[:2]
-    w = rho ** torch.arange(h + 1, dtype=torch.float32)
-    action = wm.to_agent(x["action"])
-    with torch.no_grad():
-        next_z = wm.encode(next_obs)
-    z = wm.encode(obs[:, 0])
-    zs, consistency = [z], 0.0
-    for t in range(h):
-        z = wm.next(z, action[:, t])
-        consistency = consistency + w[t] * (z - next_z[:, t]).pow(2).mean(-1)
-        zs.append(z)
-    zs = torch.stack(zs, 1)
-    with torch.no_grad():
-        a_next, _ = wm.pi(next_z, noise=draws["eps_target"])
-        q_next = wm.twohot.decode(wm.q_logits(next_z, a_next, target=True, heads=draws["heads_target"])).min(0).values
-        y = reward + discount * (~x["terminated"]).float() * q_next
-    q_logits = wm.q_logits(zs[:, :-1], action)                                      # [K, B, H, bins]
-    reward_ce = wm.twohot.loss(wm.reward_logits(zs[:, :-1], action), reward).squeeze(-1)
-    value_ce = wm.twohot.loss(q_logits, y.unsqueeze(0).expand_as(q_logits[..., :1])).squeeze(-1)
-    model = (20.0 * (consistency / h).mean() + 0.1 * ((reward_ce * w[:h]).sum(-1) / h).mean()
-             + 0.1 * ((value_ce * w[:h]).sum(-1).mean(0) / h).mean())
-    a_pi, stats = wm.pi(zs.detach(), noise=draws["eps_pi"])
-    q_pi = wm.twohot.decode(wm.q_logits(zs.detach(), a_pi, detach=True, heads=draws["heads_pi"])).mean(0)
-    q = torch.quantile(q_pi[:, 0].detach().flatten(), torch.tensor([0.05, 0.95]))
-    new_scale = scale.lerp((q[1] - q[0]).clamp_min(1.0).reshape(1), tau)
-    pi_obj = -(1e-4 * stats["scaled_entropy"] + q_pi / new_scale)
-    return model + (pi_obj.squeeze(-1).mean(0) * w).mean(), new_scale
-
-
-class TensorUpdate:
-    """``TDMPC2Agent.update`` on :func:`tensor_loss` (optionally compiled whole), with the agent's optimisers,
-    clipping and target update, drawing its randoms from the loss's generator in the loss's order."""
-
-    def __init__(self, agent, compiled: bool):
-        self.a = agent
-        loss = agent.loss
-        fn = lambda wm, scale, x, d: tensor_loss(wm, scale, x, d, loss.discount, loss.rho, loss.scale.tau)  # noqa
-        self.fn = torch.compile(fn) if compiled else fn
-
-    def __call__(self, x: dict) -> float:
-        a, g = self.a, self.a.loss.generator
-        wm = a.world_model
-        b, h = x["observation"].shape[:2]
-        draws = {"eps_target": torch.randn(b, h, 3, generator=g),
-                 "heads_target": torch.randperm(wm.config.num_q, generator=g)[:2],
-                 "eps_pi": torch.randn(b, h + 1, 3, generator=g),
-                 "heads_pi": torch.randperm(wm.config.num_q, generator=g)[:2]}
-        wm.train()
-        total, scale = self.fn(wm, a.loss.scale.value, x, draws)
-        a.optim.zero_grad(set_to_none=True)
-        a.pi_optim.zero_grad(set_to_none=True)
-        total.backward()
-        torch.nn.utils.clip_grad_norm_(a._model_params, a.grad_clip)
-        torch.nn.utils.clip_grad_norm_(a._pi_params, a.grad_clip)
-        a.optim.step()
-        a.pi_optim.step()
-        wm.soft_update_target(a.tau)
-        a.loss.scale.value.copy_(scale.detach())
-        return float(total.detach())
-
-
 def whole_update(preset: str, repeats: int) -> dict:
-    """The update three ways (agent, tensor-level eager, tensor-level compiled), same seed and batch."""
+    """The update three ways, same seed and batch: ``agent.compile=false``, the compiled loss's two parts run
+    eagerly, and ``agent.compile=true`` (:class:`losses.CompiledTDMPC2Loss`)."""
     from benchmarks.batched_seeds import as_td, build_agents, make_batch
+    from losses import CompiledTDMPC2Loss
     torch.set_num_threads(1)
-    agents = [build_agents(preset, 1)[0][0] for _ in range(3)]
-    b = build_agents(preset, 1)[2]
-    x = make_batch(b, agents[0].slice_len, 0)
-    ref, _ = agents[0].update(as_td(x))
-    eager, comp = TensorUpdate(agents[1], False), TensorUpdate(agents[2], True)
+    agents, _, b = build_agents(preset, 1)
+    eager, parts = agents[0], build_agents(preset, 1)[0][0]
+    parts._loss = CompiledTDMPC2Loss(parts.loss, compile=False)
+    comp = build_agents(preset, 1, ["agent.compile=true"])[0][0]
+    x = make_batch(b, eager.slice_len, 0)
+    ref, _ = eager.update(as_td(x))
     t0 = cpu_s()
-    got = comp(x)
-    comp(x)
+    got, _ = comp.update(as_td(x))
+    comp.update(as_td(x))
     first = cpu_s() - t0
-    check = eager(x)
-    total_ref = ref["loss_model"] + ref["loss_pi"]
-    sides = {"agent": lambda: agents[0].update(as_td(x)), "tensor eager": lambda: eager(x),
-             "tensor compiled": lambda: comp(x)}
+    sides = {"agent": lambda: eager.update(as_td(x)), "parts eager": lambda: parts.update(as_td(x)),
+             "compiled": lambda: comp.update(as_td(x))}
     best = {k: float("inf") for k in sides}
     for _ in range(repeats):
         for k, fn in sides.items():
@@ -137,8 +75,8 @@ def whole_update(preset: str, repeats: int) -> dict:
             fn()
             fn()
             best[k] = min(best[k], (time.process_time() - t) / 2 * 1e3)
-    return {**best, "compile_s": first - 2 * best["tensor compiled"] / 1e3, "batch": b,
-            "rel_diff_compiled": abs(got - total_ref) / abs(total_ref), "rel_diff_eager": abs(check - total_ref) / abs(total_ref)}
+    diff = max(abs(got[k] - ref[k]) / max(1e-6, abs(ref[k])) for k in ref)
+    return {**best, "compile_s": first - 2 * best["compiled"] / 1e3, "batch": b, "rel_diff": diff}
 
 
 def cpu_s() -> float:
@@ -212,7 +150,7 @@ def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--presets", nargs="+", default=["cpu", "regime"])
     ap.add_argument("--mode", choices=["networks", "whole"], default="networks",
-                    help="networks: each network compiled in place; whole: the tensor-level update compiled whole")
+                    help="networks: each network compiled in place; whole: agent.compile (the loss compiled whole)")
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--updates", type=int, default=5500, help="updates of the projected run")
     ap.add_argument("--plans", type=int, default=1250, help="plans of 8 envs of the projected run")
@@ -241,11 +179,11 @@ def main(argv=None) -> None:
                         f"{r['eval plan eager']:.0f} / {r['eval plan compiled']:.0f} ms ({r['eval_envs']} envs) | "
                         f"{eager_s:.0f} s | {comp_s:.0f} + {warm:.0f} s | {diff:.1e} |")
         else:
-            saved = args.updates * (r["agent"] - r["tensor compiled"]) / 1e3
-            diff = max(res["cold"]["rel_diff_compiled"], r["rel_diff_compiled"])
+            saved = args.updates * (r["agent"] - r["compiled"]) / 1e3
+            diff = max(res["cold"]["rel_diff"], r["rel_diff"])
             rows.append(f"| {preset} (batch {r['batch']}) | {cold:.0f} s | {warm:.0f} s | {r['agent']:.1f} ms | "
-                        f"{r['tensor eager']:.1f} ms | {r['tensor compiled']:.1f} ms | "
-                        f"{r['agent'] / r['tensor compiled']:.2f}× | {saved:.0f} s | {diff:.1e} |")
+                        f"{r['parts eager']:.1f} ms | {r['compiled']:.1f} ms | "
+                        f"{r['agent'] / r['compiled']:.2f}× | {saved:.0f} s | {diff:.1e} |")
         print(rows[-1], flush=True)
     print(f"\n{cpu_line()}; gcc for inductor's C++; 1 thread; process CPU time, best of {args.repeats} alternating "
           f"repeats; 1-min load average {load0:.2f} → {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores\n")
@@ -255,9 +193,9 @@ def main(argv=None) -> None:
               f"eager | compiled + warm compile | first update, largest relative metric difference |")
         print("|---|---:|---:|---:|---:|---:|---:|---:|---:|")
     else:
-        print(f"| preset | compile, cold cache | compile, warm cache | agent.update | tensor-level eager | "
-              f"tensor-level compiled | gain over agent.update | CPU saved over {args.updates} updates | "
-              f"first update's loss vs agent.update, relative |")
+        print(f"| preset | compile, cold cache | compile, warm cache | update, agent.compile=false | its two parts "
+              f"eager | agent.compile=true | gain | CPU saved over {args.updates} updates | first update's metrics vs "
+              f"eager, largest relative difference |")
         print("|---|---:|---:|---:|---:|---:|---:|---:|---:|")
     print("\n".join(rows))
 

@@ -1,8 +1,9 @@
-"""Objectives and swappable TD targets: the TD-MPC2 loss, the plain and the variance-penalised targets (also as a
+"""Objectives and swappable TD targets: the TD-MPC2 loss (and its compiled form), the plain and the variance-penalised targets (also as a
 TD(0) estimator for stock torchrl losses such as DQNLoss)."""
+from .compiled_tdmpc2 import CompiledTDMPC2Loss
 from .tdmpc2 import RunningScale, TDMPC2Loss
 from .value_estimators import (LatentTDTarget, VariancePenalizedTarget, VariancePenalizedTD0Estimator,
                                variance_over)
 
-__all__ = ["TDMPC2Loss", "RunningScale", "LatentTDTarget", "VariancePenalizedTarget",
+__all__ = ["TDMPC2Loss", "CompiledTDMPC2Loss", "RunningScale", "LatentTDTarget", "VariancePenalizedTarget",
            "VariancePenalizedTD0Estimator", "variance_over"]

@@ -11,7 +11,7 @@ import contextlib
 import torch
 from tensordict import TensorDict, TensorDictBase
 
-from losses import LatentTDTarget, TDMPC2Loss
+from losses import CompiledTDMPC2Loss, LatentTDTarget, TDMPC2Loss
 from modules import MPPIPlanner, WorldModel, autocast
 from modules.precision import resolve_precision
 from modules.world_model import ENV_ACTION, LATENT, OBSERVATION
@@ -33,7 +33,8 @@ class TDMPC2Agent:
         run: the :class:`~training.agents.base.RunContext` (discount, seed, device, ``model`` → the world model's
             :class:`modules.ModelConfig`, ``value`` → the TD target class with its options, ``intrinsic`` → the latent
             surprise).
-        horizon, lr, enc_lr_scale, grad_clip_norm, tau, train_mpc: as in ``conf/agent/tdmpc2.yaml``.
+        horizon, lr, enc_lr_scale, grad_clip_norm, tau, train_mpc, precision, compile: as in
+            ``conf/agent/tdmpc2.yaml``.
         loss: ``TDMPC2Loss`` with its options bound (``agent.loss``); planner: ``MPPIPlanner`` likewise
             (``agent.planner``); both are called with the world model.
     """
@@ -45,7 +46,7 @@ class TDMPC2Agent:
     check_buffer = TorchRLAgent.check_buffer
 
     def __init__(self, env, run: RunContext, *, horizon: int, lr: float, enc_lr_scale: float, grad_clip_norm: float,
-                 tau: float, train_mpc: bool, loss, planner, precision: str = "fp32"):
+                 tau: float, train_mpc: bool, loss, planner, precision: str = "fp32", compile: bool = False):
         check_env(self, env)
         check_parts(self, run)
         value = run.value
@@ -69,6 +70,10 @@ class TDMPC2Agent:
                                      surprise_target=run.intrinsic.surprise_target, seed=seed + 2)
         if value is not None:   # the value node's class with its options; the agent binds the model and γ
             self.loss.make_value_estimator(value(self.world_model, gamma=discount, generator=self.loss.generator))
+        if compile and self.precision != "fp32":
+            raise ValueError(f"agent.compile is measured and tested in fp32 only; got precision {self.precision}")
+        self.compile = bool(compile)
+        self._loss = CompiledTDMPC2Loss(self.loss) if self.compile else self.loss  # same outputs, one graph
         groups = self.world_model.model_parameters()
         fused = {"fused": True}  # one kernel over all parameters (CPU and CUDA): much cheaper for small models
         self.optim = torch.optim.Adam([{"params": groups["encoder"], "lr": self.lr * self.enc_lr_scale},
@@ -123,7 +128,7 @@ class TDMPC2Agent:
         """One gradient step on a [B, H] window batch → (scalar metrics, per-window |TD error| [B])."""
         self.world_model.train()
         with autocast(self.device, self.precision):  # bf16 matmuls when precision=bf16; backward outside
-            out = self.loss(batch)
+            out = self._loss(batch)
         model_loss = out["loss_consistency"] + out["loss_reward"] + out["loss_value"]
         self.optim.zero_grad(set_to_none=True)
         self.pi_optim.zero_grad(set_to_none=True)
