@@ -110,3 +110,17 @@ def test_time_to_result_needs_the_streak(tmp_path):
     assert ttr.first_hit(loaded, "goal_rate", 0.99, 2) is None
     assert "| seed0 | not reached" in ttr.summary({"seed0": loaded}, "goal_rate", 0.99, 2)
     assert "| seed0 | reached | 8,000 | 8.0 | 12.0 | 0.50 | 4 | 0.98 |" in ttr.summary({"seed0": loaded}, "goal_rate", 0.95, 2)
+
+
+def test_batched_seeds_smoke():
+    proc = subprocess.run([sys.executable, "benchmarks/batched_seeds.py", "--presets", "regime", "--members", "2",
+                           "--repeats", "1", "--calls", "1"], cwd=ROOT, check=True, capture_output=True, text=True,
+                          timeout=600)
+    assert "| regime | 2 |" in proc.stdout and "bound step gain" in proc.stdout
+
+
+@pytest.mark.slow
+def test_compile_speed_smoke():   # compiles the loss twice (cold, then warm): 1.5-2 CPU-minutes
+    proc = subprocess.run([sys.executable, "benchmarks/compile_speed.py", "--mode", "whole", "--presets", "regime",
+                           "--repeats", "1"], cwd=ROOT, check=True, capture_output=True, text=True, timeout=900)
+    assert "| regime (batch 512) |" in proc.stdout and "compile, warm cache" in proc.stdout

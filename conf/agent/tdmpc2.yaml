@@ -11,11 +11,12 @@ tau: 0.01                 # Polyak rate of the target Q heads
                           # precision: fp32 (default) | bf16 | auto: autocast of the update and the planner
                           # (modules/precision.py; pays only with bf16 matrix units; auto: bf16 on CUDA or
                           # such a CPU, fp32 elsewhere, the choice recorded in summary.json)
-compile: false            # true: the update's loss compiled whole by torch.compile (losses/compiled_tdmpc2.py; fp32
-                          # only). Ice Lake, 1 thread, model=cpu batch 64: update 1.7x faster, first update compiles
-                          # ~85 CPU-s with an empty inductor cache, ~4 s from the cache (TORCHINDUCTOR_CACHE_DIR;
-                          # docs/BENCHMARKS.md "torch.compile"): pays from the second run on a machine. Off by default:
-                          # rounding-level differences from eager compound over a run (committed results are eager)
+                          # compile: false (default) | true: the update's loss compiled whole by torch.compile
+                          # (losses/compiled_tdmpc2.py; fp32 only). Ice Lake, 1 thread, model=cpu batch 64: update
+                          # 1.5-1.7x faster; the first update compiles ~1.5-2 CPU-min with an empty inductor cache,
+                          # ~5 s from it (TORCHINDUCTOR_CACHE_DIR), so it pays from a machine's second run
+                          # (docs/BENCHMARKS.md "torch.compile"). Off by default: compiled updates differ from eager
+                          # at rounding level, which compounds over a run (the committed results are eager)
 train_mpc: true           # plan while collecting (false: act with the policy prior; eval follows eval.mpc)
 loss:                     # options and official defaults: the signature of losses.TDMPC2Loss (rho, the coefficients,
                           # policy_q avg | min, policy_loss official | fork, scale_tau, reward_key / target_reward_key:
