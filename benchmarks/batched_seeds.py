@@ -36,7 +36,7 @@ from torch.func import functional_call, stack_module_state, vmap
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from benchmarks.precision_speed import cpu_line  # noqa: E402
+from benchmarks.precision_speed import cpu_line
 
 RATIO = {"cpu": 5500 / 1250, "regime": 51000 / 12500}   # updates per plan of 8 envs over a run of the preset
 

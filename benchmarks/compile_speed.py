@@ -40,7 +40,13 @@ import torch
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from benchmarks.precision_speed import cpu_line  # noqa: E402
+from benchmarks.precision_speed import cpu_line
+
+
+def cpu_s() -> float:
+    """This process's CPU seconds and its finished children's (inductor runs gcc as a child process)."""
+    kids = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return time.process_time() + kids.ru_utime + kids.ru_stime
 
 
 def compile_networks(wm, dynamic: bool | None = None) -> None:
@@ -56,10 +62,10 @@ def whole_update(preset: str, repeats: int) -> dict:
     from benchmarks.batched_seeds import as_td, build_agents, make_batch
     from losses import CompiledTDMPC2Loss
     torch.set_num_threads(1)
-    agents, _, b = build_agents(preset, 1)
-    eager, parts = agents[0], build_agents(preset, 1)[0][0]
+    (eager,), _, b = build_agents(preset, 1)
+    (parts,), _, _ = build_agents(preset, 1)
     parts._loss = CompiledTDMPC2Loss(parts.loss, compile=False)
-    comp = build_agents(preset, 1, ["agent.compile=true"])[0][0]
+    (comp,), _, _ = build_agents(preset, 1, ["agent.compile=true"])
     x = make_batch(b, eager.slice_len, 0)
     ref, _ = eager.update(as_td(x))
     t0 = cpu_s()
@@ -79,13 +85,8 @@ def whole_update(preset: str, repeats: int) -> dict:
     return {**best, "compile_s": first - 2 * best["compiled"] / 1e3, "batch": b, "rel_diff": diff}
 
 
-def cpu_s() -> float:
-    """This process's CPU seconds and its finished children's (inductor runs gcc as a child process)."""
-    kids = resource.getrusage(resource.RUSAGE_CHILDREN)
-    return time.process_time() + kids.ru_utime + kids.ru_stime
-
-
-def child(preset: str, repeats: int, dynamic: bool | None = None) -> dict:
+def networks(preset: str, repeats: int, dynamic: bool | None = None) -> dict:
+    """Update, collection plan and evaluation plan, eager vs every network compiled, same seed and inputs."""
     from hydra import compose, initialize_config_dir
     from omegaconf import OmegaConf
     from tensordict import TensorDict
@@ -160,7 +161,7 @@ def main(argv=None) -> None:
     ap.add_argument("--child", default=None, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.child:
-        res = (child(args.child, args.repeats, None if args.dynamic == "auto" else False) if args.mode == "networks"
+        res = (networks(args.child, args.repeats, None if args.dynamic == "auto" else False) if args.mode == "networks"
                else whole_update(args.child, args.repeats))
         print(json.dumps(res))
         return

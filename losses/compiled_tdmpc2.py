@@ -25,6 +25,7 @@ import torch
 from tensordict import TensorDict, TensorDictBase
 
 from .tdmpc2 import TDMPC2Loss
+from .value_estimators import LatentTDTarget
 
 
 def loss_terms(wm, x: dict[str, torch.Tensor], draws: dict[str, torch.Tensor], scale: torch.Tensor, *,
@@ -33,7 +34,7 @@ def loss_terms(wm, x: dict[str, torch.Tensor], draws: dict[str, torch.Tensor], s
     """:class:`TDMPC2Loss`'s terms on plain tensors (see the module docstring) → (the loss's outputs, the running
     Q scale after this update [1], the per-window |TD error| [B])."""
     obs, next_z, weight = x["observation"], x["next_latent"], x.get("weight")
-    b, h = obs.shape[:2]
+    h = obs.shape[1]
     w = rho ** torch.arange(h + 1, dtype=torch.float32, device=obs.device)
     action = wm.to_agent(x["action"])                                              # [B, H, A], agent box
     z = wm.encode(obs[:, 0])
@@ -95,6 +96,9 @@ class CompiledTDMPC2Loss:
         if batch.batch_dims != 2:
             raise ValueError(f"TDMPC2Loss expects a [B, H] batch of windows, got batch_size {tuple(batch.shape)}")
         keys, est, g = loss.tensor_keys, loss.value_estimator, loss.generator
+        if type(est).value_estimate is not LatentTDTarget.value_estimate:
+            raise TypeError(f"agent.compile takes TD targets that change only next_value (td, variance_penalized); "
+                            f"{type(est).__name__} overrides value_estimate")
         b, h = batch.shape
         with torch.no_grad():     # eager: the target's inputs and the generator's draws, in TDMPC2Loss's order
             next_z = wm.encode(batch.get(keys.next_observation))
@@ -107,11 +111,11 @@ class CompiledTDMPC2Loss:
              "target_reward": batch.get(keys.target_reward)}
         if weight is not None:
             x["weight"] = weight[:, 0].reshape(b)
-        out, new_scale, td_error = self.terms(wm, x, draws, loss.scale.value, gamma=est.gamma, rho=loss.rho,
-                         coefs=(loss.consistency_coef, loss.reward_coef, loss.value_coef),
-                         entropy_coef=loss.entropy_coef, policy_q=loss.policy_q, policy_loss=loss.policy_loss,
-                         scale_tau=loss.scale.tau, surprise_coef=loss.surprise_coef,
-                         surprise_target=loss.surprise_target)
+        options = {"gamma": est.gamma, "rho": loss.rho, "entropy_coef": loss.entropy_coef,
+                   "coefs": (loss.consistency_coef, loss.reward_coef, loss.value_coef), "policy_q": loss.policy_q,
+                   "policy_loss": loss.policy_loss, "scale_tau": loss.scale.tau, "surprise_coef": loss.surprise_coef,
+                   "surprise_target": loss.surprise_target}
+        out, new_scale, td_error = self.terms(wm, x, draws, loss.scale.value, **options)
         with torch.no_grad():
             loss.scale.value.copy_(new_scale)
         batch.set(keys.priority, td_error.reshape(b, 1, 1).expand(b, h, 1).clone())
