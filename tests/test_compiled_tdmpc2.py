@@ -3,7 +3,8 @@
 The cheap tests run its two parts eagerly (``compile=False``) against ``TDMPC2Loss`` through whole agent updates
 (both settings of the reference run: plain TD target with dropout; VP target, latent surprise, PER weights, the
 fork's ``min`` / ``fork`` options), so the maths and the generator's stream are checked in the default suite; the
-slow test compiles it (about 1.5 CPU-minutes with an empty inductor cache) and compares with eager updates.
+slow test compiles it (about 1.5 CPU-minutes per setting with an empty inductor cache; 4.5 min wall for both on
+2 loaded cores) and compares with eager updates.
 """
 from __future__ import annotations
 
