@@ -17,6 +17,9 @@ num_threads: 1
 agent:
   lr: 1.0e-4
   horizon: 3
+  compile: true           # the loss compiled whole (losses.CompiledTDMPC2Loss): updates are ~85 % of a run here and
+                          # ran 1.8-2.2x faster compiled (docs/BENCHMARKS.md §torch.compile); the first run on a
+                          # machine compiles for ~1-2 CPU-min, later ones reuse the on-disk inductor cache
 eval:
   every: 10000
   validation_episodes: 20
