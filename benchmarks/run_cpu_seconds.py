@@ -2,6 +2,7 @@
 
     python benchmarks/run_cpu_seconds.py                                   # CPU preset, tdmpc2 seed 0, vs 44bc15c
     python benchmarks/run_cpu_seconds.py --base 44bc15c --rounds 2 -- experiment=vp_tdmpc2 value.grid_size=4
+    python benchmarks/run_cpu_seconds.py --this-overrides agent.compile=true --warm-up   # an option only this side has
 
 Each round runs ``python -m training.train preset=<preset> <overrides> seed=<seed>`` (what ``training.reproduce``
 runs for one condition and seed, its evaluation schedule included) once from a ``git worktree`` of ``--base`` and
@@ -63,9 +64,14 @@ def main(argv=None) -> None:
     ap.add_argument("--preset", default="cpu")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--keep", default=None, help="keep the run directories here (default: a temporary folder)")
+    ap.add_argument("--this-overrides", nargs="+", default=[], metavar="KEY=VALUE",
+                    help="overrides for this checkout's runs only (e.g. agent.compile=true, which --base lacks)")
+    ap.add_argument("--warm-up", action="store_true", help="a short untimed run of this checkout first "
+                    "(fills caches such as torch.compile's on-disk one, as a study's first run does for the others)")
     args, overrides = ap.parse_known_args(argv)
     overrides = [o for o in overrides if o != "--"] or ["experiment=tdmpc2"]
     run_args = [f"preset={args.preset}", *overrides, f"seed={args.seed}"]
+    side_args = {"base": run_args, "this": [*run_args, *args.this_overrides]}
     print(cpu_line(), flush=True)
     cpu: dict[str, list[float]] = {"base": [], "this": []}
     summaries: dict[str, list[dict]] = {"base": [], "this": []}
@@ -78,12 +84,16 @@ def main(argv=None) -> None:
                        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         try:
             sides = {"base": base_dir, "this": ROOT}
+            if args.warm_up:
+                short = ["total_steps=1600", "seed_steps=1500", "pretrain_updates=5", "eval.every=1000000",
+                         "eval.validation_episodes=1", "eval.episodes=1", "eval.num_envs=1"]
+                run_cpu_seconds(ROOT, tmp / "warm-up", [*side_args["this"], *short])   # the same shapes, briefly
             for r in range(args.rounds):
                 for side in (("base", "this") if r % 2 == 0 else ("this", "base")):
                     run_dir = tmp / f"{side}{r}"
                     loads.append(os.getloadavg()[0])
                     t0 = time.time()
-                    cpu[side].append(run_cpu_seconds(sides[side], run_dir, run_args))
+                    cpu[side].append(run_cpu_seconds(sides[side], run_dir, side_args[side]))
                     loads.append(os.getloadavg()[0])
                     summaries[side].append(json.loads((run_dir / "summary.json").read_text()))
                     print(f"round {r} {side}: {cpu[side][-1]:.0f} CPU s ({time.time() - t0:.0f} s wall)", flush=True)
@@ -92,7 +102,8 @@ def main(argv=None) -> None:
                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True).stdout
     med = {k: statistics.median(v) for k, v in cpu.items()}
-    print(f"\n{' '.join(run_args)}: CPU seconds of the whole run (training and every evaluation); {cpu_line()}; "
+    extra = f" (this side also {' '.join(args.this_overrides)})" if args.this_overrides else ""
+    print(f"\n{' '.join(run_args)}{extra}: CPU seconds of the whole run (training and every evaluation); {cpu_line()}; "
           f"1-min load average {min(loads):.2f}–{max(loads):.2f}\n")
     print("| side | commit | CPU s per round | median | training / evaluation CPU s (summary.json) | "
           "final eval success, goal rate |")
