@@ -37,7 +37,7 @@ time_limit_s: null        # stop (evaluate, checkpoint) after this much training
 progress: true
 plugins: []              # modules imported before composition, e.g. plugins=[mypkg] (docs/EXTENDING.md)
 
-eval:                     # docs/TRAINING.md §Evaluation: validation passes while training, the reported evaluation at the end
+eval:                     # docs/TRAINING.md §The loop: validation passes while training, the reported evaluation at the end
   every: 2000             # env steps between validation passes (the learning curve, eval.csv; the best-checkpoint selection)
   validation_episodes: 10 # episodes per validation pass
   validation_seed: 54321  # the validation episodes (the same every pass); must differ from seed
