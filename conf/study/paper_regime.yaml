@@ -5,11 +5,13 @@
 # 50 runs, long: every finished run's light outputs are committed in results/paper_regime/runs/ as it ends
 # (store: true), and the same command continues the study on any machine, training only the runs not committed:
 #   python -m training.reproduce paper_regime
-# Cost per run (estimates from the pilot's first 17.5k env steps: 2 runs, 1 thread each, on a 2-core Intel Xeon Ice
-# Lake @ 2.60 GHz that other jobs shared): plain TD-MPC2 ~59 ms of wall-clock per env step with its evaluations
-# (10k steps of training in ~375 s, a 100-episode evaluation of the untrained agent 150-175 s), ~1.6 h per run; the
-# VP arms' updates cost ~55 ms of CPU more with the 4 x 4 VP grid (benchmarks/vp_update_cost.py), ~0.8 h more per
-# run over its 50k updates. The whole study: about two days with 2 workers on such a machine.
+# Cost per run, measured by the pilot (results/paper_regime/pilot/: plain TD-MPC2, eager updates, three runs at once
+# on a 2-core Intel Xeon Ice Lake @ 2.60 GHz, load 0.5-7.4): 5,850-6,070 s of wall-clock per 100k-step run; VP arms
+# ~0.8 h more (their updates cost ~55 ms of CPU more with the 4 x 4 grid, benchmarks/vp_update_cost.py); the preset
+# now compiles the loss (agent.compile=true, ~2x per update), which the pilot did not.
+# The pilot's verdict: at model=regime plain TD-MPC2 runs straight to the goal (goal rate 1.00, 7-11 steps) but
+# succeeds without a puff in only 0.35-0.71 of episodes, so it fails the competence gate (success >= 0.70) in both
+# finished seeds. Pilot a larger model (e.g. model=cpu) at these hyperparameters before spending the 50 runs.
 title: "The paper's regime: TD-MPC2, VP, TISB and VP-TD-MPC2 at 100k env steps, 10 seeds"
 preset: regime
 store: true
