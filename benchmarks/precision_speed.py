@@ -34,7 +34,7 @@ def cpu_line() -> str:
                 flags = set(line.split(":", 1)[1].split())
     except OSError:
         pass
-    have = [f for f in ("avx2", "avx512f", "avx512_bf16", "amx_bf16") if f in flags]
+    have = [f for f in ("avx2", "avx512f", "avx512_vnni", "avx512_bf16", "amx_tile", "amx_bf16") if f in flags]
     return f"{name}; flags: {', '.join(have) or 'none of avx2/avx512/amx'}; torch {torch.__version__}"
 
 

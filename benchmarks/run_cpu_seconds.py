@@ -26,23 +26,9 @@ import tempfile
 import time
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
-FLAGS = ("avx2", "avx512f", "avx512_vnni", "avx512_bf16", "amx_tile", "amx_bf16")
+sys.path.insert(0, str(ROOT))
 
-
-def cpu_line() -> str:
-    """``<model name> (flags: ...)`` from /proc/cpuinfo: the CPU every figure of this script depends on."""
-    model, flags = "unknown CPU", set()
-    try:
-        for line in pathlib.Path("/proc/cpuinfo").read_text().splitlines():
-            key, _, value = line.partition(":")
-            if key.strip() == "model name":
-                model = value.strip()
-            elif key.strip() == "flags":
-                flags = set(value.split())
-    except OSError:
-        pass
-    have = [f for f in FLAGS if f in flags]
-    return f"{model}, {os.cpu_count()} logical cores (flags: {', '.join(have) or 'none of ' + ', '.join(FLAGS)})"
+from benchmarks.precision_speed import cpu_line  # the CPU model and its vector / matrix flags
 
 
 def run_cpu_seconds(code_dir: pathlib.Path, run_dir: pathlib.Path, args: list[str]) -> float:
@@ -103,8 +89,8 @@ def main(argv=None) -> None:
     head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True).stdout
     med = {k: statistics.median(v) for k, v in cpu.items()}
     extra = f" (this side also {' '.join(args.this_overrides)})" if args.this_overrides else ""
-    print(f"\n{' '.join(run_args)}{extra}: CPU seconds of the whole run (training and every evaluation); {cpu_line()}; "
-          f"1-min load average {min(loads):.2f}–{max(loads):.2f}\n")
+    print(f"\n{' '.join(run_args)}{extra}: CPU seconds of the whole run (training and every evaluation); "
+          f"{cpu_line()}; {os.cpu_count()} logical cores; 1-min load average {min(loads):.2f}–{max(loads):.2f}\n")
     print("| side | commit | CPU s per round | median | training / evaluation CPU s (summary.json) | "
           "final eval success, goal rate |")
     print("|---|---|---|---:|---|---|")
