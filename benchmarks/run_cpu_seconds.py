@@ -84,9 +84,10 @@ def main(argv=None) -> None:
                     summaries[side].append(json.loads((run_dir / "summary.json").read_text()))
                     print(f"round {r} {side}: {cpu[side][-1]:.0f} CPU s ({time.time() - t0:.0f} s wall)", flush=True)
         finally:
-            subprocess.run(["git", "worktree", "remove", "--force", str(base_dir)], cwd=ROOT,
+            subprocess.run(["git", "worktree", "remove", "--force", str(base_dir)], check=False, cwd=ROOT,
                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True).stdout
+    head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True,
+                          check=True).stdout
     med = {k: statistics.median(v) for k, v in cpu.items()}
     extra = f" (this side also {' '.join(args.this_overrides)})" if args.this_overrides else ""
     print(f"\n{' '.join(run_args)}{extra}: CPU seconds of the whole run (training and every evaluation); "
