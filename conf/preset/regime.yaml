@@ -17,9 +17,10 @@ num_threads: 1
 agent:
   lr: 1.0e-4
   horizon: 3
-  compile: true           # the loss compiled whole (losses.CompiledTDMPC2Loss): updates are ~85 % of a run here and
-                          # ran 1.8-2.2x faster compiled (docs/BENCHMARKS.md §torch.compile); the first run on a
-                          # machine compiles for ~1-2 CPU-min, later ones reuse the on-disk inductor cache
+                          # agent.compile=true would make its updates (~85 % of a run) 1.8-2.2x faster
+                          # (docs/BENCHMARKS.md §torch.compile); it stays off until a learning-curve check
+                          # (compiled vs eager, >= 3 seeds) shows the same curves: its one CPU-preset run so far
+                          # learned far less than eager on the same seed (§Time to a result)
 eval:
   every: 10000
   validation_episodes: 20

@@ -8,7 +8,7 @@
 # Cost per run, measured by the pilot (results/paper_regime/pilot/: plain TD-MPC2, eager updates, three runs at once
 # on a 2-core Intel Xeon Ice Lake @ 2.60 GHz, load 0.5-7.4): 5,850-6,070 s of wall-clock per 100k-step run; VP arms
 # ~0.8 h more (their updates cost ~55 ms of CPU more with the 4 x 4 grid, benchmarks/vp_update_cost.py); the preset
-# now compiles the loss (agent.compile=true, ~2x per update), which the pilot did not.
+# could compile the loss (agent.compile=true, ~2x per update) once a learning-curve check allows it (not yet).
 # The pilot's verdict: at model=regime plain TD-MPC2 runs straight to the goal (goal rate 1.00, 7-11 steps) but
 # succeeds without a puff in only 0.35-0.71 of episodes, so it fails the competence gate (success >= 0.70) in both
 # finished seeds. Pilot a larger model (e.g. model=cpu) at these hyperparameters before spending the 50 runs.
