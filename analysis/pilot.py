@@ -1,0 +1,94 @@
+"""The pilot report: does a preset's plain baseline reach the paper's regime before a study spends its budget?
+
+A study such as ``paper_regime`` asks that plain TD-MPC2 pass the competence gate (:func:`competence_gate`: success
+without a puff ≥ 70 % and median steps to the goal ≤ 10 over the last 3 evaluations) in most seeds of a pilot
+before its runs are spent on a preset. This module turns the pilot's committed run directories into that answer:
+
+    python -m analysis.pilot results/paper_regime/pilot/runs/tdmpc2_seed*
+
+prints markdown: per run its learning curve (``eval.csv``: the validation passes, or for runs trained before the
+evaluation schedule, the 100-episode evaluations), its reported evaluation of the last and the best checkpoint
+(``summary.json``) and its own gate; then how many finished runs pass, and the gate on the seed mean (as a study's
+report computes it). Runs that did not finish are shown but never counted.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import pathlib
+
+from .statistics import GATE
+from .study import _read_eval, finished, gate_from_evals
+
+#: (eval.csv column, header, format)
+COLUMNS = (("success", "success (no puff)", "{:.2f}"), ("goal_rate", "goal rate", "{:.2f}"),
+           ("puffs", "puffs / episode", "{:.2f}"), ("median_steps_to_goal", "median steps to goal", "{:.1f}"),
+           ("episodes", "episodes", "{:.0f}"))
+
+
+def _fmt(v, form: str) -> str:
+    return "–" if v is None or (isinstance(v, float) and not math.isfinite(v)) else form.format(v)
+
+
+def run_report(run: pathlib.Path) -> tuple[list[str], dict | None]:
+    """Markdown lines for one run directory and its gate (None when it did not finish)."""
+    rows = _read_eval(run) if (run / "eval.csv").exists() else []
+    done = finished(run)
+    last = f"{int(rows[-1]['step']):,}" if rows else "0"
+    out = [f"**{run.name}** ({'finished' if done else f'not finished: last evaluation at {last} env steps'}):", "",
+           "| env steps | " + " | ".join(h for _, h, _ in COLUMNS) + " |",
+           "|---:|" + "---:|" * len(COLUMNS)]
+    out += [f"| {int(r['step']):,} | " + " | ".join(_fmt(r.get(k), f) for k, _, f in COLUMNS) + " |" for r in rows]
+    gate = gate_from_evals([rows]) if done and rows else None
+    if done:
+        s = json.loads((run / "summary.json").read_text())
+        for which, pre in (("last", "eval_"), ("best", "best_")):
+            if f"{pre}success" in s:
+                at = f" (from {int(s['best_step']):,} env steps)" if which == "best" and "best_step" in s else ""
+                out += ["", f"Reported evaluation, {which} checkpoint{at}: success {s[pre + 'success']:.2f}, goal rate "
+                        f"{s[pre + 'goal_rate']:.2f}, puffs / episode {s[pre + 'puffs']:.2f}, median steps to goal "
+                        f"{_fmt(s.get(pre + 'median_steps_to_goal'), '{:.1f}')}"]
+        out += [f"Wall-clock: {s['wall_s']:,.0f} s" + (f"; CPU: {s['train_cpu_s']:,.0f} s training, "
+                f"{s['eval_cpu_s']:,.0f} s evaluation" if "train_cpu_s" in s else "")]
+    if gate is not None:
+        out += ["", _gate_line(gate)]
+    return out + [""], gate
+
+
+def _gate_line(g: dict) -> str:
+    verdict = {True: "passed", False: "not passed", None: "undecided"}[g["passed"]]
+    return (f"Competence gate (last {g['evals']} evaluations, at {', '.join(f'{s:,}' for s in g['eval_steps'])}): "
+            f"success {g['success']:.2f} (≥ {GATE['success']:.2f} needed), median steps to the goal "
+            f"{g['median_steps']:.1f} (≤ {GATE['steps']}): **{verdict}**")
+
+
+def report(runs: list[pathlib.Path]) -> str:
+    """The whole pilot report (module docstring)."""
+    lines, gates, rows = [], [], []
+    for run in runs:
+        part, gate = run_report(run)
+        lines += part
+        if gate is not None:
+            gates.append(gate)
+            rows.append(_read_eval(run))
+    n_pass = sum(g["passed"] is True for g in gates)
+    lines += [f"**Gate per seed: {n_pass} of {len(gates)} finished runs pass** "
+              f"({len(runs) - len(gates)} not finished, not counted)."]
+    if rows:
+        lines += ["", "Seed mean (as a study's report computes it): " + _gate_line(gate_from_evals(rows))]
+    return "\n".join(lines) + "\n"
+
+
+def main(argv=None) -> None:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("runs", nargs="+", type=pathlib.Path, help="run directories (eval.csv, summary.json)")
+    args = p.parse_args(argv)
+    missing = [str(r) for r in args.runs if not (r / "eval.csv").exists() and not (r / "train.csv").exists()]
+    if missing:
+        p.error(f"not run directories (no eval.csv or train.csv): {', '.join(missing)}")
+    print(report(args.runs), end="")
+
+
+if __name__ == "__main__":
+    main()
