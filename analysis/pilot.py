@@ -46,11 +46,13 @@ def run_report(run: pathlib.Path) -> tuple[list[str], dict | None]:
         for which, pre in (("last", "eval_"), ("best", "best_")):
             if f"{pre}success" in s:
                 at = f" (from {int(s['best_step']):,} env steps)" if which == "best" and "best_step" in s else ""
-                out += ["", f"Reported evaluation, {which} checkpoint{at}: success {s[pre + 'success']:.2f}, goal rate "
+                line = (f"Reported evaluation, {which} checkpoint{at}: success {s[pre + 'success']:.2f}, goal rate "
                         f"{s[pre + 'goal_rate']:.2f}, puffs / episode {s[pre + 'puffs']:.2f}, median steps to goal "
-                        f"{_fmt(s.get(pre + 'median_steps_to_goal'), '{:.1f}')}"]
-        out += [f"Wall-clock: {s['wall_s']:,.0f} s" + (f"; CPU: {s['train_cpu_s']:,.0f} s training, "
-                f"{s['eval_cpu_s']:,.0f} s evaluation" if "train_cpu_s" in s else "")]
+                        f"{_fmt(s.get(pre + 'median_steps_to_goal'), '{:.1f}')}")
+                out += ["", line]
+        cpu = (f"; CPU: {s['train_cpu_s']:,.0f} s training, {s['eval_cpu_s']:,.0f} s evaluation"
+               if "train_cpu_s" in s else "")
+        out += [f"Wall-clock: {s['wall_s']:,.0f} s{cpu}"]
     if gate is not None:
         out += ["", _gate_line(gate)]
     return out + [""], gate
@@ -73,8 +75,8 @@ def report(runs: list[pathlib.Path]) -> str:
             gates.append(gate)
             rows.append(_read_eval(run))
     n_pass = sum(g["passed"] is True for g in gates)
-    lines += [f"**Gate per seed: {n_pass} of {len(gates)} finished runs pass** "
-              f"({len(runs) - len(gates)} not finished, not counted)."]
+    lines.append(f"**Gate per seed: {n_pass} of {len(gates)} finished runs pass** "
+                 f"({len(runs) - len(gates)} not finished, not counted).")
     if rows:
         lines += ["", "Seed mean (as a study's report computes it): " + _gate_line(gate_from_evals(rows))]
     return "\n".join(lines) + "\n"
