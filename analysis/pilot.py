@@ -9,7 +9,10 @@ before its runs are spent on a preset. This module turns the pilot's committed r
 prints markdown: per run its learning curve (``eval.csv``: the validation passes, or for runs trained before the
 evaluation schedule, the 100-episode evaluations), its reported evaluation of the last and the best checkpoint
 (``summary.json``) and its own gate; then how many finished runs pass, and the gate on the seed mean (as a study's
-report computes it). Runs that did not finish are shown but never counted.
+report computes it). Runs that did not finish are shown but never counted. With ``--controls`` it adds the
+straight-to-goal runner and the never-moving agent on the same validation and reported episodes (the env and eval
+settings composed from ``conf/`` with the first run's stored overrides, read as data): the plain baseline of the
+paper is a direct runner, and the straight runner's success on these episodes is what running straight earns.
 """
 from __future__ import annotations
 
@@ -82,14 +85,41 @@ def report(runs: list[pathlib.Path]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def controls_report(run: pathlib.Path, names=("straight", "still")) -> str:
+    """The controls on ``run``'s validation and reported episodes (module docstring), as a markdown table."""
+    from training.reproduce import eval_setup
+
+    from .metrics import puff_count, reached_goal, success
+    from .stored import load_overrides
+    from .study import control_rollouts
+
+    env, ev = eval_setup(load_overrides(run / ".hydra" / "overrides.yaml"))
+    out = [f"Controls on the same episodes (env and eval of `{' '.join(load_overrides(run / '.hydra' / 'overrides.yaml'))}`):",
+           "", "| control | episodes | eval seed | success (no puff) | goal rate | puffs / episode | median steps |",
+           "|---|---:|---:|---:|---:|---:|---:|"]
+    for seed, n, which in ((ev["validation_seed"], ev["validation_episodes"], "validation"),
+                           (ev["seed"], ev["episodes"], "reported")):
+        trajs = control_rollouts(env, {**ev, "seed": seed, "episodes": n, "num_envs": n}, [0])
+        for name in names:
+            tr = next(iter(trajs[name].values()))
+            out.append(f"| {name} | {n} ({which}) | {seed} | {success(tr).float().mean():.2f} | "
+                       f"{reached_goal(tr).float().mean():.2f} | {puff_count(tr).float().mean():.2f} | "
+                       f"{tr.length.float().median():.0f} |")
+    return "\n".join(out) + "\n"
+
+
 def main(argv=None) -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("runs", nargs="+", type=pathlib.Path, help="run directories (eval.csv, summary.json)")
+    p.add_argument("--controls", action="store_true",
+                   help="also the straight runner and the never-moving agent on the same episodes")
     args = p.parse_args(argv)
     missing = [str(r) for r in args.runs if not (r / "eval.csv").exists() and not (r / "train.csv").exists()]
     if missing:
         p.error(f"not run directories (no eval.csv or train.csv): {', '.join(missing)}")
     print(report(args.runs), end="")
+    if args.controls:
+        print("\n" + controls_report(args.runs[0]), end="")
 
 
 if __name__ == "__main__":

@@ -7,7 +7,7 @@ import pathlib
 
 import pytest
 
-from analysis.pilot import main, report
+from analysis.pilot import controls_report, main, report
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 PILOT = ROOT / "results" / "paper_regime" / "pilot" / "runs"
@@ -48,3 +48,13 @@ def test_cli_rejects_a_directory_that_is_not_a_run(tmp_path, capsys):
     with pytest.raises(SystemExit):
         main([str(tmp_path)])
     assert "not run directories" in capsys.readouterr().err
+
+
+def test_controls_run_on_the_runs_episodes(tmp_path):
+    run = _run(tmp_path, "a", [0.5], [9])
+    (run / ".hydra").mkdir()
+    (run / ".hydra" / "overrides.yaml").write_text("- debug=tiny\n- experiment=tdmpc2\n")
+    rows = [r for r in controls_report(run).splitlines() if r.startswith(("| straight", "| still"))]
+    assert len(rows) == 4                                                        # validation and reported episodes
+    still = [r.split(" | ") for r in rows if r.startswith("| still")]
+    assert all(r[3] == "0.00" and r[4] == "0.00" for r in still)                # never moving never reaches the goal
