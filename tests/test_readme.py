@@ -13,6 +13,7 @@ def test_use_the_parts_snippet_runs_as_printed():
     start = README.index("Use the parts in your own TorchRL agent")
     code = re.search(r"```python\n(.*?)```", README[start:], re.S).group(1)
     scope: dict = {}
+    torch.manual_seed(0)          # the snippet draws from the global generator (random actions, the buffer)
     exec(compile(code, "README.md", "exec"), scope)
     rb, qnet, loss = scope["rb"], scope["qnet"], scope["loss"]
     assert scope["n_obs"] == 15 and scope["cells"].n == 295          # 10 observation fields + SMiRL's 5
