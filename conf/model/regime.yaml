@@ -1,8 +1,8 @@
-# The paper-regime study's model (conf/preset/regime.yaml): the tiny widths (latent 16, MLP 32, 21 bins) with the
-# paper's 5 Q heads (ModelConfig's default num_q: the ensemble the variance penalty and the official TD target
-# use). Chosen to fit 100k env steps x >= 10 seeds x 5 arms on 2 CPU cores: at batch 512 an update costs about 1/3 of model=cpu's and a plan of
-# 8 envs about 0.4x (Intel Xeon Ice Lake, 1 thread: update 34 ms vs 89 ms, plan 20 ms vs 52 ms). Whether plain
-# TD-MPC2 reaches the paper's regime at this size is what the study's pilot measures (results/paper_regime/).
+# The tiny widths (latent 16, MLP 32, 21 bins) with the paper's 5 Q heads (ModelConfig's default num_q: the
+# ensemble the variance penalty and the official TD target use): at batch 512 an update costs about 1/3 of
+# model=cpu's and a plan of 8 envs about 0.4x (Intel Xeon Ice Lake, 1 thread: update 34 ms vs 89 ms, plan 20 ms vs
+# 52 ms). The first paper_regime pilot used it (results/paper_regime/pilot/): plain TD-MPC2 ran straight to the goal
+# but was puffed more often than the straight-to-goal control, so preset=regime now uses model=cpu.
 defaults:
   - base_world_model
   - _self_

@@ -1,11 +1,14 @@
 # @package _global_
 # The paper's regime on a CPU (python -m training.reproduce paper_regime --preset regime): 100k env steps and the
 # paper text's hyperparameters (gamma 0.995, lr 1e-4, batch 512, 1,000 seed steps and 1,000 pretraining updates,
-# horizon 3) on a model and planner that fit 2 CPU cores: model=regime (tiny widths, 5 Q heads) and the lite
+# horizon 3) on a model and planner that fit 2 CPU cores: model=cpu (latent 64, MLP 128, 5 Q heads) and the lite
 # planner (agent=tdmpc2_lite: 128 samples, 3 iterations). Deviation from the text: 0.5 updates per env step (the
 # text: 1), which halves the cost of a run. 100 evaluation episodes for the reported checkpoints (best and last).
+# Why model=cpu, from the pilots (results/paper_regime/pilot*/): with it plain TD-MPC2 becomes the straight runner
+# (success and median steps equal to the straight-to-goal control on the same episodes) by 10k-20k env steps;
+# with the tiny model=regime it runs as fast but is puffed more (0.45 against the straight runner's 0.65).
 defaults:
-  - override /model: regime
+  - override /model: cpu
   - override /agent: tdmpc2_lite
 total_steps: 100000
 discount: 0.995

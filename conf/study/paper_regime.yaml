@@ -1,17 +1,18 @@
 # The paper's comparison in its regime: 100k env steps with the paper text's hyperparameters (preset=regime:
-# gamma 0.995, lr 1e-4, batch 512, 1,000 seed steps, horizon 3; model=regime, the lite planner, 0.5 updates per env
+# gamma 0.995, lr 1e-4, batch 512, 1,000 seed steps, horizon 3; model=cpu, the lite planner, 0.5 updates per env
 # step; 100 evaluation episodes of the best and the last checkpoint), 10 seeds per arm: VP-TD-MPC2 and each of its
 # two mechanisms alone against plain TD-MPC2, and the baseline again on seeds 10-19 as the negative control.
 # 50 runs, long: every finished run's light outputs are committed in results/paper_regime/runs/ as it ends
 # (store: true), and the same command continues the study on any machine, training only the runs not committed:
 #   python -m training.reproduce paper_regime
-# Cost per run, measured by the pilot (results/paper_regime/pilot/: plain TD-MPC2, eager updates, three runs at once
-# on a 2-core Intel Xeon Ice Lake @ 2.60 GHz, load 0.5-7.4): 5,850-6,070 s of wall-clock per 100k-step run; VP arms
-# ~0.8 h more (their updates cost ~55 ms of CPU more with the 4 x 4 grid, benchmarks/vp_update_cost.py); the preset
-# could compile the loss (agent.compile=true, ~2x per update) once a learning-curve check allows it (not yet).
-# The pilot's verdict: at model=regime plain TD-MPC2 runs straight to the goal (goal rate 1.00, 7-11 steps) but
-# succeeds without a puff in only 0.35-0.71 of episodes, so it fails the competence gate (success >= 0.70) in both
-# finished seeds. Pilot a larger model (e.g. model=cpu) at these hyperparameters before spending the 50 runs.
+# Cost per run, measured by the model=cpu pilot (results/paper_regime/pilot_model_cpu/: plain TD-MPC2, eager
+# updates, two runs at once on a 2-core AMD EPYC Zen 3, load 2-3.6): 8,876-8,896 s of wall-clock per 100k-step run;
+# VP arms cost more (their 4 x 4 grid, benchmarks/vp_update_cost.py; not yet measured at model=cpu).
+# Not spent yet: plain TD-MPC2 fails the competence gate (success >= 0.70) in both pilots. At model=cpu it becomes
+# the straight-to-goal runner (its success equals the straight control's on the same episodes, 0.60-0.65), and a
+# straight run is puffed in 35-40 % of episodes; under the authors' fixed-length training episodes a puff costs
+# about as much as one step of delay, so nothing pushes a plain agent above the straight runner
+# (docs/ANALYSIS.md §Statistics, the competence gate). Decide the gate or the training episodes before the 50 runs.
 title: "The paper's regime: TD-MPC2, VP, TISB and VP-TD-MPC2 at 100k env steps, 10 seeds"
 preset: regime
 store: true

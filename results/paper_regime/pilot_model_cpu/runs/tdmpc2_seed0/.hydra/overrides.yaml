@@ -1,0 +1,5 @@
+- preset=regime
+- model=cpu
+- experiment=tdmpc2
+- seed=0
+- progress=false

@@ -1,0 +1,9 @@
+- preset=regime
+- model=cpu
+- experiment=tdmpc2
+- seed=0
+- env.episode_mode=terminate
+- total_steps=20000
+- eval.every=5000
+- checkpoint.every=5000
+- progress=false
