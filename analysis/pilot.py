@@ -93,8 +93,9 @@ def controls_report(run: pathlib.Path, names=("straight", "still")) -> str:
     from .stored import load_overrides
     from .study import control_rollouts
 
-    env, ev = eval_setup(load_overrides(run / ".hydra" / "overrides.yaml"))
-    out = [f"Controls on the same episodes (env and eval of `{' '.join(load_overrides(run / '.hydra' / 'overrides.yaml'))}`):",
+    overrides = load_overrides(run / ".hydra" / "overrides.yaml")
+    env, ev = eval_setup(overrides)
+    out = [f"Controls on the same episodes (env and eval of `{' '.join(overrides)}`):",
            "", "| control | episodes | eval seed | success (no puff) | goal rate | puffs / episode | median steps |",
            "|---|---:|---:|---:|---:|---:|---:|"]
     for seed, n, which in ((ev["validation_seed"], ev["validation_episodes"], "validation"),
