@@ -34,8 +34,8 @@ def _fmt(v, form: str) -> str:
     return "–" if v is None or (isinstance(v, float) and not math.isfinite(v)) else form.format(v)
 
 
-def run_report(run: pathlib.Path) -> tuple[list[str], dict | None]:
-    """Markdown lines for one run directory and its gate (None when it did not finish)."""
+def run_report(run: pathlib.Path) -> tuple[list[str], list[dict], dict | None]:
+    """Markdown lines for one run directory, its eval.csv rows and its gate (None when it did not finish)."""
     rows = _read_eval(run) if (run / "eval.csv").exists() else []
     done = finished(run)
     last = f"{int(rows[-1]['step']):,}" if rows else "0"
@@ -58,7 +58,7 @@ def run_report(run: pathlib.Path) -> tuple[list[str], dict | None]:
         out += [f"Wall-clock: {s['wall_s']:,.0f} s{cpu}"]
     if gate is not None:
         out += ["", _gate_line(gate)]
-    return out + [""], gate
+    return out + [""], rows, gate
 
 
 def _gate_line(g: dict) -> str:
@@ -72,11 +72,11 @@ def report(runs: list[pathlib.Path]) -> str:
     """The whole pilot report (module docstring)."""
     lines, gates, rows = [], [], []
     for run in runs:
-        part, gate = run_report(run)
+        part, evals, gate = run_report(run)
         lines += part
         if gate is not None:
             gates.append(gate)
-            rows.append(_read_eval(run))
+            rows.append(evals)
     n_pass = sum(g["passed"] is True for g in gates)
     lines.append(f"**Gate per seed: {n_pass} of {len(gates)} finished runs pass** "
                  f"({len(runs) - len(gates)} not finished, not counted).")

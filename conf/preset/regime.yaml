@@ -6,7 +6,8 @@
 # text: 1), which halves the cost of a run. 100 evaluation episodes for the reported checkpoints (best and last).
 # Why model=cpu, from the pilots (results/paper_regime/pilot*/): with it plain TD-MPC2 becomes the straight runner
 # (success and median steps equal to the straight-to-goal control on the same episodes) by 10k-20k env steps;
-# with the tiny model=regime it runs as fast but is puffed more (0.45 against the straight runner's 0.65).
+# with the tiny model=regime it also runs straight (7-11 steps) but is puffed more (0.42-0.45 against the
+# straight runner's 0.65 on the same 100 episodes).
 defaults:
   - override /model: cpu
   - override /agent: tdmpc2_lite
