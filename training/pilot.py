@@ -4,7 +4,7 @@ A study such as ``paper_regime`` asks that plain TD-MPC2 pass the competence gat
 without a puff ≥ 70 % and median steps to the goal ≤ 10 over the last 3 evaluations) in most seeds of a pilot
 before its runs are spent on a preset. This module turns the pilot's committed run directories into that answer:
 
-    python -m analysis.pilot results/paper_regime/pilot/runs/tdmpc2_seed*
+    python -m training.pilot results/paper_regime/pilot/runs/tdmpc2_seed*
 
 prints markdown: per run its learning curve (``eval.csv``: the validation passes, or for runs trained before the
 evaluation schedule, the 100-episode evaluations), its reported evaluation of the last and the best checkpoint
@@ -21,8 +21,8 @@ import json
 import math
 import pathlib
 
-from .statistics import GATE
-from .study import _read_eval, finished, gate_from_evals
+from analysis.statistics import GATE
+from analysis.study import _read_eval, finished, gate_from_evals
 
 #: (eval.csv column, header, format)
 COLUMNS = (("success", "success (no puff)", "{:.2f}"), ("goal_rate", "goal rate", "{:.2f}"),
@@ -87,11 +87,11 @@ def report(runs: list[pathlib.Path]) -> str:
 
 def controls_report(run: pathlib.Path, names=("straight", "still")) -> str:
     """The controls on ``run``'s validation and reported episodes (module docstring), as a markdown table."""
-    from training.reproduce import eval_setup
+    from analysis.metrics import puff_count, reached_goal, success
+    from analysis.stored import load_overrides
+    from analysis.study import control_rollouts
 
-    from .metrics import puff_count, reached_goal, success
-    from .stored import load_overrides
-    from .study import control_rollouts
+    from .reproduce import eval_setup
 
     overrides = load_overrides(run / ".hydra" / "overrides.yaml")
     env, ev = eval_setup(overrides)
