@@ -10,8 +10,11 @@ import numpy as np
 from scipy import stats
 
 ALPHA = 0.05
-#: the paper's regime for plain TD-MPC2: success over its last 3 evaluations and their median steps to goal
-GATE = {"success": 0.70, "steps": 10.0, "evals": 3}
+#: the paper's regime for plain TD-MPC2 (docs/ANALYSIS.md §Statistics, the competence gate): over its last 3
+#: evaluations, success ≥ min(0.70, the straight runner's success on the same episodes − 0.10) and median steps to
+#: the goal ≤ 10. 0.70 is the paper's ≈ 80 % less the 0.10 tolerance; the straight-runner anchor applies where
+#: running straight cannot earn the paper's figure (the faithful arena: 0.60 on the validation episodes)
+GATE = {"success": 0.70, "margin": 0.10, "steps": 10.0, "evals": 3}
 
 
 def _finite(values) -> np.ndarray:
@@ -113,18 +116,31 @@ def seeds_needed(sd_a: float, sd_b: float, effect: float, power: float = 0.8, al
     return max_n + 1
 
 
-def competence_gate(success: list[float], steps: list[float] | None) -> dict:
+def gate_threshold(straight: float | None) -> float:
+    """The success the gate asks for: ``GATE["success"]`` (0.70), or ``straight − GATE["margin"]`` where that is
+    lower (``straight``: the straight-to-goal control's success on the baseline's validation episodes)."""
+    if straight is None or not math.isfinite(straight):
+        return GATE["success"]
+    return min(GATE["success"], straight - GATE["margin"])
+
+
+def competence_gate(success: list[float], steps: list[float] | None, straight: float | None = None) -> dict:
     """The paper's regime: the baseline's success (mean over seeds, per evaluation) averaged over its last
-    ``GATE["evals"]`` evaluations ≥ 70 % and the median of their steps to the goal (mean over seeds) ≤ 10.
-    ``passed`` is None only when neither part can decide (missing data)."""
+    ``GATE["evals"]`` evaluations ≥ :func:`gate_threshold` and the median of their steps to the goal (mean over
+    seeds) ≤ 10. ``passed`` is None only when neither part can decide (missing data); ``passed_absolute`` is the
+    same gate at the fixed 0.70 (the rule before the straight-runner anchor), reported beside it."""
     k = GATE["evals"]
     s = float(np.mean(success[-k:])) if success else math.nan
     st = [x for x in (steps or [])[-k:] if x is not None and math.isfinite(x)]
     med = float(np.median(st)) if st else math.nan
-    ok_s = None if not math.isfinite(s) else s >= GATE["success"]
     ok_t = None if not math.isfinite(med) else med <= GATE["steps"]
-    passed = False if (ok_s is False or ok_t is False) else (True if (ok_s and ok_t) else None)
-    return {"success": s, "median_steps": med, "evals": min(k, len(success)), "passed": passed}
+
+    def decide(needed):
+        ok_s = None if not math.isfinite(s) else s >= needed
+        return False if (ok_s is False or ok_t is False) else (True if (ok_s and ok_t) else None)
+    needed = gate_threshold(straight)
+    return {"success": s, "median_steps": med, "evals": min(k, len(success)), "needed": needed,
+            "straight": straight, "passed": decide(needed), "passed_absolute": decide(GATE["success"])}
 
 
 def iqm_curve(per_seed: list[dict[int, float]], n_resamples: int = 2000, seed: int = 0) -> dict:

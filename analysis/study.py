@@ -184,7 +184,8 @@ def mouse_warning(n: int) -> str | None:
             f"mice (8 mice, about 1 000 trajectories; their published values are the 'mice, published' column)")
 
 
-def control_rollouts(env_cfg: dict, eval_cfg: dict, seeds) -> OrderedDict[str, dict[int, Trajectories]]:
+def control_rollouts(env_cfg: dict, eval_cfg: dict, seeds, names=tuple(CONTROLS)
+                     ) -> OrderedDict[str, dict[int, Trajectories]]:
     """The controls (:data:`CONTROLS`) on the runs' evaluation episodes (same env options, ``episode_mode=
     terminate``, the same eval seed and episode count); the random control once per study seed (its policy's
     generator), the deterministic ones once (one sample: their episodes would be identical for every seed).
@@ -200,7 +201,7 @@ def control_rollouts(env_cfg: dict, eval_cfg: dict, seeds) -> OrderedDict[str, d
     n = int(eval_cfg["episodes"] if eval_cfg.get("num_envs") is None else eval_cfg["num_envs"])  # as the trainer
 
     out: OrderedDict[str, dict[int, Trajectories]] = OrderedDict()
-    for name in CONTROLS:
+    for name in names:
         node = OmegaConf.structured(SCHEMAS[("policy", name)])
         out[name] = {}
         for s in ([int(eval_cfg["seed"])] if name in DETERMINISTIC else [int(x) for x in seeds]):
@@ -215,6 +216,15 @@ def control_rollouts(env_cfg: dict, eval_cfg: dict, seeds) -> OrderedDict[str, d
             tr.meta["seed"] = s
             out[name][s] = tr
     return out
+
+
+def straight_on_validation(env_cfg: dict, eval_cfg: dict) -> float:
+    """The straight-to-goal control's success on the runs' validation episodes (``eval.validation_episodes`` from
+    ``eval.validation_seed``, the episodes of their learning curve): the competence gate's anchor
+    (:func:`analysis.statistics.gate_threshold`)."""
+    ev = {**eval_cfg, "seed": eval_cfg["validation_seed"], "episodes": eval_cfg["validation_episodes"]}
+    tr = next(iter(control_rollouts(env_cfg, ev, [0], names=("straight",))["straight"].values()))
+    return float(M.success(tr).float().mean())
 
 
 def per_seed_values(trajs: dict[int, Trajectories], mice_ref, world, matched_n: int) -> dict[str, list]:
@@ -242,15 +252,16 @@ def _read_eval(run: pathlib.Path) -> list[dict]:
         return [{k: float(v) for k, v in r.items() if v not in ("", None)} for r in csv.DictReader(f)]
 
 
-def gate_from_evals(rows_per_seed: list[list[dict]]) -> dict:
-    """:func:`competence_gate` from each seed's eval.csv rows (the seed mean per evaluation step)."""
+def gate_from_evals(rows_per_seed: list[list[dict]], straight: float | None = None) -> dict:
+    """:func:`competence_gate` from each seed's eval.csv rows (the seed mean per evaluation step); ``straight``: the
+    straight runner's success on the same validation episodes (:func:`straight_on_validation`)."""
     steps = sorted(set.intersection(*(set(int(r["step"]) for r in rows) for rows in rows_per_seed)))
     by = [{int(r["step"]): r for r in rows} for rows in rows_per_seed]
     succ = [float(np.mean([b[s]["success"] for b in by])) for s in steps]
     key = "median_steps_to_goal" if all("median_steps_to_goal" in b[s] for b in by for s in steps) else "steps_to_goal"
     stg = [float(np.nanmean([b[s].get(key, math.nan) for b in by])) if any(math.isfinite(b[s].get(key, math.nan))
            for b in by) else math.nan for s in steps]
-    return competence_gate(succ, stg) | {"steps_column": key, "eval_steps": steps[-GATE["evals"]:]}
+    return competence_gate(succ, stg, straight) | {"steps_column": key, "eval_steps": steps[-GATE["evals"]:]}
 
 
 # ---------------------------------------------------------------------------------------------- the summary
@@ -362,13 +373,19 @@ def tables(summary: dict, which: str = "metrics") -> list[tuple[str, str, list[s
                 "A paper value stands only in the row of the metric with its definition.", head, rows))
     if which != "metrics":
         return out
-    g_rows = [[b, _fmt(g["success"], "share"), _fmt(g["median_steps"], "steps"), str(g["evals"]),
-               {True: "passes", False: "fails", None: "undecided"}[g["passed"]]] for b, g in summary["gate"].items()]
+    word = {True: "passes", False: "fails", None: "undecided"}
+    g_rows = [[b, _fmt(g["success"], "share"), _fmt(g.get("straight"), "share"), _fmt(g.get("needed"), "share"),
+               _fmt(g["median_steps"], "steps"), str(g["evals"]), word[g["passed"]],
+               word[g.get("passed_absolute", g["passed"])]] for b, g in summary["gate"].items()]
     out.append(("Competence gate of the baselines",
-                f"The paper's regime: success ≥ {100 * GATE['success']:.0f} % and median steps to the goal ≤ "
-                f"{GATE['steps']:.0f} over the last {GATE['evals']} evaluations (mean over seeds). A contrast with a "
-                "baseline that fails it gets \"baseline not in the paper's regime\", never a verdict on the mechanism.",
-                ["baseline", "success, last evaluations", "median steps to goal", "evaluations", "gate"], g_rows))
+                f"The paper's regime: over the last {GATE['evals']} evaluations (mean over seeds), success ≥ "
+                f"min({GATE['success']:.2f}, the straight runner's success on the same validation episodes − "
+                f"{GATE['margin']:.2f}) and median steps to the goal ≤ {GATE['steps']:.0f} (docs/ANALYSIS.md "
+                "§Statistics: why the straight runner anchors it). A contrast with a baseline that fails it gets "
+                "\"baseline not in the paper's regime\", never a verdict on the mechanism. The last column: the same "
+                f"gate at the fixed {GATE['success']:.2f}, the rule before the anchor.",
+                ["baseline", "success, last evaluations", "straight runner, same episodes", "needed",
+                 "median steps to goal", "evaluations", "gate", f"gate at {GATE['success']:.2f}"], g_rows))
     c_rows = []
     for c in summary["contrasts"]:
         unit = summary["metrics"][c["metric"]][1]
@@ -521,7 +538,8 @@ def write_study(study: dict, conditions: dict[str, list[str]], sweep_dir, out_di
                                      "metrics": summarize(per_seed_values(by_seed, mice_ref, world, matched_n))}
     baselines = dict.fromkeys([b for _, b in study.get("contrasts", [])]
                               + list(study.get("negative_control") or [])[1:])
-    summary["gate"] = {b: gate_from_evals(loaded[b]["evals"]) for b in baselines if b in loaded}
+    straight = straight_on_validation(*eval_cfgs) if loaded and eval_cfgs else None
+    summary["gate"] = {b: gate_from_evals(loaded[b]["evals"], straight) for b in baselines if b in loaded}
     summary |= analyse(study, summary["conditions"], summary["controls"], summary["mice"], summary["gate"])
     summary["missing"], summary["timing"], summary["runs_commit"] = missing, timing, runs_commit
     figures = {}
@@ -593,10 +611,11 @@ def remake_study(study: dict, old_summary: dict, out_dir, eval_cfgs: tuple[dict,
         summary["controls"][name] = {"description": CONTROLS[name], "seeds": sorted(by_seed),
                                      "metrics": summarize(values)}
     summary["curves"] = old_summary.get("curves", {})
+    straight = straight_on_validation(env_cfg, eval_cfg)
     for b in dict.fromkeys(b for _, b in study.get("contrasts", [])):   # in the study's order
         curve = summary["curves"].get(b, {}).get("success")
         if curve:   # the mean over seeds per evaluation (the committed IQM of 3 seeds is their mean)
-            summary["gate"][b] = competence_gate(curve["iqm"], None) | {
+            summary["gate"][b] = competence_gate(curve["iqm"], None, straight) | {
                 "steps_column": "not recorded in the committed curves", "eval_steps": curve["step"][-GATE["evals"]:]}
     summary |= analyse(study, summary["conditions"], summary["controls"], summary["mice"], summary["gate"])
     summary["missing"] = [m for m in old_summary.get("missing", []) if not m.endswith("(not run)")] + [

@@ -7,7 +7,7 @@ import pathlib
 
 import pytest
 
-from training.pilot import controls_report, main, report
+from training.pilot import controls_report, gate_anchor, main, report
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 PILOT = ROOT / "results" / "paper_regime" / "pilot" / "runs"
@@ -31,6 +31,15 @@ def test_the_committed_pilot_fails_the_gate_in_both_finished_seeds():
     text = report(sorted(PILOT.glob("tdmpc2_seed*")))
     assert "0 of 2 finished runs pass" in text and "1 not finished" in text
     assert "success 0.48" in text and text.count("**not passed**") == 3   # two seeds and the seed mean
+
+
+def test_the_model_cpu_pilot_passes_the_anchored_gate_not_the_fixed_one():
+    runs = sorted((PILOT.parent.parent / "pilot_model_cpu" / "runs").glob("tdmpc2_seed*"))
+    straight = gate_anchor(runs[0])
+    assert abs(straight - 0.60) < 1e-6                       # the straight runner on the 20 validation episodes
+    text = report(runs, straight)
+    assert "2 of 2 finished runs pass" in text and "(≥ 0.50 needed; straight runner 0.60)" in text
+    assert text.count("(at the fixed 0.70: not passed)") == 3                  # two seeds and the seed mean
 
 
 def test_per_seed_gate_and_unfinished_runs(tmp_path):

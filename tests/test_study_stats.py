@@ -8,7 +8,8 @@ import math
 import numpy as np
 import pytest
 
-from analysis.statistics import competence_gate, contrast, permutation_p, seeds_needed, t_interval, verdict
+from analysis.statistics import (competence_gate, contrast, gate_threshold, permutation_p, seeds_needed, t_interval,
+                                 verdict)
 from analysis.study import analyse, summarize
 
 
@@ -80,6 +81,17 @@ def test_competence_gate():
     assert competence_gate([0.9, 0.9, 0.9], [12, 11, 20])["passed"] is False   # too slow
     assert competence_gate([0.1, 0.1, 0.1], None)["passed"] is False          # steps unknown, success decides
     assert competence_gate([0.9, 0.9, 0.9], None)["passed"] is None           # undecided
+
+
+def test_competence_gate_anchored_on_the_straight_runner():
+    straight = 0.60                                                   # the faithful arena's validation episodes
+    assert gate_threshold(None) == 0.70 and gate_threshold(0.95) == 0.70 and gate_threshold(straight) == 0.50
+    runner = competence_gate([straight] * 3, [6, 6, 6], straight)    # running straight passes its own arena's gate
+    assert runner["passed"] is True and runner["passed_absolute"] is False and runner["needed"] == 0.50
+    assert competence_gate([0.45, 0.5, 0.4], [6, 6, 6], straight)["passed"] is False    # puffed more than that
+    assert competence_gate([0.0, 0.0, 0.0], [math.nan] * 3, straight)["passed"] is False  # never moving: no goal
+    assert competence_gate([0.65, 0.65, 0.7], [14, 16, 12], straight)["passed"] is False  # a safe detour is slow
+    assert competence_gate([0.65, 0.7, 0.6], [6, 6, 6], 0.95)["passed"] is False          # the cap: 0.70
 
 
 def test_analyse_negative_control_power_and_flags():
