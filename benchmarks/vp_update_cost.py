@@ -2,6 +2,7 @@
 
     python benchmarks/vp_update_cost.py                        # preset=regime, 1 thread, 3 rounds of 10 updates
     python benchmarks/vp_update_cost.py --preset cpu --rounds 5
+    python benchmarks/vp_update_cost.py --variants plain grid4        # the presets' choice only (fast)
 
 Builds ``experiment=vp_tdmpc2 preset=<preset>`` agents with the VP action sets of :data:`VARIANTS` (the authors'
 20 x 20 grid, the CPU preset's 4 x 4 grid, 400 and 16 uniformly sampled actions) and times ``agent.update`` on
@@ -23,12 +24,12 @@ import torch
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-#: name -> overrides of the value node ("tdmpc2": the standard target, for the ratio)
-VARIANTS = {"tdmpc2 (no penalty)": None,
-            "grid 20 x 20 (400 actions)": ["value.grid_size=20"],
-            "grid 4 x 4 (16 actions)": ["value.grid_size=4"],
-            "sample 400 actions": ["value.actions=sample", "value.grid_size=20"],
-            "sample 16 actions": ["value.actions=sample", "value.grid_size=4"]}
+#: key -> (label, overrides of the value node); "plain": the standard target, the ratio's base (always measured)
+VARIANTS = {"plain": ("tdmpc2 (no penalty)", None),
+            "grid20": ("grid 20 x 20 (400 actions)", ["value.grid_size=20"]),
+            "grid4": ("grid 4 x 4 (16 actions)", ["value.grid_size=4"]),
+            "sample400": ("sample 400 actions", ["value.actions=sample", "value.grid_size=20"]),
+            "sample16": ("sample 16 actions", ["value.actions=sample", "value.grid_size=4"])}
 
 
 def make(preset: str, value: list[str] | None):
@@ -63,10 +64,12 @@ def main(argv=None) -> None:
     ap.add_argument("--preset", default="regime")
     ap.add_argument("--rounds", type=int, default=3)
     ap.add_argument("--updates", type=int, default=10, help="updates per variant per round")
+    ap.add_argument("--variants", nargs="+", choices=list(VARIANTS), default=list(VARIANTS),
+                    help="action sets to time (plain TD-MPC2 always)")
     args = ap.parse_args(argv)
     torch.set_num_threads(1)
     agents = {}
-    for name, value in VARIANTS.items():
+    for name, value in (VARIANTS[k] for k in dict.fromkeys(["plain", *args.variants])):
         cfg, env, agent = make(args.preset, value)
         obs_dim = env.observation_spec["observation"].shape[-1]
         batch = window_batch(int(cfg["batch_size"]), agent.slice_len, obs_dim, 3)
@@ -81,7 +84,7 @@ def main(argv=None) -> None:
                 agent.update(batch.clone())
             cpu_s[name] += time.process_time() - t
     n = args.rounds * args.updates
-    base = cpu_s["tdmpc2 (no penalty)"] / n
+    base = cpu_s[VARIANTS["plain"][0]] / n
     from benchmarks.precision_speed import cpu_line
 
     print(f"{cpu_line()}; 1 thread; preset={args.preset}, batch {cfg['batch_size']} x {agent.slice_len}; "

@@ -111,6 +111,14 @@ def test_only_the_run_missing_from_the_store_is_launched(trained, tmp_path, caps
     assert "hydra.callbacks.store_runs.dir=" in launched[0]
 
 
+def test_a_thread_count_keeps_the_study_its_store(trained, tmp_path, capsys):
+    results, _ = _drop_one(trained, tmp_path)        # num_threads changes how a run computes, not what it trains
+    out = reproduce_here(capsys, trained[1], tmp_path / "sweep", results, "num_threads=2", "--dry-run")
+    launched = [line for line in out.splitlines() if line.startswith("$ python")]
+    assert "3 committed, 1 to train" in out and "num_threads=2'" not in out     # no other results directory
+    assert len(launched) == 1 and "num_threads=2" in launched[0]
+
+
 @pytest.mark.slow
 def test_only_the_run_missing_from_the_store_is_trained(trained, tmp_path):
     results, gone = _drop_one(trained, tmp_path)

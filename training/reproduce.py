@@ -290,7 +290,7 @@ def main(argv=None) -> int:
                          "shipped episodes")
     ap.add_argument("--load-log", default=None, help="a file of 'unix-time load1 load5 load15' lines sampled "
                                                      "while the runs trained (for the README's CPU load)")
-    args, unknown = ap.parse_known_args(argv)
+    args, unknown = ap.parse_known_intermixed_args(argv)   # overrides may follow the options
     if unknown:
         ap.error(f"unrecognised arguments {unknown}")
     names = [s for s in args.studies if "=" not in s]       # study names; key=value arguments are overrides
@@ -317,7 +317,10 @@ def main(argv=None) -> int:
             remake_study(study, old, out, eval_setup(first), command=command, mice_paths=args.mice_paths)
             print(f"{study['name']}: re-made {out} from its committed summary.json", flush=True)
         return 0
-    label = " ".join([preset, *extra])
+    from .run_dir import RUNTIME_KEYS
+
+    # the setting a report describes: the preset and the overrides that change what is trained (not num_threads)
+    label = " ".join([preset, *(o for o in extra if o.partition("=")[0].lstrip("+~") not in RUNTIME_KEYS)])
     outs = {s["name"]: results_dir(pathlib.Path(args.results), s, label, sweep_dir, args.overwrite_results)
             for s in studies}
     stores = {s["name"]: store_dir(s, outs[s["name"]], args.store, args.no_store) for s in studies}
