@@ -44,8 +44,8 @@ from cellworld.trajectory import Trajectories
 from cellworld.world import World
 
 from . import metrics as M
-from .statistics import ALPHA, GATE, competence_gate, contrast, iqm_curve, seeds_needed, t_interval, verdict
 from .jsonio import write_json
+from .statistics import ALPHA, GATE, competence_gate, contrast, iqm_curve, seeds_needed, t_interval, verdict
 from .stored import load_overrides
 
 RUNTIME_KEYS = ("resume", "progress", "num_threads")
@@ -113,10 +113,13 @@ DETERMINISTIC = {"still", "straight", "cautious"}
 
 # ---------------------------------------------------------------------------------------------- finding runs
 def _norm(value: str):
+    """An override's value as compared: numbers as numbers, Hydra's case-insensitive keywords (``true``,
+    ``false``, ``null``) in lower case (a multirun stores a swept ``agent.compile=false,true`` as ``False``/``True``),
+    anything else unquoted."""
     try:
         return float(value)
     except ValueError:
-        return value.strip("'\"")
+        return value.lower() if value.lower() in ("true", "false", "null") else value.strip("'\"")
 
 
 def override_map(overrides) -> dict:
@@ -485,10 +488,11 @@ def write_study(study: dict, conditions: dict[str, list[str]], sweep_dir, out_di
                 store=None) -> dict:
     """Write ``out_dir`` (module docstring) from the finished runs of ``study``; conditions or seeds whose runs
     have not finished are listed as missing. ``eval_cfgs``: the runs' (env, eval) config nodes, on whose
-    episodes the controls are evaluated (None: no controls). Both checkpoints are analysed where the runs hold them (``last``:
-    ``rollouts.traj.pt``, the final evaluation; ``best``: ``rollouts_best.traj.pt``, the evaluation with the best
-    validation success); tables and figures use ``last`` and say so. ``store``: the study's committed-run store
-    (:mod:`training.run_store`), read for the runs the sweep directory lacks (a fresh clone has no sweep).
+    episodes the controls are evaluated (None: no controls). Both checkpoints are analysed where the runs hold
+    them (``last``: ``rollouts.traj.pt``, the final evaluation; ``best``: ``rollouts_best.traj.pt``, the evaluation
+    with the best validation success); tables and figures use ``last`` and say so. ``store``: the study's
+    committed-run store (:mod:`training.run_store`), read for the runs the sweep directory lacks (a fresh clone has
+    no sweep).
     Returns {"expected", "complete", "missing", "summary"}."""
     out_dir = pathlib.Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -696,7 +700,8 @@ def _write_readme(study, summary, out_dir, command, wall_s, load_log, tabs) -> N
         tr = [t["train_s"] for t in timing]
         tot = [t["total_s"] for t in timing]
         lines.append(f"* wall-clock per run: training {np.mean(tr) / 60:.1f} min on average (max "
-                     f"{np.max(tr) / 60:.1f}), {np.mean(tot) / 60:.1f} min with evaluations (max {np.max(tot) / 60:.1f}); "
+                     f"{np.max(tr) / 60:.1f}), {np.mean(tot) / 60:.1f} min with evaluations "
+                     f"(max {np.max(tot) / 60:.1f}); "
                      f"{len(timing)} runs")
     if wall_s is not None:
         lines.append(f"* wall-clock of the launch that wrote this report: {wall_s / 60:.1f} min")
@@ -705,7 +710,8 @@ def _write_readme(study, summary, out_dir, command, wall_s, load_log, tabs) -> N
         window = (min(t["start"] for t in timing), max(t["end"] for t in timing)) if timing else (0.0, 0.0)
         lines.append(f"* CPU load: {_load_stats(load_log, *window)}")
     if summary["missing"]:
-        lines.append(f"* **missing** (not finished yet; re-run the command to continue): {', '.join(summary['missing'])}")
+        lines.append("* **missing** (not finished yet; re-run the command to continue): "
+                     + ", ".join(summary["missing"]))
     lines += ["", *(f"* {x}" for x in _preamble(summary)), *tables_md(tabs), "",
               "Files: `summary.json` (every number, per seed), `report.html` (the same tables with the figures), "
               "`figures/`.", ""]

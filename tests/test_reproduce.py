@@ -92,6 +92,18 @@ def test_seed_statistics():
     assert override_map(["seed=0", "progress=false", "a.b=1e-3"]) == {"seed": 0.0, "a.b": 0.001}
 
 
+def test_a_swept_boolean_finds_its_run(tmp_path):
+    """A multirun over ``agent.compile=false,true`` stores ``agent.compile=False``: the study's ``false`` finds it."""
+    from analysis.study import find_runs
+
+    run = tmp_path / "agent.compile=False,seed=0"
+    (run / ".hydra").mkdir(parents=True)
+    (run / ".hydra" / "overrides.yaml").write_text("- agent.compile=False\n- seed=0\n- progress=False\n")
+    found = find_runs({"eager": ["agent.compile=false"], "compiled": ["agent.compile=true"]}, [0], tmp_path)
+    assert found == {"eager": {0: run}, "compiled": {0: None}}
+    assert override_map(["a=NULL", "b='False'", "c=x"]) == {"a": "null", "b": "False", "c": "x"}  # quoted: a string
+
+
 def test_load_stats_reads_the_window_and_the_sampling_interval(tmp_path):
     from analysis.study import _load_stats
 
