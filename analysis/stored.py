@@ -16,6 +16,9 @@ from omegaconf import OmegaConf
 
 #: containers + leaves of a stored config with aliases expanded (a training config has ~300)
 MAX_NODES = 100_000
+#: config keys that may differ between the launches of one run (how it runs, not what it trains): a resume may
+#: change them, and studies ignore them when they match runs to conditions
+RUNTIME_KEYS = ("resume", "progress", "num_threads")
 
 
 def walk(obj, limit: int = MAX_NODES, where: str = "config"):

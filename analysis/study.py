@@ -46,9 +46,7 @@ from cellworld.world import World
 from . import metrics as M
 from .jsonio import write_json
 from .statistics import ALPHA, GATE, competence_gate, contrast, iqm_curve, seeds_needed, t_interval, verdict
-from .stored import load_overrides
-
-RUNTIME_KEYS = ("resume", "progress", "num_threads")
+from .stored import RUNTIME_KEYS, load_overrides
 
 #: metric key → (label, unit); per-seed values from :func:`analysis.metrics.population_metrics`
 METRICS = OrderedDict([

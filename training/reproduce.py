@@ -317,10 +317,10 @@ def main(argv=None) -> int:
             remake_study(study, old, out, eval_setup(first), command=command, mice_paths=args.mice_paths)
             print(f"{study['name']}: re-made {out} from its committed summary.json", flush=True)
         return 0
-    from .run_dir import RUNTIME_KEYS
+    from .run_dir import RUNTIME_KEYS, override_key
 
     # the setting a report describes: the preset and the overrides that change what is trained (not num_threads)
-    label = " ".join([preset, *(o for o in extra if o.partition("=")[0].lstrip("+~") not in RUNTIME_KEYS)])
+    label = " ".join([preset, *(o for o in extra if override_key(o) not in RUNTIME_KEYS)])
     outs = {s["name"]: results_dir(pathlib.Path(args.results), s, label, sweep_dir, args.overwrite_results)
             for s in studies}
     stores = {s["name"]: store_dir(s, outs[s["name"]], args.store, args.no_store) for s in studies}

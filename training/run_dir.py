@@ -26,14 +26,13 @@ from collections.abc import Callable
 
 import yaml
 
-from analysis.stored import launch_id, load_overrides  # noqa: F401  (launch_id: registers the ${launch_id:} resolver)
+from analysis.stored import RUNTIME_KEYS, launch_id, load_overrides  # noqa: F401  (launch_id: registers ${launch_id:})
 
 from .targets import TargetError, check_targets, load_yaml
 
 CONFIG = pathlib.Path(".hydra") / "config.yaml"
 OVERRIDES = pathlib.Path(".hydra") / "overrides.yaml"
 LOCK = "run.lock"
-RUNTIME_KEYS = ("resume", "progress", "num_threads")  # may differ between the launches of one run
 
 
 class RunDirError(RuntimeError):
