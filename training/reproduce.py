@@ -5,6 +5,7 @@
     python -m training.reproduce ablation --analyze-only             # re-make results/ablation from finished runs
     python -m training.reproduce ablation --remake                   # re-make it from its committed summary.json
     python -m training.reproduce paper_regime                        # its own preset (regime); continues the study
+    python -m training.reproduce paper_regime --launcher slurm --seeds-per-launch 0   # on a cluster: 3 multiruns
 
 A **study** (``conf/study/<name>.yaml``) names its conditions (each a list of overrides), seeds and contrasts.
 For each study this command
@@ -278,6 +279,9 @@ def main(argv=None) -> int:
     ap.add_argument("--analyze-only", action="store_true", help="skip training; report on the finished runs")
     ap.add_argument("--no-analyze", action="store_true", help="train only")
     ap.add_argument("--dry-run", action="store_true", help="print the multirun commands and stop")
+    ap.add_argument("--seeds-per-launch", type=int, default=None,
+                    help="seeds per multirun, replacing the study's seeds_per_launch; 0: every seed of a group in "
+                         "one multirun (a cluster, where a multirun's jobs all run at once)")
     ap.add_argument("--runs-commit", default=None, help="the commit the runs were trained at (for the README; "
                                                         "default: this checkout's)")
     ap.add_argument("--remake", action="store_true", help="no runs needed: re-make results/<study>/ from its "
@@ -298,6 +302,8 @@ def main(argv=None) -> int:
     if not names:
         ap.error("name at least one study")
     studies = [load_study(n) for n in names]
+    if args.seeds_per_launch is not None and args.seeds_per_launch < 0:
+        ap.error(f"--seeds-per-launch must be >= 0, got {args.seeds_per_launch}")
     own = {s["preset"] for s in studies if s.get("preset")}
     if args.preset is None and len(own) > 1:
         ap.error(f"the studies name different presets ({', '.join(sorted(own))}): choose one with --preset")
@@ -334,8 +340,8 @@ def main(argv=None) -> int:
                   + (f"; store {store}: {n_all - n_todo} committed, {n_todo} to train" if store else ""), flush=True)
             for line in skipped:
                 print(line, flush=True)
-            cmds = sweep_commands({n: conds[n] for n in todo}, todo, sweep_dir, launcher, store,
-                                  study.get("seeds_per_launch"))
+            chunk = study.get("seeds_per_launch") if args.seeds_per_launch is None else args.seeds_per_launch
+            cmds = sweep_commands({n: conds[n] for n in todo}, todo, sweep_dir, launcher, store, chunk or None)
             codes = launch(cmds, sweep_dir / "reproduce.log", dry_run=args.dry_run)
             failed += [c for c in codes if c != 0]
             if store is not None and not args.dry_run:
