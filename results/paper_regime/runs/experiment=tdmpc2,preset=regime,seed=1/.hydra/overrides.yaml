@@ -1,0 +1,4 @@
+- preset=regime
+- experiment=tdmpc2
+- seed=1
+- progress=False
