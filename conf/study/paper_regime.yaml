@@ -6,9 +6,10 @@
 # (store: true), and the same command continues the study on any machine, training only the runs not committed:
 #   python -m training.reproduce paper_regime
 # Cost per run, measured by the model=cpu pilot (results/paper_regime/pilot_model_cpu/: plain TD-MPC2, eager
-# updates, two runs at once on a 2-core AMD EPYC Zen 3, load 2-3.6): 8,876-8,896 s of wall-clock per 100k-step run;
+# updates, two runs at once on a 2-core AMD EPYC Zen 3, load 2-3.6): 8,876-8,896 s of wall-clock per 100k-step run
+# (7,142-7,178 s at load 2.3: the study's seeds 0 and 1);
 # VP arms cost ~2.5x a plain run (their 4 x 4 grid: updates 2.86x plain at model=cpu, benchmarks/vp_update_cost.py,
-# docs/TRAINING.md): ~5.5 h two at once on that Zen 3, more than one 3-hour sitting; run them on a cluster.
+# docs/TRAINING.md): ~5 h two at once on that Zen 3, more than one 3-hour sitting; run them on a cluster.
 # The competence gate is anchored on the straight runner (docs/ANALYSIS.md §Statistics): success >= min(0.70,
 # the straight control's success on the same validation episodes - 0.10), median steps <= 10. In this arena
 # running straight earns 0.60 on the validation episodes, so the gate asks 0.50; the model=cpu pilot (0.57, 0.53)
