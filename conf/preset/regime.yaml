@@ -21,8 +21,9 @@ num_threads: 1
 agent:
   lr: 1.0e-4
   horizon: 3
-                          # agent.compile=true would make its updates (~85 % of a run) 1.8-2.2x faster
-                          # (docs/BENCHMARKS.md §torch.compile); it stays off until a learning-curve check
+                          # agent.compile=true makes its updates (~85 % of a run) only 1.10x faster at model=cpu
+                          # on an AVX2 Zen 3 (1.8-2.2x at the tiny model=regime on an Ice Lake; docs/BENCHMARKS.md
+                          # §torch.compile); it stays off until a learning-curve check
                           # (compiled vs eager, >= 3 seeds) shows the same curves: its one CPU-preset run so far
                           # learned far less than eager on the same seed (§Time to a result)
 eval:
