@@ -1,0 +1,5 @@
+- preset=cpu
+- experiment=tdmpc2
+- agent.compile=True
+- seed=4
+- progress=False
