@@ -23,9 +23,8 @@ agent:
   horizon: 3
                           # agent.compile=true makes its updates (~85 % of a run) only 1.10x faster at model=cpu
                           # on an AVX2 Zen 3 (1.8-2.2x at the tiny model=regime on an Ice Lake; docs/BENCHMARKS.md
-                          # §torch.compile); it stays off until a learning-curve check
-                          # (compiled vs eager, >= 3 seeds) shows the same curves: its one CPU-preset run so far
-                          # learned far less than eager on the same seed (§Time to a result)
+                          # §torch.compile), so it stays off: the learning-curve check (results/compile/, 5 seeds
+                          # per arm) found no difference at alpha 0.05 but could not exclude one of 12 points
 eval:
   every: 10000
   validation_episodes: 20
