@@ -28,6 +28,9 @@ FORBIDDEN = [
 # Names of outside notes; a mention is fine only where it resolves to the project's own file under docs/.
 SPEC_NAMES = re.compile(r"[\w./-]*?\b(ENVIRONMENT|ANCHORS|STYLE)\.md\b")
 DOCS_PATH = re.compile(r"(?<![\w/.-])docs/[\w./-]+\.md\b")
+# Every pattern above needs one of these (lower-cased) substrings: lines without any are skipped unscanned (the
+# reports' embedded figures are megabytes of base64 on which the patterns would backtrack for tens of seconds).
+NEEDLES = ("_methods", "_fidelity", "shared", "issue", ".md")
 
 # Lines in files that another branch is editing right now; each entry is (path, exact text). Remove an entry once
 # its line is fixed (an entry that no longer matches anything is harmless, but should go).
@@ -45,7 +48,12 @@ def _tracked() -> list[pathlib.Path]:
 
 def _lines(path: pathlib.Path):
     rel = path.relative_to(ROOT).as_posix()
-    for n, line in enumerate(path.read_text(encoding="utf-8", errors="replace").splitlines(), 1):
+    body = path.read_text(encoding="utf-8", errors="replace")
+    if not any(needle in body.lower() for needle in NEEDLES):
+        return
+    for n, line in enumerate(body.splitlines(), 1):
+        if not any(needle in line.lower() for needle in NEEDLES):
+            continue
         if any(rel == p and text in line for p, text in PENDING):
             continue
         yield rel, n, line
