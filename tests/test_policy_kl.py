@@ -169,11 +169,16 @@ def test_heldout_kl_ranks_an_informative_agent_above_a_useless_one():
 
 def test_cli_prints_the_table(tmp_path):
     root = __import__("pathlib").Path(__file__).resolve().parents[1]
+    from hydra import compose, initialize_config_dir
+
+    from training.train import run
+
     runs = {}
-    for name in ("iql", "dqn"):
+    for name in ("iql", "dqn"):   # trained in this process (the CLI under test is policy_kl's)
         runs[name] = tmp_path / name
-        subprocess.run([sys.executable, "-m", "training.train", f"agent={name}", "debug=tiny", "total_steps=60",
-                        f"hydra.run.dir={runs[name]}"], cwd=root, check=True, capture_output=True)
+        overrides = [f"agent={name}", "debug=tiny", "total_steps=60"]
+        with initialize_config_dir(config_dir=str(root / "conf"), version_base="1.3"):
+            run(compose(config_name="train", overrides=overrides), str(runs[name]), overrides)
     out = subprocess.run([sys.executable, "-m", "training.policy_kl", f"reference={runs['iql']}",
                           f"agents=[{runs['dqn']},{runs['iql']}]", f"hydra.run.dir={tmp_path / 'kl'}"],
                          cwd=root, check=True, capture_output=True, text=True).stdout

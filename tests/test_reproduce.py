@@ -61,10 +61,12 @@ def test_reproduce_smoke_study_end_to_end(tmp_path):
                    check=True, capture_output=True)                     # preset cpu without debug=tiny
     assert json.loads((sweep / "results" / "smoke" / "summary.json").read_text())["preset"] == "cpu"
     assert (out / "summary.json").read_bytes() == before_summary
-    # a second launch skips the finished runs and leaves them untouched
+    # a second launch skips the finished runs without starting a process and leaves them untouched
     before = {r: (sweep / r / "summary.json").read_bytes() for r in runs}
-    subprocess.run(cmd + ["--no-analyze"], cwd=ROOT, check=True, capture_output=True)
-    assert (sweep / "reproduce.log").read_text().count("nothing to do") == 6
+    log = (sweep / "reproduce.log").read_text()
+    again = subprocess.run(cmd + ["--no-analyze"], cwd=ROOT, check=True, capture_output=True, text=True).stdout
+    assert again.count("skipped, finished in the sweep directory") == 6 and "0 to train" in again, again
+    assert (sweep / "reproduce.log").read_text() == log
     assert {r: (sweep / r / "summary.json").read_bytes() for r in runs} == before
 
 

@@ -57,7 +57,7 @@ def trained(tmp_path_factory):
     study = tmp / "store_test.yaml"
     study.write_text(STUDY)
     out = reproduce(study, tmp / "sweep", tmp / "results", "--no-analyze")
-    assert "0 committed, 4 to train" in out
+    assert "0 committed; 4 to train" in out
     return tmp, study, tmp / "results", tmp / "sweep"
 
 
@@ -83,7 +83,7 @@ def test_fresh_clone_retrains_nothing_and_remakes_the_report_from_the_store(trai
     results = copy_results(trained, tmp_path / "results")
     fresh = tmp_path / "sweep"                                       # a fresh clone has no outputs/
     out = reproduce_here(capsys, trained[1], fresh, results)
-    assert "4 committed, 0 to train" in out and out.count("skipped, committed in the store") == 4
+    assert "4 committed; 0 to train" in out and out.count("skipped, committed in the store") == 4
     assert "$ python" not in out and run_dirs(fresh) == set()        # nothing launched
     summary = json.loads((results / "store_test" / "summary.json").read_text())
     assert summary["missing"] == [] and (results / "store_test" / "report.html").exists()
@@ -106,7 +106,7 @@ def test_only_the_run_missing_from_the_store_is_launched(trained, tmp_path, caps
     results, _ = _drop_one(trained, tmp_path)
     out = reproduce_here(capsys, trained[1], tmp_path / "sweep", results, "--dry-run")
     launched = [line for line in out.splitlines() if line.startswith("$ python")]
-    assert "3 committed, 1 to train" in out and out.count("skipped, committed in the store") == 3
+    assert "3 committed; 1 to train" in out and out.count("skipped, committed in the store") == 3
     assert len(launched) == 1 and " experiment=tisb debug=tiny seed=1 " in launched[0]
     assert "hydra.callbacks.store_runs.dir=" in launched[0]
 
@@ -115,7 +115,7 @@ def test_a_thread_count_keeps_the_study_its_store(trained, tmp_path, capsys):
     results, _ = _drop_one(trained, tmp_path)        # num_threads changes how a run computes, not what it trains
     out = reproduce_here(capsys, trained[1], tmp_path / "sweep", results, "num_threads=2", "--dry-run")
     launched = [line for line in out.splitlines() if line.startswith("$ python")]
-    assert "3 committed, 1 to train" in out and "num_threads=2'" not in out     # no other results directory
+    assert "3 committed; 1 to train" in out and "num_threads=2'" not in out     # no other results directory
     assert len(launched) == 1 and "num_threads=2" in launched[0]
 
 

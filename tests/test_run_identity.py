@@ -6,6 +6,7 @@ import csv
 import json
 import os
 import pathlib
+import re
 import signal
 import subprocess
 import sys
@@ -45,10 +46,10 @@ def _strict_json(path):
     return json.loads(pathlib.Path(path).read_text(), parse_constant=bad)
 
 
-LONG = ["debug=tiny", "total_steps=1200", "checkpoint.every=120", "eval.every=400"]
+LONG = ["debug=tiny", "total_steps=600", "checkpoint.every=120", "eval.every=200"]
 
 
-@pytest.mark.parametrize("sig", [pytest.param(signal.SIGTERM, marks=pytest.mark.slow), signal.SIGINT])  # ~50 s each
+@pytest.mark.parametrize("sig", [pytest.param(signal.SIGTERM, marks=pytest.mark.slow), signal.SIGINT])  # ~30 s each
 def test_signal_checkpoints_and_resume_joins_the_curves(tmp_path, sig):
     """SIGTERM / Ctrl-C: a checkpoint at the step the signal arrived, exit 128+signal without a traceback; the
     resumed run's CSVs join the first part's without a gap or a duplicate and equal an uninterrupted run's."""
@@ -63,7 +64,7 @@ def test_signal_checkpoints_and_resume_joins_the_curves(tmp_path, sig):
     assert proc.returncode == 128 + sig, err
     assert "Traceback" not in err and "checkpoint saved" in err
     step = load_checkpoint(cut / "checkpoint.pt")["counters"]["step"]
-    assert 0 < step < 1200
+    assert 0 < step < 600
     assert max(_steps(cut / "train.csv")) <= step
     out = _train(cut).stdout                                  # hydra.run.dir alone: the stored config
     assert f"resuming {cut} from step {step}" in out
@@ -81,10 +82,16 @@ def test_resume_refuses_a_different_config_and_keeps_the_record(tmp_path):
     record = {p: (run / ".hydra" / p).read_bytes() for p in ("config.yaml", "overrides.yaml")}
     res = _train(run, "seed=1", check=False)
     assert res.returncode == 2 and "seed: 0 (stored) -> 1 (this launch)" in res.stderr
-    res = _train(run, "experiment=per", check=False)
-    assert res.returncode == 2 and "buffer.sampler._target_: 'replay.TISBSampler' (stored) -> 'replay.PrioritizedWindowSampler'" in res.stderr
-    res = _train(run, "resume=false", check=False)
-    assert res.returncode == 2 and "resume=false" in res.stderr
+    from hydra import initialize_config_dir
+
+    from training.train import _compose
+
+    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):   # the same check, in-process
+        for overrides, message in [(["experiment=per"], "buffer.sampler._target_: 'replay.TISBSampler' (stored) -> "
+                                                        "'replay.PrioritizedWindowSampler'"),
+                                   (["resume=false"], "resume=false never reuses a run directory")]:
+            with pytest.raises(RunDirError, match=re.escape(message)):
+                open_run(run, _compose(overrides), overrides, _compose)
     assert {p: (run / ".hydra" / p).read_bytes() for p in record} == record
     # the stored overrides given again, or runtime-only keys, are fine: the run is finished and left alone
     before = (run / "summary.json").read_bytes()
@@ -105,7 +112,7 @@ def test_run_without_checkpoint_starts_clean(tmp_path):
     out = _train(run).stdout
     assert out.count("starting from scratch") == 1
     steps = _steps(run / "train.csv")
-    assert steps == sorted(set(steps)) and steps[-1] == 1200
+    assert steps == sorted(set(steps)) and steps[-1] == 600
 
 
 def test_summary_is_strict_json(tmp_path):
@@ -163,7 +170,7 @@ def test_submitit_local_job_is_requeued_and_resumes(tmp_path):
     checkpoints, is requeued by submitit and resumes to the end in the same directory."""
     sweep = tmp_path / "sweep"
     proc = subprocess.Popen([*TRAIN, "-m", "hydra/launcher=submitit_local", "hydra.launcher.timeout_min=10",
-                             *LONG, "total_steps=2000", "progress=false", "seed=0", f"hydra.sweep.dir={sweep}"],
+                             *LONG, "progress=false", "seed=0", f"hydra.sweep.dir={sweep}"],
                             cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     deadline = time.time() + 180
     ckpts = []
@@ -179,8 +186,8 @@ def test_submitit_local_job_is_requeued_and_resumes(tmp_path):
     logs = "".join(p.read_text() for p in sweep.glob(".submitit/*/*_log.*"))
     assert "Requeued job" in logs and "resuming" in logs, logs[-3000:]
     steps = _steps(run / "train.csv")
-    assert steps == sorted(set(steps)) and steps[-1] == 2000
-    assert _strict_json(run / "summary.json")["step"] == 2000
+    assert steps == sorted(set(steps)) and steps[-1] == 600
+    assert _strict_json(run / "summary.json")["step"] == 600
 
 
 def test_run_stored_before_targets_still_resumes(tmp_path):

@@ -13,8 +13,9 @@ For each study this command
 1. launches the runs through Hydra multirun (``python -m training.train -m``), one multirun per group of
    conditions that differ in one override, all seeds at once, into one sweep directory per preset
    (``outputs/reproduce/<preset>``). Every run directory is named by its overrides, so a run shared by two
-   studies (e.g. TISB at f = 0.5 in the ablation and the fraction sweep) runs once, finished runs are skipped and
-   interrupted ones resume: re-running the command after an interruption continues where it stopped;
+   studies (e.g. TISB at f = 0.5 in the ablation and the fraction sweep) runs once, finished runs are skipped
+   (printed, not launched) and interrupted ones resume: re-running the command after an interruption continues
+   where it stopped;
 2. writes ``results/<study>/`` with :func:`analysis.study.write_study`: ``summary.json`` (per-seed values, seed-level
    means and t-intervals, contrasts with exact permutation tests and verdicts, the competence gate, the controls,
    the mouse reference, the power table), ``report.html`` and ``README.md`` with the same tables, figures, and the
@@ -230,22 +231,24 @@ def store_dir(study: dict, out: pathlib.Path, store: str | None, no_store: bool)
     return out.resolve() / "runs" if study.get("store") else None
 
 
-def to_train(conditions: dict[str, list[str]], seeds: dict[str, list[int]], store: pathlib.Path | None
-             ) -> tuple[dict[str, list[int]], list[str]]:
-    """condition → its seeds whose run has not finished in ``store`` (None: every seed), conditions with none
-    left dropped; and one line per skipped (condition, seed)."""
-    if store is None:
-        return seeds, []
+def to_train(conditions: dict[str, list[str]], seeds: dict[str, list[int]], sweep_dir: pathlib.Path,
+             store: pathlib.Path | None = None) -> tuple[dict[str, list[int]], list[str], list[str]]:
+    """condition → its seeds whose run has finished neither in ``store`` nor in ``sweep_dir`` (a relaunched study
+    starts no process for them), conditions with none left dropped; and one line per (condition, seed) skipped as
+    committed in the store, and one per seed skipped as finished in the sweep directory."""
     from analysis.study import find_runs, finished
 
-    todo, skipped = {}, []
-    for name, by_seed in find_runs(conditions, seeds, store).items():
-        left = [s for s, run in by_seed.items() if not finished(run)]
-        skipped += [f"  skipped, committed in the store: {name} seed {s} ({run.name})"
-                    for s, run in by_seed.items() if s not in left]
-        if left:
-            todo[name] = left
-    return todo, skipped
+    stored = find_runs(conditions, seeds, store) if store is not None else {}
+    todo, committed, done = {}, [], []
+    for name, by_seed in find_runs(conditions, seeds, sweep_dir).items():
+        for s, run in by_seed.items():
+            if finished(stored.get(name, {}).get(s)):
+                committed.append(f"  skipped, committed in the store: {name} seed {s} ({stored[name][s].name})")
+            elif finished(run):
+                done.append(f"  skipped, finished in the sweep directory: {name} seed {s} ({run.name})")
+            else:
+                todo.setdefault(name, []).append(s)
+    return todo, committed, done
 
 
 def store_finished(conditions: dict[str, list[str]], seeds: dict[str, list[int]], sweep_dir: pathlib.Path,
@@ -334,11 +337,13 @@ def main(argv=None) -> int:
         for study in studies:
             conds, seeds = condition_overrides(study, preset, extra), condition_seeds(study)
             store = stores[study["name"]]
-            todo, skipped = to_train(conds, seeds, store)
+            todo, committed, done = to_train(conds, seeds, sweep_dir, store)
             n_all, n_todo = sum(map(len, seeds.values())), sum(map(len, todo.values()))
             print(f"{study['name']}: {len(conds)} conditions, {n_all} runs in {sweep_dir}"
-                  + (f"; store {store}: {n_all - n_todo} committed, {n_todo} to train" if store else ""), flush=True)
-            for line in skipped:
+                  + (f"; store {store}: {len(committed)} committed" if store else "")
+                  + (f"; {len(done)} finished in the sweep directory" if done else "") + f"; {n_todo} to train",
+                  flush=True)
+            for line in committed + done:
                 print(line, flush=True)
             chunk = study.get("seeds_per_launch") if args.seeds_per_launch is None else args.seeds_per_launch
             cmds = sweep_commands({n: conds[n] for n in todo}, todo, sweep_dir, launcher, store, chunk or None)
