@@ -68,7 +68,8 @@ def test_world_tables_smoke():
     assert "cold [s] | cached [s] | second [s]" in proc.stdout and "slowest cached load" in proc.stdout
 
 
-def test_precision_speed_smoke():
+@pytest.mark.slow
+def test_precision_speed_smoke():   # bf16 products are emulated (slow) on CPUs without bf16 units: 20-30 s there
     proc = subprocess.run([sys.executable, "benchmarks/precision_speed.py", "--repeats", "1", "--model", "tiny"],
                           cwd=ROOT, check=True, capture_output=True, text=True, timeout=600)
     assert "| update (tiny model" in proc.stdout and "bf16 speed-up" in proc.stdout
@@ -90,7 +91,8 @@ def test_run_cpu_seconds_smoke(tmp_path):
     assert (tmp_path / "this0" / "summary.json").exists() and (tmp_path / "base0" / "summary.json").exists()
 
 
-def test_gym_speed_smoke():
+@pytest.mark.slow
+def test_gym_speed_smoke():   # five interpreters, one per side: 25-40 s
     proc = subprocess.run([sys.executable, "benchmarks/gym_speed.py", "--rounds", "1", "--seconds", "0.1",
                            "--baseline", str(ROOT)], cwd=ROOT, check=True, capture_output=True, text=True)
     for side in ("| gym fast |", "| gym via TorchRL (fast=False) |", "| baseline: `gymnasium.make` default |"):
