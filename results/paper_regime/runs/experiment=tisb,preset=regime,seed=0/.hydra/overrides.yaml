@@ -1,0 +1,4 @@
+- preset=regime
+- experiment=tisb
+- seed=0
+- progress=False
