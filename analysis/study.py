@@ -752,16 +752,16 @@ def _write_html(summary, out_dir, tabs, figures) -> None:
 
 
 def _load_stats(load_log, t0: float, t1: float) -> str:
-    if load_log is None or not pathlib.Path(load_log).exists():
+    """``load_log``: a file, or a list of files (e.g. one per sitting), of 'unix-time load1 ...' lines."""
+    paths = [] if load_log is None else [load_log] if isinstance(load_log, (str, pathlib.Path)) else list(load_log)
+    paths = [pathlib.Path(p) for p in paths if pathlib.Path(p).exists()]
+    if not paths:
         return f"1-min load average when this report was written: {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores"
-    times, vals = [], []
-    for line in pathlib.Path(load_log).read_text().splitlines():
-        parts = line.split()
-        if len(parts) >= 2 and t0 <= float(parts[0]) <= t1:
-            times.append(float(parts[0]))
-            vals.append(float(parts[1]))
-    if not vals:
+    samples = sorted((float(parts[0]), float(parts[1])) for path in paths for line in path.read_text().splitlines()
+                     if len(parts := line.split()) >= 2 and t0 <= float(parts[0]) <= t1)
+    if not samples:
         return "no load samples in the runs' time window"
+    times, vals = [t for t, _ in samples], [v for _, v in samples]
     every = f" every {np.median(np.diff(times)):.0f} s" if len(times) > 1 else ""
     return (f"1-min load average sampled{every} while the runs trained: mean {np.mean(vals):.2f}, "
             f"max {np.max(vals):.2f} on {os.cpu_count()} cores ({len(vals)} samples)")

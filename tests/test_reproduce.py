@@ -114,3 +114,7 @@ def test_load_stats_reads_the_window_and_the_sampling_interval(tmp_path):
     line = _load_stats(log, 1030, 1060)   # the middle two samples only
     assert "sampled every 30 s" in line and "mean 2.50" in line and "max 3.00" in line and "(2 samples)" in line
     assert _load_stats(log, 0, 10) == "no load samples in the runs' time window"
+    later = tmp_path / "later.log"                                   # a second sitting's log, read with the first
+    later.write_text("1150 4.0 1.0 1.0\n1120 6.0 1.0 1.0\n")
+    line = _load_stats([later, log], 1030, 1200)
+    assert "sampled every 30 s" in line and "mean 4.80" in line and "max 9.00" in line and "(5 samples)" in line

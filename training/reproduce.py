@@ -295,8 +295,9 @@ def main(argv=None) -> int:
     ap.add_argument("--mice-paths", nargs="+", default=None,
                     help="mouse Episode JSON files or folders for the reference (as data.paths); default: the "
                          "shipped episodes")
-    ap.add_argument("--load-log", default=None, help="a file of 'unix-time load1 load5 load15' lines sampled "
-                                                     "while the runs trained (for the README's CPU load)")
+    ap.add_argument("--load-log", nargs="+", default=None, help="files of 'unix-time load1 load5 load15' lines "
+                                                                "sampled while the runs trained (e.g. one per "
+                                                                "sitting; for the README's CPU load)")
     args, unknown = ap.parse_known_intermixed_args(argv)   # overrides may follow the options
     if unknown:
         ap.error(f"unrecognised arguments {unknown}")
