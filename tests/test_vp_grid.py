@@ -81,7 +81,9 @@ def test_forward_grid_equals_forward_over_all_pairs(chunk_rows):
     brute = q(_pairs(z, a))                                                          # [K, B, G, out]
     torch.testing.assert_close(q.forward_grid(z, a, chunk_rows=chunk_rows), brute, **VALUE_TOL)
     decoded = q.forward_grid(z, a, decode=lambda x: x.sum(-1, keepdim=True), chunk_rows=chunk_rows)
-    torch.testing.assert_close(decoded, brute.sum(-1, keepdim=True), **VALUE_TOL)
+    # a sum of `out` values, each within atol: up to out * atol apart (seen: 1.3e-6 under pytest-xdist)
+    torch.testing.assert_close(decoded, brute.sum(-1, keepdim=True), rtol=VALUE_TOL["rtol"],
+                               atol=VALUE_TOL["atol"] * brute.shape[-1])
 
 
 def test_forward_grid_needs_no_graph_and_rejects_bad_shapes():
