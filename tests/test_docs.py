@@ -52,7 +52,8 @@ def _lines(path: pathlib.Path):
     if not any(needle in body.lower() for needle in NEEDLES):
         return
     for n, line in enumerate(body.splitlines(), 1):
-        if not any(needle in line.lower() for needle in NEEDLES):
+        low = line.lower()
+        if not any(needle in low for needle in NEEDLES):
             continue
         if any(rel == p and text in line for p, text in PENDING):
             continue
