@@ -143,12 +143,16 @@ class VariancePenalizedTarget(LatentTDTarget):
         variance: ``joint`` (authors'), ``ensemble`` or ``actions`` (see :func:`variance_over`).
         chunk_rows: (state, action) rows of one head evaluated at once (``None``: about 1 MB of activations, see
             :meth:`modules.QEnsemble.forward_grid`; the result does not depend on it).
+        dedup: compute the penalty once per distinct next latent and gather it back (exact: it depends on z'
+            alone). Under fixed-length training episodes most late-training rows are copies of a frozen goal state,
+            so this removes most of the penalty's cost; ``False`` evaluates every row.
     """
 
     def __init__(self, world_model, gamma: float = 0.9833, generator: torch.Generator | None = None,
                  alpha: float = ALPHA, max_variance: float = MAX_VARIANCE, grid_size: int = 20, wait: float = 1.0,
                  actions: Literal["grid", "sample"] = "grid",
-                 variance: Literal["joint", "ensemble", "actions"] = "joint", chunk_rows: int | None = None):
+                 variance: Literal["joint", "ensemble", "actions"] = "joint", chunk_rows: int | None = None,
+                 dedup: bool = True):
         super().__init__(world_model, gamma, generator)
         if grid_size < 1 or (grid_size < 2 and variance != "ensemble"):
             raise ValueError(f"grid_size must be >= 2 (>= 1 for variance='ensemble'), got {grid_size}")
@@ -165,6 +169,7 @@ class VariancePenalizedTarget(LatentTDTarget):
         if chunk_rows is not None and int(chunk_rows) < 1:
             raise ValueError(f"chunk_rows must be >= 1 or None, got {chunk_rows}")
         self.chunk_rows = None if chunk_rows is None else int(chunk_rows)
+        self.dedup = bool(dedup)
 
     def action_set(self) -> torch.Tensor:
         """The G² env-space actions [G², 3] (x, y, wait), converted to the agent's action box."""
@@ -179,19 +184,28 @@ class VariancePenalizedTarget(LatentTDTarget):
         return wm.to_agent(env_actions)
 
     def penalty(self, next_z: torch.Tensor) -> torch.Tensor:
-        """α·clamp(Var, 0, max_variance) at latents [*B, Z] → [*B, 1]."""
+        """α·clamp(Var, 0, max_variance) at latents [*B, Z] → [*B, 1] (once per distinct latent with ``dedup``)."""
         wm = self.world_model
         qe = wm.q_ensemble
+        lead = next_z.shape[:-1]
+        flat = next_z.reshape(-1, next_z.shape[-1])
+        inverse = None
+        if self.dedup and flat.shape[0] > 1:
+            unique, inverse = torch.unique(flat, dim=0, return_inverse=True)
+            if unique.shape[0] < flat.shape[0]:
+                flat = unique
+            else:
+                inverse = None
         was_training = qe.training
         qe.eval()  # the authors compute the target with the model in eval mode: no dropout
         try:
-            lead = next_z.shape[:-1]
-            flat = next_z.reshape(-1, next_z.shape[-1])
             values = qe.forward_grid(flat, self.action_set(), decode=wm.twohot.decode,
-                                     chunk_rows=self.chunk_rows)                  # [K, B, G, 1]
+                                     chunk_rows=self.chunk_rows)                  # [K, U, G, 1]
         finally:
             qe.train(was_training)
-        var = variance_over(values, self.variance).clamp(0.0, self.max_variance)
+        var = variance_over(values, self.variance).clamp(0.0, self.max_variance)  # [U, 1]
+        if inverse is not None:
+            var = var[inverse]                                                     # [B, 1]
         return self.alpha * var.reshape(*lead, 1)
 
     def next_value(self, next_z: torch.Tensor) -> torch.Tensor:

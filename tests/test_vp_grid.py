@@ -110,3 +110,56 @@ def test_penalty_runs_without_dropout_and_restores_the_mode():
 def test_chunk_rows_must_be_positive():
     with pytest.raises(ValueError, match="chunk_rows"):
         VariancePenalizedTarget(_model(TINY), chunk_rows=0)
+
+
+CPU = dict(latent_dim=64, enc_dim=128, mlp_dim=128, num_q=5, num_bins=101, dropout=0.0, activation="silu")
+
+
+def _frozen_rows(wm, n_distinct=5, copies=(1, 40, 3, 200, 8), seed=2):
+    """Latents of a late-training batch: a few distinct states, most rows copies of one (a frozen goal state)."""
+    z = wm.encode(torch.randn(n_distinct, 10, generator=torch.Generator().manual_seed(seed))).detach()
+    rows = torch.cat([z[i:i + 1].expand(c, -1) for i, c in enumerate(copies)])
+    return rows[torch.randperm(rows.shape[0], generator=torch.Generator().manual_seed(seed))]
+
+
+@pytest.mark.parametrize("cfg", [TINY, CPU])
+@pytest.mark.parametrize("actions,variance", [("grid", "joint"), ("sample", "ensemble"), ("grid", "actions")])
+def test_dedup_penalty_is_bit_identical(cfg, actions, variance):
+    """Once per distinct latent, gathered back: exactly (bit for bit) the penalty of every row, any batch shape."""
+    wm = _model(cfg)
+    z = _frozen_rows(wm).reshape(3, -1, cfg["latent_dim"])                  # [3, 84, Z]: a [B, H] batch
+    out = {}
+    for dedup in (True, False):
+        est = VariancePenalizedTarget(wm, generator=torch.Generator().manual_seed(3), grid_size=4,
+                                      actions=actions, variance=variance, dedup=dedup)
+        out[dedup] = est.penalty(z)
+    assert out[True].shape == (3, 84, 1) and (out[False] > 0).all()
+    assert torch.equal(out[True], out[False])
+
+
+def test_dedup_leaves_the_whole_loss_bit_identical():
+    """A TD-MPC2 update's losses with VP on a batch whose next observations repeat: the same bits either way."""
+    from tensordict import TensorDict
+
+    from losses import TDMPC2Loss
+
+    g = torch.Generator().manual_seed(1)
+    frozen = torch.randn(1, 10, generator=g)
+    nxt = torch.randn(16, 3, 10, generator=g)
+    nxt[4:] = frozen                                                        # 36 of 48 rows at one frozen state
+    batch = TensorDict({"observation": torch.randn(16, 3, 10, generator=g), "action": torch.rand(16, 3, 3, generator=g),
+                        ("next", "observation"): nxt,
+                        ("next", "reward"): -(torch.rand(16, 3, 1, generator=g) < 0.3).float(),
+                        ("next", "terminated"): torch.zeros(16, 3, 1, dtype=torch.bool)}, [16, 3])
+    out = {}
+    for dedup in (True, False):
+        torch.manual_seed(0)                                                # the model's initial weights
+        wm = _model(CPU)
+        loss = TDMPC2Loss(wm, discount=0.995, seed=0)
+        loss.make_value_estimator(VariancePenalizedTarget, grid_size=4, dedup=dedup)
+        res = loss(batch.clone())
+        sum(v for k, v in res.items() if k.startswith("loss_")).backward()
+        out[dedup] = (res, [p.grad.clone() for p in wm.parameters() if p.grad is not None])
+    for key in out[True][0].keys():
+        assert torch.equal(out[True][0][key], out[False][0][key]), key
+    assert all(torch.equal(a, b) for a, b in zip(out[True][1], out[False][1]))

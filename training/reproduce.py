@@ -251,6 +251,21 @@ def to_train(conditions: dict[str, list[str]], seeds: dict[str, list[int]], swee
     return todo, committed, done
 
 
+def only(todo: dict[str, list[int]], picks: list[str], conditions) -> dict[str, list[int]]:
+    """``todo`` restricted to ``picks`` (``CONDITION`` or ``CONDITION:S1,S2``), in the order of ``todo``."""
+    keep: dict[str, set[int] | None] = {}
+    for pick in picks:
+        name, _, seeds = pick.partition(":")
+        if name not in conditions:
+            raise SystemExit(f"--only: unknown condition {name!r} (known: {', '.join(conditions)})")
+        try:
+            keep[name] = None if not seeds else {int(x) for x in seeds.split(",")}
+        except ValueError:
+            raise SystemExit(f"--only: seeds must be integers separated by commas, got {pick!r}") from None
+    out = {n: [s for s in ss if keep[n] is None or s in keep[n]] for n, ss in todo.items() if n in keep}
+    return {n: ss for n, ss in out.items() if ss}
+
+
 def store_finished(conditions: dict[str, list[str]], seeds: dict[str, list[int]], sweep_dir: pathlib.Path,
                    store: pathlib.Path) -> list[pathlib.Path]:
     """Export every finished run of the sweep directory that the store lacks (runs finished before the store
@@ -285,6 +300,9 @@ def main(argv=None) -> int:
     ap.add_argument("--seeds-per-launch", type=int, default=None,
                     help="seeds per multirun, replacing the study's seeds_per_launch; 0: every seed of a group in "
                          "one multirun (a cluster, where a multirun's jobs all run at once)")
+    ap.add_argument("--only", nargs="+", default=None, metavar="CONDITION[:SEEDS]",
+                    help="train only these conditions, optionally only these seeds (vp_tdmpc2:0,1: a pilot); the "
+                         "report still covers every run of the study")
     ap.add_argument("--runs-commit", default=None, help="the commit the runs were trained at (for the README; "
                                                         "default: this checkout's)")
     ap.add_argument("--remake", action="store_true", help="no runs needed: re-make results/<study>/ from its "
@@ -339,6 +357,8 @@ def main(argv=None) -> int:
             conds, seeds = condition_overrides(study, preset, extra), condition_seeds(study)
             store = stores[study["name"]]
             todo, committed, done = to_train(conds, seeds, sweep_dir, store)
+            if args.only is not None:
+                todo = only(todo, args.only, conds)
             n_all, n_todo = sum(map(len, seeds.values())), sum(map(len, todo.values()))
             print(f"{study['name']}: {len(conds)} conditions, {n_all} runs in {sweep_dir}"
                   + (f"; store {store}: {len(committed)} committed" if store else "")

@@ -53,6 +53,8 @@ from analysis import metrics
 from analysis.jsonio import write_json
 from cellworld.trajectory import record_episodes
 
+from modules.hardware import hardware
+
 from .checkpoint import check_fits, load_checkpoint, mismatch, save_checkpoint
 from .logger import RunLogger
 from .segment_writer import SegmentWriter
@@ -438,6 +440,7 @@ class Trainer:
                    **({"precision": self.agent.precision, "precision_reason": self.agent.precision_reason}
                       if hasattr(self.agent, "precision_reason") else {}),
                    "train_cpu_s": round(c["train_cpu_s"], 2), "eval_cpu_s": round(c["eval_cpu_s"], 2),
+                   "hardware": hardware(self.device),
                    "best_step": report["best"]["step"],
                    **{f"eval_{k}": v for k, v in report["last"].items()},
                    **{f"best_{k}": v for k, v in report["best"].items() if k != "step"},

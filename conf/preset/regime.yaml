@@ -31,4 +31,4 @@ eval:
   episodes: 100
   num_envs: 100
 checkpoint:
-  every: 10000
+  every: 5000              # a kill (a job's end) loses at most 5k env steps
