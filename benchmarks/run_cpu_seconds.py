@@ -3,6 +3,8 @@
     python benchmarks/run_cpu_seconds.py                                   # CPU preset, tdmpc2 seed 0, vs 44bc15c
     python benchmarks/run_cpu_seconds.py --base 44bc15c --rounds 2 -- experiment=vp_tdmpc2 value.grid_size=4
     python benchmarks/run_cpu_seconds.py --this-overrides agent.compile=true --warm-up   # an option only this side has
+    python benchmarks/run_cpu_seconds.py --base HEAD --base-env MICEBENCH_MKL_AVX512=0 --preset regime --target 0.65 \
+        -- experiment=tdmpc2 total_steps=10000                  # MKL's AVX-512 path (AMD) vs its default, 10k steps
 
 Each round runs ``python -m training.train preset=<preset> <overrides> seed=<seed>`` (what ``training.reproduce``
 runs for one condition and seed, its evaluation schedule included) once from a ``git worktree`` of ``--base`` and
@@ -31,10 +33,10 @@ sys.path.insert(0, str(ROOT))
 from benchmarks.precision_speed import cpu_line  # the CPU model and its vector / matrix flags
 
 
-def run_cpu_seconds(code_dir: pathlib.Path, run_dir: pathlib.Path, args: list[str]) -> float:
+def run_cpu_seconds(code_dir: pathlib.Path, run_dir: pathlib.Path, args: list[str], extra_env=None) -> float:
     """CPU seconds (user + system) of one ``training.train`` process run from ``code_dir``."""
     cmd = [sys.executable, "-m", "training.train", *args, "progress=false", f"hydra.run.dir={run_dir}"]
-    env = {**os.environ, "PYTHONPATH": str(code_dir), "RL_WARNINGS": "0"}
+    env = {**os.environ, "PYTHONPATH": str(code_dir), "RL_WARNINGS": "0", **(extra_env or {})}
     with open(run_dir.parent / f"{run_dir.name}.log", "w") as log:
         proc = subprocess.Popen(cmd, cwd=code_dir, env=env, stdout=log, stderr=subprocess.STDOUT)
         _, status, usage = os.wait4(proc.pid, 0)
@@ -54,7 +56,11 @@ def main(argv=None) -> None:
                     help="overrides for this checkout's runs only (e.g. agent.compile=true, which --base lacks)")
     ap.add_argument("--warm-up", action="store_true", help="a short untimed run of this checkout first "
                     "(fills caches such as torch.compile's on-disk one, as a study's first run does for the others)")
+    ap.add_argument("--base-env", nargs="+", default=[], metavar="NAME=VALUE",
+                    help="environment variables of the base side's runs only (e.g. MICEBENCH_MKL_AVX512=0)")
+    ap.add_argument("--target", type=float, default=0.33, help="the ratio this / base to print beside the result")
     args, overrides = ap.parse_known_args(argv)
+    base_env = dict(v.split("=", 1) for v in args.base_env)
     overrides = [o for o in overrides if o != "--"] or ["experiment=tdmpc2"]
     run_args = [f"preset={args.preset}", *overrides, f"seed={args.seed}"]
     side_args = {"base": run_args, "this": [*run_args, *args.this_overrides]}
@@ -79,7 +85,8 @@ def main(argv=None) -> None:
                     run_dir = tmp / f"{side}{r}"
                     loads.append(os.getloadavg()[0])
                     t0 = time.time()
-                    cpu[side].append(run_cpu_seconds(sides[side], run_dir, side_args[side]))
+                    cpu[side].append(run_cpu_seconds(sides[side], run_dir, side_args[side],
+                                                     base_env if side == "base" else None))
                     loads.append(os.getloadavg()[0])
                     summaries[side].append(json.loads((run_dir / "summary.json").read_text()))
                     print(f"round {r} {side}: {cpu[side][-1]:.0f} CPU s ({time.time() - t0:.0f} s wall)", flush=True)
@@ -90,6 +97,7 @@ def main(argv=None) -> None:
                           check=True).stdout
     med = {k: statistics.median(v) for k, v in cpu.items()}
     extra = f" (this side also {' '.join(args.this_overrides)})" if args.this_overrides else ""
+    extra += f" (base side with {' '.join(args.base_env)})" if args.base_env else ""
     print(f"\n{' '.join(run_args)}{extra}: CPU seconds of the whole run (training and every evaluation); "
           f"{cpu_line()}; {os.cpu_count()} logical cores; 1-min load average {min(loads):.2f}–{max(loads):.2f}\n")
     print("| side | commit | CPU s per round | median | training / evaluation CPU s (summary.json) | "
@@ -101,7 +109,9 @@ def main(argv=None) -> None:
         final = ", ".join(f"{s['eval_success']:.2f}, {s['eval_goal_rate']:.2f}" for s in summaries[side])
         print(f"| {side} | {commit} | {', '.join(f'{x:.0f}' for x in cpu[side])} | {med[side]:.0f} | {split} | "
               f"{final} |")
-    print(f"\nratio this / base: **{med['this'] / med['base']:.2f}×** (target ≤ 0.33)")
+    shim = {side: [s["hardware"].get("mkl_avx512_shim") for s in summaries[side] if "hardware" in s] for side in cpu}
+    print(f"\nMKL AVX-512 path forced (summary.json): base {shim['base']}, this {shim['this']}")
+    print(f"ratio this / base: **{med['this'] / med['base']:.2f}×** (target ≤ {args.target:g})")
 
 
 if __name__ == "__main__":

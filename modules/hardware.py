@@ -2,7 +2,7 @@
 
 The same seed can take another path on another CPU model (different vector units round matrix products
 differently), so every ``summary.json`` and every study report names the machine: CPU model, the vector and matrix
-flags that change torch's kernels, the GPU (if the run used one), torch's version, its threads and BLAS.
+flags that change torch's kernels, the GPU (if the run used one), torch's version, its threads and BLAS, and whether MKL's AVX-512 path was forced (:mod:`modules.mkl_path`).
 """
 from __future__ import annotations
 
@@ -10,6 +10,8 @@ import pathlib
 import platform
 
 import torch
+
+from .mkl_path import active as mkl_avx512_shim
 
 #: the CPU flags that select torch's (MKL's, oneDNN's) kernels
 FLAGS = ("avx2", "fma", "avx512f", "avx512_vnni", "avx512_bf16", "amx_tile", "amx_bf16")
@@ -45,7 +47,8 @@ def hardware(device: torch.device | str = "cpu") -> dict:
     """CPU model and flags, GPU name (on a CUDA ``device``), torch version, threads and BLAS: JSON-ready."""
     name, flags = cpu()
     out = {"cpu": name, "cpu_flags": flags, "torch": torch.__version__, "num_threads": torch.get_num_threads(),
-           "mkl": torch.backends.mkl.is_available(), "cpu_capability": torch.backends.cpu.get_cpu_capability()}
+           "mkl": torch.backends.mkl.is_available(), "cpu_capability": torch.backends.cpu.get_cpu_capability(),
+           "mkl_avx512_shim": mkl_avx512_shim()}
     if torch.device(device).type == "cuda" and torch.cuda.is_available():
         out["gpu"] = torch.cuda.get_device_name(torch.device(device))
     return out

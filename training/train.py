@@ -121,7 +121,10 @@ def check_launcher(argv: list[str]) -> None:
 
 
 if __name__ == "__main__":
+    from modules.mkl_path import ensure
     from .configs import load_plugins
+
+    ensure()            # AMD CPUs with AVX-512: re-executes once with MKL's AVX-512 kernels (modules/mkl_path.py)
 
     check_launcher(sys.argv[1:])
     load_plugins()      # plugins=[mypkg]: imported (their schemas registered) before Hydra composes

@@ -53,7 +53,7 @@ from analysis import metrics
 from analysis.jsonio import write_json
 from cellworld.trajectory import record_episodes
 
-from modules.hardware import hardware
+from modules.hardware import hardware, kind
 
 from .checkpoint import check_fits, load_checkpoint, mismatch, save_checkpoint
 from .logger import RunLogger
@@ -170,7 +170,7 @@ class Trainer:
         self.is_init = torch.ones(self.n, 1, dtype=torch.bool, device=self.device)
         self.counters = {"step": 0, "updates": 0, "pretrained": False, "update_credit": 0.0, "episodes": 0,
                          "evals": 0, "wall_s": 0.0,
-                         "train_cpu_s": 0.0, "eval_cpu_s": 0.0}
+                         "train_cpu_s": 0.0, "eval_cpu_s": 0.0, "hardware_segments": []}
         self.last_eval: dict = {}
         self.last_train: dict = {}
         self._stop: int | None = None  # the signal that asked the loop to stop
@@ -408,6 +408,10 @@ class Trainer:
             print(f"resuming {self.dir} from step {c['step']}", flush=True)
         else:
             self._start_fresh()
+        hw = hardware(self.device)
+        c["hardware_segments"].append({"from_step": int(c["step"]), "hardware": kind(hw),
+                                       "mkl_avx512_shim": hw["mkl_avx512_shim"]})
+        print(f"hardware: {kind(hw)}{', MKL AVX-512 path forced' if hw['mkl_avx512_shim'] else ''}", flush=True)
         self.logger: RunLogger = build(cfg["logger"], "logger", _partial_=True)(run_dir=self.dir, config=cfg,
                                                                       resume_step=c["step"] if resumed else None)
         previous = self._install_signal_handlers()
@@ -440,7 +444,7 @@ class Trainer:
                    **({"precision": self.agent.precision, "precision_reason": self.agent.precision_reason}
                       if hasattr(self.agent, "precision_reason") else {}),
                    "train_cpu_s": round(c["train_cpu_s"], 2), "eval_cpu_s": round(c["eval_cpu_s"], 2),
-                   "hardware": hardware(self.device),
+                   "hardware": hardware(self.device), "hardware_segments": c["hardware_segments"],
                    "best_step": report["best"]["step"],
                    **{f"eval_{k}": v for k, v in report["last"].items()},
                    **{f"best_{k}": v for k, v in report["best"].items() if k != "step"},
