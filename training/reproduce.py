@@ -6,6 +6,7 @@
     python -m training.reproduce ablation --remake                   # re-make it from its committed summary.json
     python -m training.reproduce paper_regime                        # its own preset (regime); continues the study
     python -m training.reproduce paper_regime --launcher slurm --seeds-per-launch 0   # on a cluster: 3 multiruns
+    python -m training.reproduce paper_regime --status               # every run: stored, in progress, CPU-h left
 
 A **study** (``conf/study/<name>.yaml``) names its conditions (each a list of overrides), seeds and contrasts.
 For each study this command
@@ -297,6 +298,8 @@ def main(argv=None) -> int:
     ap.add_argument("--analyze-only", action="store_true", help="skip training; report on the finished runs")
     ap.add_argument("--no-analyze", action="store_true", help="train only")
     ap.add_argument("--dry-run", action="store_true", help="print the multirun commands and stop")
+    ap.add_argument("--status", action="store_true", help="list every run (stored, in progress, not started) and "
+                                                          "the CPU time left, then stop (training.study_status)")
     ap.add_argument("--seeds-per-launch", type=int, default=None,
                     help="seeds per multirun, replacing the study's seeds_per_launch; 0: every seed of a group in "
                          "one multirun (a cluster, where a multirun's jobs all run at once)")
@@ -352,6 +355,14 @@ def main(argv=None) -> int:
     outs = {s["name"]: results_dir(pathlib.Path(args.results), s, label, sweep_dir, args.overwrite_results)
             for s in studies}
     stores = {s["name"]: store_dir(s, outs[s["name"]], args.store, args.no_store) for s in studies}
+    if args.status:
+        from .study_status import format_status, study_status
+
+        for study in studies:
+            rows = study_status(condition_overrides(study, preset, extra), condition_seeds(study), sweep_dir,
+                                stores[study["name"]], outs[study["name"]] / "inflight")
+            print(format_status(study["name"], rows), flush=True)
+        return 0
     if not args.analyze_only:
         for study in studies:
             conds, seeds = condition_overrides(study, preset, extra), condition_seeds(study)
