@@ -32,10 +32,12 @@ key                    shape, dtype         meaning
 text), ``config`` (e.g. the env options) and ``episodes``: one dict per episode (e.g. ``unit`` — the bootstrap
 unit, a seed or a mouse —, ``subject``, ``file``, ``start_step``), always of length E.
 
-On disk (:meth:`Trajectories.save` / :meth:`Trajectories.load`): one ``torch.save`` file holding
-``{"format", "version", "batch_size", "tensors": {key: tensor}, "meta": {...}}``, loadable with
-``torch.load(..., weights_only=True)`` (no pickled code). The suffix ``.traj.pt`` is the convention that
-``python -m analysis.analyze`` looks for.
+On disk (:meth:`Trajectories.save` / :meth:`Trajectories.load`): one ``torch.save`` file, loadable with
+``torch.load(..., weights_only=True)`` (no pickled code), in the compact version-2 form of
+:mod:`cellworld.trajectory_codec` (valid states only, flags as bits, one LZMA stream; every tensor restored bit
+for bit, except the ``approximate`` keys a writer names, rounded to float16). Version-1 files
+(``{"format", "version", "batch_size", "tensors": {key: tensor}, "episode_tensors", "meta"}``, every tensor
+whole) still load. The suffix ``.traj.pt`` is the convention that ``python -m analysis.analyze`` looks for.
 
 :func:`record_episodes` rolls a batched :class:`cellworld.BotEvadeEnv` and returns its episodes in this format.
 """
@@ -49,8 +51,10 @@ from collections.abc import Callable, Sequence
 import torch
 from tensordict import TensorDict, TensorDictBase
 
+from cellworld import trajectory_codec
+
 FORMAT = "micebench.trajectories"
-VERSION = 1
+VERSION = trajectory_codec.VERSION
 SUFFIX = ".traj.pt"
 
 #: per-step keys every trajectory set has (besides ``action``, whose shape depends on the action space)
@@ -179,18 +183,24 @@ class Trajectories:
         return Trajectories(steps, eps, meta)
 
     # ------------------------------------------------------------------ disk
-    def save(self, path) -> pathlib.Path:
-        """Write to ``path`` (one torch.save file, see the module docstring); parents are created."""
+    def save(self, path, approximate: Sequence[str] = ()) -> pathlib.Path:
+        """Write to ``path`` in the compact form (one torch.save file, see the module docstring); parents are
+        created. ``approximate``: keys whose floats are stored rounded to float16 (e.g.
+        :data:`cellworld.trajectory_codec.APPROXIMATE_ROLLOUT` for evaluation rollouts); all others bit for bit."""
         path = pathlib.Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
-        blob = {"format": FORMAT, "version": VERSION, "batch_size": list(self.steps.batch_size),
+        tmp = path.with_name(path.name + ".tmp")
+        torch.save(trajectory_codec.encode(self.blob(), approximate), tmp)
+        os.replace(tmp, path)
+        return path
+
+    def blob(self) -> dict:
+        """The version-1 dict of every tensor whole (on the CPU) and the JSON-able metadata: what :meth:`save`
+        encodes, and a version-1 file's content."""
+        return {"format": FORMAT, "version": 1, "batch_size": list(self.steps.batch_size),
                 "tensors": {k: v.detach().cpu() for k, v in self.steps.items()},
                 "episode_tensors": {k: v.detach().cpu() for k, v in self.episodes.items()},
                 "meta": _jsonable(self.meta)}
-        tmp = path.with_name(path.name + ".tmp")
-        torch.save(blob, tmp)
-        os.replace(tmp, path)
-        return path
 
     @staticmethod
     def load(path) -> Trajectories:
@@ -202,6 +212,11 @@ class Trajectories:
             raise ValueError(f"{path}: not a readable trajectory file ({type(e).__name__}: {e})") from e
         if not isinstance(blob, dict) or blob.get("format") != FORMAT:
             raise ValueError(f"{path}: not a {FORMAT} file (format={blob.get('format') if isinstance(blob, dict) else type(blob).__name__!r})")
+        if blob.get("version") == trajectory_codec.VERSION:
+            try:
+                blob = trajectory_codec.decode(blob)
+            except (ValueError, KeyError, TypeError, IndexError) as e:
+                raise ValueError(f"{path}: invalid trajectory file: {e}") from e
         _check_blob(blob, path)
         e, t = blob["batch_size"]
         steps = TensorDict(blob["tensors"], batch_size=[e, t])

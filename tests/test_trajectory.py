@@ -112,10 +112,11 @@ def test_policy_must_write_action():
 
 
 def _saved(tmp_path, rollout, **edit):
-    """The rollout's file with blob entries replaced (``tensors__key=value`` edits a tensor)."""
+    """The rollout as a version-1 file (every tensor whole, still readable) with blob entries replaced
+    (``tensors__key=value`` edits a tensor): the checks run on what a compact file decodes to as well."""
     tr, _ = rollout
-    p = tr.save(tmp_path / "r.traj.pt")
-    blob = torch.load(p, weights_only=True)
+    p = tmp_path / "r.traj.pt"
+    blob = tr.blob()
     for k, v in edit.items():
         group, _, key = k.partition("__")
         if key:

@@ -3,7 +3,8 @@
 A study that sets ``store: true`` (``conf/study/paper_regime.yaml``) keeps, for each finished run, the files its
 report is made from in ``<store>/<run id>/`` (``results/<study>/runs/`` by default; the run id is the run
 directory's name, i.e. its overrides): :func:`light_files` (``eval.csv``, ``train.csv``, ``summary.json``, the
-evaluation trajectories ``*.traj.pt`` and the stored ``.hydra/config.yaml`` and ``overrides.yaml``), never
+evaluation trajectories ``*.traj.pt``, in the compact form (:func:`compact_copy`), and the stored
+``.hydra/config.yaml`` and ``overrides.yaml``), never
 checkpoints, replay buffers, locks or logs. Committed, the store is what a fresh clone continues from:
 ``python -m training.reproduce`` skips every (condition, seed) whose stored run finished and the report is
 re-made from the store where the sweep directory lacks a run.
@@ -32,6 +33,17 @@ def light_files(run_dir) -> list[pathlib.Path]:
     return [p.relative_to(run_dir) for pattern in LIGHT for p in sorted(run_dir.glob(pattern)) if p.is_file()]
 
 
+def compact_copy(src, dest) -> None:
+    """Copy an evaluation trajectory file in the compact form the store keeps (a run trained by an older version
+    wrote the version-1 form; every metric input stays bit for bit, see :mod:`cellworld.trajectory_codec`),
+    keeping its file times."""
+    from cellworld.trajectory import Trajectories
+    from cellworld.trajectory_codec import APPROXIMATE_ROLLOUT
+
+    Trajectories.load(src).save(dest, approximate=APPROXIMATE_ROLLOUT)
+    shutil.copystat(src, dest)
+
+
 def export(run_dir, store) -> pathlib.Path | None:
     """Copy a finished run's light files to ``<store>/<run dir name>/`` (replacing an older copy); None, nothing
     copied, when the run has not finished. File times are kept (the study's wall-clock line reads them)."""
@@ -45,7 +57,10 @@ def export(run_dir, store) -> pathlib.Path | None:
     shutil.rmtree(tmp, ignore_errors=True)
     for rel in light_files(run_dir):
         (tmp / rel).parent.mkdir(parents=True, exist_ok=True)
-        shutil.copy2(run_dir / rel, tmp / rel)
+        if rel.name.endswith(".traj.pt"):
+            compact_copy(run_dir / rel, tmp / rel)
+        else:
+            shutil.copy2(run_dir / rel, tmp / rel)
     shutil.rmtree(dest, ignore_errors=True)
     tmp.rename(dest)
     return dest

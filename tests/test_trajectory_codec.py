@@ -1,0 +1,170 @@
+"""The compact trajectory form (cellworld.trajectory_codec): bit-for-bit round trips, float16 only where a writer
+asks for it, every metric unchanged, malformed files rejected, and the committed runs converted without changing
+what any metric reads."""
+import json
+import math
+import pathlib
+
+import pytest
+import torch
+
+from analysis.metrics import population_metrics, reference
+from cellworld import BotEvadeEnv
+from cellworld.trajectory import Trajectories, from_episodes, record_episodes
+from cellworld.trajectory_codec import APPROXIMATE_ROLLOUT, tensor_digest
+from cellworld.world import World
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+FINGERPRINTS = ROOT / "tests" / "data" / "stored_trajectories.json"
+WORLD = World.load("21_05")
+#: what the metrics read: kept bit for bit whatever a writer approximates
+METRIC_INPUTS = ("prey_pose", "predator_visible", "puffed", "goal_reached", "mask", "done", "reward", "length",
+                 "episode_id", "seed", "env_index", "meta")
+#: a stored run's committed files (the issue's bound)
+RUN_BYTES = 300_000
+
+
+def _random_policy(n, seed):
+    g = torch.Generator().manual_seed(seed)
+
+    def policy(td):
+        td.set("action", torch.rand(n, 3, generator=g))
+        return td
+    return policy
+
+
+@pytest.fixture(scope="module")
+def rollouts():
+    """A random walker in both episode modes: fixed-length episodes (a frozen tail after the goal) and
+    terminating ones, with the predator seen and puffing."""
+    out = []
+    for mode, seed in (("fixed_length", 0), ("terminate", 1)):
+        env = BotEvadeEnv(num_envs=4, max_steps=60, episode_mode=mode)
+        out.append(record_episodes(env, _random_policy(4, seed), 6, seed=seed, condition=mode))
+    return out
+
+
+def _same_bits(a: torch.Tensor, b: torch.Tensor) -> bool:
+    return a.dtype == b.dtype and a.shape == b.shape and tensor_digest(a) == tensor_digest(b)
+
+
+def _metrics_equal(a: dict, b: dict) -> bool:
+    return a.keys() == b.keys() and all(x == y or (math.isnan(x) and math.isnan(y)) for x, y in
+                                        ((a[k], b[k]) for k in a))
+
+
+def test_exact_round_trip_and_size(rollouts, tmp_path):
+    for tr in rollouts:
+        p = tr.save(tmp_path / "x.traj.pt")
+        back = Trajectories.load(p)
+        assert list(back.steps.keys()) == list(tr.steps.keys())
+        for k in list(tr.steps.keys()) + list(tr.episodes.keys()):
+            assert _same_bits(tr[k], back[k]), k
+        assert back.meta == json.loads(json.dumps(tr.meta))
+        torch.save(tr.blob(), tmp_path / "v1.traj.pt")      # the version-1 form: every tensor whole
+        assert p.stat().st_size < (tmp_path / "v1.traj.pt").stat().st_size / 2
+
+
+def test_approximate_keys_are_float16_and_every_metric_is_unchanged(rollouts, tmp_path):
+    mice = reference(rollouts[0], WORLD)
+    for tr in rollouts:
+        back = Trajectories.load(tr.save(tmp_path / "a.traj.pt", approximate=APPROXIMATE_ROLLOUT))
+        for k in METRIC_INPUTS[:-1]:
+            assert _same_bits(tr[k], back[k]), k
+        for k in ("predator_pose", "action"):
+            assert _same_bits(back[k], tr[k].half().float()), k
+        obs, vis = tr["observation"], tr["predator_visible"]
+        assert bool(vis.any()) and bool((~vis & tr.mask).any())
+        # the shown predator pose (fields 3-5) follows the rounded predator pose; every other field is exact
+        want = obs.clone()
+        want[..., 3:6] = torch.where(vis.unsqueeze(-1), tr["predator_pose"].half().float(), torch.zeros(()))
+        assert torch.equal(obs[..., 3:6], torch.where(vis.unsqueeze(-1), tr["predator_pose"], torch.zeros(())))
+        assert _same_bits(back["observation"], want)
+        assert _same_bits(back["observation"][..., [0, 1, 2, 6, 7, 8, 9]], obs[..., [0, 1, 2, 6, 7, 8, 9]])
+        assert _metrics_equal(population_metrics(tr, mice, WORLD, 4), population_metrics(back, mice, WORLD, 4))
+
+
+def test_odd_contents_round_trip(tmp_path):
+    """Discrete actions, float64 and extra keys, NaN / -0.0 values, padding that is not zero, a mask that is not
+    the lengths' and columns that copy nothing: all stored whole where needed, bit for bit."""
+    g = torch.Generator().manual_seed(3)
+    eps = []
+    for n in (4, 9, 0):
+        pose = torch.rand(n + 1, 3, generator=g)
+        eps.append({"prey_pose": pose, "predator_pose": torch.rand(n + 1, 3, generator=g),
+                    "predator_visible": torch.rand(n + 1, generator=g) < 0.5,
+                    "puffed": torch.rand(n + 1, generator=g) < 0.2, "goal_reached": torch.zeros(n + 1, dtype=torch.bool),
+                    "observation": torch.cat([pose, torch.randn(n + 1, 8, generator=g)], -1),
+                    "action": torch.randint(0, 295, (n + 1,), generator=g), "reward": -torch.zeros(n + 1),
+                    "extra": torch.randn(n + 1, 2, generator=g, dtype=torch.float64)})
+    tr = from_episodes(eps, {"source": "test", "not_a_number": float("nan")})
+    tr.steps.get("extra")[1, 3, 1] = float("nan")
+    tr.steps.get("observation")[0, 1, 5] = -0.0
+    tr.steps.get("extra")[0, 7, 1] = 2.0                    # non-zero padding: "extra" is stored whole
+    back = Trajectories.load(tr.save(tmp_path / "o.traj.pt", approximate=("action",)))
+    for k in list(tr.steps.keys()) + list(tr.episodes.keys()):
+        assert _same_bits(tr[k], back[k]), k      # an integer action is exact even when named approximate
+
+
+@pytest.mark.parametrize("edit, match", [
+    (lambda b: b.update(payload=b["payload"][:-9]), "corrupted"),
+    (lambda b: b["fields"][0].update(at=[0, 10 ** 9]), "do not fit"),
+    (lambda b: b["fields"][0].update(dtype="Tensor"), "corrupted"),
+    (lambda b: next(c for f in b["fields"] for c in f.get("columns", []) if "store" in c).update(store="object"),
+     "storage type"),
+    (lambda b: b.update(batch_size=[2, -1]), "batch_size"),
+    (lambda b: b.update(meta_json=torch.zeros(5, dtype=torch.uint8)), "corrupted"),
+])
+def test_malformed_compact_files_raise(rollouts, tmp_path, edit, match):
+    p = rollouts[1].save(tmp_path / "m.traj.pt")
+    blob = torch.load(p, weights_only=True)
+    edit(blob)
+    torch.save(blob, p)
+    with pytest.raises(ValueError, match=match) as err:
+        Trajectories.load(p)
+    assert str(p) in str(err.value)
+
+
+def _records() -> dict:
+    return json.loads(FINGERPRINTS.read_text())
+
+
+def test_committed_trajectories_are_compact_and_keep_every_metric_input():
+    """Every committed ``*.traj.pt`` is in the compact form; the converted ones decode to the recorded tensors,
+    and what the metrics read is bit for bit what the original files held."""
+    records = _records()
+    files = sorted(str(p.relative_to(ROOT)) for p in (ROOT / "results").rglob("*.traj.pt"))
+    assert files, "no committed trajectories found"
+    for name in files:
+        blob = torch.load(ROOT / name, weights_only=True)
+        assert blob.get("version") == 2, f"{name} is not compact: run scripts/compact_trajectories.py on it"
+    assert set(records) <= set(files), f"recorded files missing: {sorted(set(records) - set(files))}"
+    for name, rec in records.items():
+        tr = Trajectories.load(ROOT / name)
+        got = {k: tensor_digest(v) for k, v in tr.steps.items()} | {k: tensor_digest(v) for k, v in tr.episodes.items()}
+        for k, h in got.items():
+            assert h == rec["stored"][k], f"{name}: {k!r} no longer decodes to what was stored"
+        for k in METRIC_INPUTS[:-1]:
+            assert rec["stored"][k] == rec["original"][k], f"{name}: {k!r} changed in the conversion"
+        assert rec["stored"]["meta"] == rec["original"]["meta"]
+        assert set(rec["max_abs_change"]) <= {"predator_pose", "action", "observation"}
+
+
+def test_committed_runs_fit_the_bound():
+    """Every stored run of a study (results/<study>/runs/<run id>/) commits at most 300 KB."""
+    runs = [r for r in (ROOT / "results").glob("*/runs/*") if r.is_dir()]
+    assert runs
+    sizes = {str(r.relative_to(ROOT)): sum(p.stat().st_size for p in r.rglob("*") if p.is_file()) for r in runs}
+    big = {r: s for r, s in sizes.items() if s > RUN_BYTES}
+    assert not big, f"stored runs over {RUN_BYTES} bytes: {big}"
+
+
+def test_committed_metrics_unchanged():
+    """population_metrics of converted committed files equal those of the originals, recorded before converting
+    (the largest file and the smallest, to keep the test short; the script recorded all of them)."""
+    records = {k: v for k, v in _records().items() if "metrics" in v}
+    by_size = sorted(records, key=lambda k: records[k]["bytes_before"])
+    for name in (by_size[0], by_size[-1]):
+        tr = Trajectories.load(ROOT / name)
+        got = population_metrics(tr, None, World.load(tr.meta.get("world", "21_05")), matched_n=len(tr))
+        assert _metrics_equal(got, records[name]["metrics"]), name
