@@ -168,3 +168,23 @@ def test_committed_metrics_unchanged():
         tr = Trajectories.load(ROOT / name)
         got = population_metrics(tr, None, World.load(tr.meta.get("world", "21_05")), matched_n=len(tr))
         assert _metrics_equal(got, records[name]["metrics"]), name
+
+
+def test_the_store_keeps_a_version_1_file_compact(rollouts, tmp_path):
+    """A run trained by an older version wrote the version-1 form: its copy into the store is compact, with every
+    metric input bit for bit and the file times kept."""
+    import os
+
+    from training.run_store import compact_copy
+
+    tr = rollouts[0]
+    src = tmp_path / "old.traj.pt"
+    torch.save(tr.blob(), src)
+    os.utime(src, (1_000_000_000, 1_000_000_000))
+    compact_copy(src, tmp_path / "new.traj.pt")
+    new = tmp_path / "new.traj.pt"
+    assert torch.load(new, weights_only=True)["version"] == 2 and new.stat().st_mtime == 1_000_000_000
+    back = Trajectories.load(new)
+    for k in METRIC_INPUTS[:-1]:
+        assert _same_bits(tr[k], back[k]), k
+    assert _same_bits(back["action"], tr["action"].half().float())

@@ -36,11 +36,17 @@ def light_files(run_dir) -> list[pathlib.Path]:
 def compact_copy(src, dest) -> None:
     """Copy an evaluation trajectory file in the compact form the store keeps (a run trained by an older version
     wrote the version-1 form; every metric input stays bit for bit, see :mod:`cellworld.trajectory_codec`),
-    keeping its file times."""
+    keeping its file times. A file that is not a readable trajectory is copied as it is: the report that reads it
+    names it."""
     from cellworld.trajectory import Trajectories
     from cellworld.trajectory_codec import APPROXIMATE_ROLLOUT
 
-    Trajectories.load(src).save(dest, approximate=APPROXIMATE_ROLLOUT)
+    try:
+        traj = Trajectories.load(src)
+    except ValueError:
+        shutil.copy2(src, dest)
+        return
+    traj.save(dest, approximate=APPROXIMATE_ROLLOUT)
     shutil.copystat(src, dest)
 
 
