@@ -75,6 +75,11 @@ def _unshuffle(raw: bytes, dtype: np.dtype, n: int) -> np.ndarray:
     return np.frombuffer(raw, np.uint8).reshape(size, n).T.copy().view(dtype).reshape(n)
 
 
+def _bits(raw: bytes, n: int) -> np.ndarray:
+    """The ``n`` flags packed in ``raw`` (``np.packbits`` order)."""
+    return np.unpackbits(np.frombuffer(raw, np.uint8), count=n).astype(bool)
+
+
 def _int_type(a: np.ndarray) -> np.dtype:
     """The smallest signed integer type holding every value of ``a``."""
     lo, hi = (int(a.min()), int(a.max())) if a.size else (0, 0)
@@ -136,8 +141,9 @@ def encode(blob: dict, approximate=()) -> dict:
     mask, length = steps["mask"], eps["length"]
     w = _Writer()
     fields, exact_cols = [], []   # exact_cols: (key, column index, np values) of exact float columns, for copies
-    canonical_mask = bool(torch.equal(mask, torch.arange(t).unsqueeze(0) <= length.unsqueeze(1)))
-    canonical_done = "done" in steps and bool(torch.equal(steps["done"], torch.arange(t).unsqueeze(0) == length.unsqueeze(1)))
+    ar = torch.arange(t).unsqueeze(0)
+    canonical_mask = bool(torch.equal(mask, ar <= length.unsqueeze(1)))
+    canonical_done = "done" in steps and bool(torch.equal(steps["done"], ar == length.unsqueeze(1)))
     approx_cols = {}              # (key, column) -> original float values on the stored rows, for followers
     expected = {"tensors": {}, "episode_tensors": {}}    # what decoding must give back, bit for bit
     ordered = [("episodes", k) for k in eps.keys()] + [("steps", k) for k in steps.keys() if k in approximate]
@@ -290,8 +296,7 @@ def _decode(packed: dict) -> dict:
         inner = shape[2:] if spec["group"] == "steps" else shape[1:]
         width = int(np.prod(inner)) if inner else 1
         if spec["how"] == "bits":
-            a = np.unpackbits(np.frombuffer(take(spec["at"], -(-n * width // 8)), np.uint8),
-                              count=n * width).astype(bool)
+            a = _bits(take(spec["at"], -(-n * width // 8)), n * width)
             rows = torch.from_numpy(a.reshape(n, width))
         elif spec["how"] == "int":
             a = _unshuffle(take(spec["at"], n * width * store(spec["store"]).itemsize), store(spec["store"]), n * width)
@@ -311,13 +316,13 @@ def _decode(packed: dict) -> dict:
                     col = col.astype(np_dtype)
                     done_cols[(key, c)] = col
                 elif "follow" in entry:
-                    nz = np.unpackbits(np.frombuffer(take(entry["nonzero"], -(-n // 8)), np.uint8), count=n).astype(bool)
+                    nz = _bits(take(entry["nonzero"], -(-n // 8)), n)
                     col = np.where(nz, done_cols[tuple(entry["follow"])], 0).astype(np_dtype)
                 else:
                     sd = store(entry["store"])
                     vals = _unshuffle(take(entry["at"], entry["n"] * sd.itemsize), sd, entry["n"])
                     if "nonzero" in entry:
-                        nz = np.unpackbits(np.frombuffer(take(entry["nonzero"], -(-n // 8)), np.uint8), count=n).astype(bool)
+                        nz = _bits(take(entry["nonzero"], -(-n // 8)), n)
                         if int(nz.sum()) != entry["n"]:
                             raise ValueError(f"{key!r}: the non-zero bitmap does not match the stored values")
                         col = np.zeros(n, sd)

@@ -20,7 +20,7 @@ WORLD = World.load("21_05")
 #: what the metrics read: kept bit for bit whatever a writer approximates
 METRIC_INPUTS = ("prey_pose", "predator_visible", "puffed", "goal_reached", "mask", "done", "reward", "length",
                  "episode_id", "seed", "env_index", "meta")
-#: a stored run's committed files (the issue's bound)
+#: the most a stored run's committed files may take (bytes): 50 runs add at most 15 MB to a clone
 RUN_BYTES = 300_000
 
 
@@ -93,7 +93,8 @@ def test_odd_contents_round_trip(tmp_path):
         pose = torch.rand(n + 1, 3, generator=g)
         eps.append({"prey_pose": pose, "predator_pose": torch.rand(n + 1, 3, generator=g),
                     "predator_visible": torch.rand(n + 1, generator=g) < 0.5,
-                    "puffed": torch.rand(n + 1, generator=g) < 0.2, "goal_reached": torch.zeros(n + 1, dtype=torch.bool),
+                    "puffed": torch.rand(n + 1, generator=g) < 0.2,
+                    "goal_reached": torch.zeros(n + 1, dtype=torch.bool),
                     "observation": torch.cat([pose, torch.randn(n + 1, 8, generator=g)], -1),
                     "action": torch.randint(0, 295, (n + 1,), generator=g), "reward": -torch.zeros(n + 1),
                     "extra": torch.randn(n + 1, 2, generator=g, dtype=torch.float64)})

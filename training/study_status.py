@@ -19,6 +19,7 @@ A run is
 from __future__ import annotations
 
 import csv
+import json
 import math
 import pathlib
 import re
@@ -30,8 +31,6 @@ STORED, RUNNING, PACKED, NOT_STARTED = "stored", "in progress", "in progress (pa
 
 
 def _summary(run: pathlib.Path) -> dict:
-    import json
-
     try:
         return json.loads((run / "summary.json").read_text())
     except (OSError, ValueError):
