@@ -38,6 +38,31 @@ def walk(obj, limit: int = MAX_NODES, where: str = "config"):
             stack += [(f"{path}[{i}]", v) for i, v in reversed(list(enumerate(node)))]
 
 
+#: brackets an override or a stored value may nest (a training config nests 4 deep)
+MAX_DEPTH = 64
+
+
+def nesting(text: str) -> int:
+    """The deepest bracket nesting (``[``, ``{``, ``(``) of ``text``, counted in one pass (no parser recursion)."""
+    depth = deepest = 0
+    for c in text:
+        if c in "[{(":
+            depth += 1
+            deepest = max(deepest, depth)
+        elif c in "]})":
+            depth -= 1
+    return deepest
+
+
+def check_arguments(argv, limit: int = MAX_DEPTH) -> None:
+    """Refuse (``SystemExit``, one line) a command-line argument nested deeper than ``limit`` brackets before
+    Hydra parses it (its parser recurses: 5,000 levels are a RecursionError traceback)."""
+    for a in argv:
+        if nesting(a) > limit:
+            key = a.split("=", 1)[0][:60]
+            raise SystemExit(f"error: {key}: a value nested {nesting(a)} brackets deep; at most {limit} are taken")
+
+
 def load_yaml(path, limit: int = MAX_NODES):
     """A stored YAML file (safe loader: plain data only) whose alias-expanded size is at most ``limit`` nodes."""
     path = pathlib.Path(path)
@@ -45,6 +70,8 @@ def load_yaml(path, limit: int = MAX_NODES):
         data = yaml.safe_load(path.read_text())
     except yaml.YAMLError as e:
         raise ValueError(f"{path}: not a valid YAML file ({type(e).__name__}: {str(e)[:200]})") from None
+    except RecursionError:  # the safe loader's composer recurses once per nesting level
+        raise ValueError(f"{path}: nested too deeply to be a stored config (a training config nests 4 deep)") from None
     for _ in walk(data, limit, str(path)):
         pass
     return data

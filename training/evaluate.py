@@ -40,22 +40,56 @@ def _checkpoint_of(run_dir, which: str = "last") -> pathlib.Path:
 
 
 def _recompose(run_dir) -> dict:
-    """The config of a run's stored overrides, composed from today's ``conf/``."""
+    """The config of a run's stored overrides (checked: :func:`training.run_dir.check_overrides`), composed from
+    today's ``conf/``; inside an app (evaluate, policy_kl: Hydra already initialised on ``conf/``) with its
+    Hydra, else with a Hydra of its own."""
     from hydra import compose, initialize_config_dir
+    from hydra.core.global_hydra import GlobalHydra
     from omegaconf import OmegaConf
 
     from .run_dir import stored_overrides
 
     overrides = stored_overrides(run_dir)
+
+    def train_cfg():
+        return OmegaConf.to_container(compose(config_name="train", overrides=list(overrides)), resolve=True,
+                                      enum_to_str=True)
+    if GlobalHydra.instance().is_initialized():
+        return train_cfg()
     conf = pathlib.Path(__file__).resolve().parents[1] / "conf"
     with initialize_config_dir(config_dir=str(conf), version_base="1.3"):
-        return OmegaConf.to_container(compose(config_name="train", overrides=list(overrides)), resolve=True, enum_to_str=True)
+        return train_cfg()
+
+
+_OLD = ("it was saved by an older micebench, before the configs named their classes (_target_): evaluate it with "
+        "the micebench version that trained it, or retrain it")
+
+
+def _with_targets(cfg: dict, run_dir, path) -> dict:
+    """``cfg`` with the ``_target_`` keys of its run's stored overrides where an old run lacks them
+    (:func:`training.run_dir.with_targets`); an old run that cannot be completed is refused naming it."""
+    from .checkpoint import CheckpointError
+    from .run_dir import RunDirError, with_targets
+    from .setup import OLD_LAYOUT
+
+    if "_target_" in (cfg.get("agent") or {}):
+        return cfg
+    old = [".".join(k) for k in OLD_LAYOUT if isinstance(cfg.get(k[0]), dict) and k[1] in cfg[k[0]]]
+    if old:
+        raise CheckpointError(f"{path}: its stored config has keys of an earlier layout ({', '.join(old)}): {_OLD}")
+    try:
+        return with_targets(cfg, lambda: _recompose(run_dir))
+    except RunDirError as e:
+        raise CheckpointError(f"{path}: {_OLD}; its stored overrides cannot be recomposed: {e}") from None
+    except Exception as e:  # noqa: BLE001: Hydra's composition errors (an override today's conf/ lacks)
+        text = (str(e).strip().splitlines() or [""])[0][:200]
+        raise CheckpointError(f"{path}: {_OLD}; its stored overrides no longer compose ({type(e).__name__}: "
+                              f"{text})") from None
 
 
 def load_agent(run_dir, device="cpu", checkpoint: str = "last"):
     """(training config, agent with the weights of its ``last`` or ``best`` checkpoint) of a training run directory."""
     from .checkpoint import CheckpointError, check_fits, load_checkpoint, mismatch
-    from .run_dir import with_targets
     from .setup import make_agent, make_env
     from .targets import check_targets, walk
 
@@ -70,13 +104,14 @@ def load_agent(run_dir, device="cpu", checkpoint: str = "last"):
             pass
     except ValueError as e:
         raise CheckpointError(str(e)) from None
-    cfg = with_targets(cfg, lambda: _recompose(run_dir))
+    cfg = _with_targets(cfg, run_dir, path)
     check_targets(cfg, source=f"{path} (its stored config)")   # it names no code but the project's own classes
     try:
         env = make_env(cfg["env"], 1, device, cfg["intrinsic"])
         agent = make_agent(cfg, env, device)
     except (KeyError, TypeError) as e:
-        raise CheckpointError(f"{path}: its stored config cannot build the agent ({type(e).__name__}: {e})") from None
+        raise CheckpointError(f"{path}: its stored config cannot build the agent ({type(e).__name__}: {e}); "
+                              "evaluate it with the micebench version that trained it, or retrain it") from None
     check_fits(path, {"agent": agent.state_dict()}, state)
     try:
         agent.load_state_dict(state["agent"])

@@ -22,11 +22,12 @@ from __future__ import annotations
 import fcntl
 import os
 import pathlib
+import re
 from collections.abc import Callable
 
 import yaml
 
-from analysis.stored import RUNTIME_KEYS, launch_id, load_overrides  # noqa: F401  (launch_id: registers ${launch_id:})
+from analysis.stored import MAX_DEPTH, RUNTIME_KEYS, launch_id, load_overrides, nesting  # noqa: F401  (launch_id: registers ${launch_id:})
 
 from .targets import TargetError, check_targets, load_yaml
 
@@ -83,13 +84,57 @@ def stored_config(run_dir) -> dict | None:
     return cfg
 
 
+#: a stored override: ``key=value`` or ``+key=value`` / ``++key=value``, the key a dotted path of identifiers
+_OVERRIDE = re.compile(r"(\+{0,2})([A-Za-z_]\w*(?:\.[A-Za-z_][\w-]*)*)=(.*)", re.S)
+
+
+def check_overrides(overrides, source) -> list[str]:
+    """Refuse (:class:`RunDirError`, naming ``source`` and the override) stored overrides that are anything but
+    ``key=value`` of a key of the training config: no ``hydra.*`` key (``hydra.searchpath=[pkg://<module>]``
+    would import a module when composed), no interpolation (``${oc.env:X}``: never evaluated, nor printed
+    resolved), no sweep or other grammar a single run's overrides never hold. Checked before anything composes."""
+    import dataclasses
+
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+
+    from .configs import TrainSchema
+
+    known = {f.name for f in dataclasses.fields(TrainSchema)} - {"defaults"}
+    parser = OverridesParser.create()
+    for o in overrides:
+        m = _OVERRIDE.fullmatch(o)
+        why = None
+        if m is None:
+            why = "not a plain key=value override"
+        elif m.group(2).split(".")[0] not in known:
+            why = (f"{m.group(2).split('.')[0]!r} is not a key of the training config (a run stores only its own "
+                   "overrides; hydra.* and other keys are never composed from a run directory)")
+        elif "$" in m.group(3):
+            why = "an interpolation (never evaluated from a run directory)"
+        elif nesting(m.group(3)) > MAX_DEPTH:
+            why = f"nested {nesting(m.group(3))} brackets deep (at most {MAX_DEPTH})"
+        else:
+            try:
+                parsed = parser.parse_override(o)
+                why = "a sweep (a run's stored overrides are single values)" if parsed.is_sweep_override() else None
+            except Exception as e:  # noqa: BLE001: Hydra's grammar errors, RecursionError of absurd nesting
+                why = f"not a valid override ({type(e).__name__})"
+        if why:
+            text = o if len(o) <= 80 else o[:77] + "..."
+            raise RunDirError(f"{source}: refusing the stored override {text!r}: {why}. Stored overrides are "
+                              "plain key=value lines of training config keys; fix or delete the file (the run's "
+                              ".hydra/config.yaml is what resumes), or start a new run")
+    return list(overrides)
+
+
 def stored_overrides(run_dir) -> list[str]:
-    """The run's ``.hydra/overrides.yaml`` (a list of strings; missing: none)."""
+    """The run's ``.hydra/overrides.yaml`` (a list of strings; missing: none), checked by :func:`check_overrides`
+    before anything composes them."""
     path = pathlib.Path(run_dir) / OVERRIDES
     if not path.exists():
         return []
     try:
-        return load_overrides(path)
+        return check_overrides(load_overrides(path), path)
     except (OSError, ValueError) as e:
         raise RunDirError(str(e)) from None
 

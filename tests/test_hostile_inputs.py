@@ -1,0 +1,144 @@
+"""The probe list of hostile and careless inputs (issue 36): each bad input is fed in-process and its outcome
+asserted: a refusal naming the key, the value and the allowed range (or the file), nothing run, nothing leaked,
+nothing left behind. See docs/SECURITY.md."""
+from __future__ import annotations
+
+import pathlib
+import sys
+
+import pytest
+import torch
+import yaml
+from hydra import compose, initialize_config_dir
+from omegaconf import OmegaConf
+
+import training  # noqa: F401  (registers the schemas)
+from training.checkpoint import CheckpointError
+from training.run_dir import RunDirError, check_overrides
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+TINY = ["debug=tiny", "agent=dqn"]
+
+
+def _compose(*overrides):
+    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
+        return compose(config_name="train", overrides=list(overrides))
+
+
+@pytest.fixture(scope="module")
+def tiny_cfg() -> dict:
+    return OmegaConf.to_container(_compose(*TINY), resolve=True, enum_to_str=True)
+
+
+@pytest.fixture
+def marker_module(tmp_path, monkeypatch):
+    """(module name, marker file): importing the module creates the marker."""
+    marker = tmp_path / "imported"
+    pkg = tmp_path / "site"
+    pkg.mkdir()
+    (pkg / "evil_probe_mod.py").write_text(f"open({str(marker)!r}, 'w').close()\n")
+    monkeypatch.syspath_prepend(str(pkg))
+    sys.modules.pop("evil_probe_mod", None)
+    return "evil_probe_mod", marker
+
+
+def _strip_targets(node):
+    if isinstance(node, dict):
+        return {k: _strip_targets(v) for k, v in node.items() if k not in ("_target_", "_partial_")}
+    return node
+
+
+def _run_dir(tmp_path, cfg, overrides, name="run") -> pathlib.Path:
+    run = tmp_path / name
+    (run / ".hydra").mkdir(parents=True)
+    (run / ".hydra" / "config.yaml").write_text(yaml.safe_dump(cfg, sort_keys=False))
+    (run / ".hydra" / "overrides.yaml").write_text(yaml.safe_dump(list(overrides)))
+    return run
+
+
+# ------------------------------------------------------------------------------------------ stored overrides
+@pytest.mark.parametrize("override, why", [
+    ("hydra.searchpath=[pkg://evil_probe_mod]", "'hydra' is not a key of the training config"),
+    ("+hydra.job.env_set.X=1", "'hydra' is not a key"),
+    ("seed=${oc.env:PROBE_SECRET}", "an interpolation"),
+    ("seed='${oc.env:PROBE_SECRET}'", "an interpolation"),
+    ("seed=0,1", "a sweep"),
+    ("seed=range(3)", "a sweep"),
+    ("~seed", "not a plain key=value"),
+    ("hydra/launcher=local", "not a plain key=value"),
+    ("nonsense.key=1", "'nonsense' is not a key"),
+    pytest.param("seed=" + "[" * 5000 + "]" * 5000, "nested 5000 brackets deep", id="5000-deep"),
+    ("seed=[[a]", "not a valid override"),
+])
+def test_stored_overrides_are_plain_key_values_of_training_keys(override, why, monkeypatch):
+    monkeypatch.setenv("PROBE_SECRET", "s3cr3t-value")
+    with pytest.raises(RunDirError, match="refusing the stored override") as e:
+        check_overrides([override], "run/.hydra/overrides.yaml")
+    assert why in str(e.value) and "run/.hydra/overrides.yaml" in str(e.value)
+    assert "s3cr3t-value" not in str(e.value)
+    check_overrides(["seed=0", "experiment=tisb", "data.paths=[a,b]", "+value.a=1"], "ok")   # plain ones pass
+
+
+def test_resume_with_a_crafted_searchpath_imports_nothing(tmp_path, tiny_cfg, marker_module):
+    from training.train import run
+
+    name, marker = marker_module
+    run_dir = _run_dir(tmp_path, tiny_cfg, [*TINY, f"hydra.searchpath=[pkg://{name}]"])
+    for extra in ([], ["seed=1"]):          # a plain resume, and one whose extra override makes it recompose
+        with pytest.raises(RunDirError, match=r"overrides.yaml: refusing the stored override 'hydra.searchpath"):
+            run(OmegaConf.create(tiny_cfg), str(run_dir), extra)
+    assert not marker.exists()
+
+
+# ------------------------------------------------------------------------------------ old runs (no _target_)
+@pytest.fixture(scope="module")
+def old_run(tmp_path_factory, tiny_cfg) -> pathlib.Path:
+    """A tiny run whose checkpoint config has no ``_target_`` keys (stored before the configs named classes)."""
+    from training.trainer import Trainer
+
+    run = tmp_path_factory.mktemp("old") / "run"
+    Trainer({**tiny_cfg, "progress": False}, run).save()
+    state = torch.load(run / "checkpoint.pt", weights_only=True)
+    state["config"] = _strip_targets(state["config"])
+    torch.save(state, run / "checkpoint.pt")
+    (run / ".hydra").mkdir()
+    (run / ".hydra" / "overrides.yaml").write_text(yaml.safe_dump(TINY))
+    return run
+
+
+def test_old_runs_evaluate_inside_an_app(old_run):
+    """training.evaluate and training.policy_kl load agents inside their own Hydra app: an old run's overrides
+    are recomposed with that Hydra (before: "GlobalHydra is already initialized")."""
+    from training.evaluate import load_agent
+    from training.policy_kl import kl_table
+
+    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):   # as inside the apps
+        cfg, agent = load_agent(old_run)
+        assert cfg["agent"]["_target_"].endswith("DQNAgent")
+        with pytest.raises(ValueError, match="is not an offline run"):              # loaded; then the KL's own check
+            kl_table(str(old_run), [])
+    cfg, _ = load_agent(old_run)                                                     # and outside one
+    assert cfg["agent"]["_target_"].endswith("DQNAgent")
+
+
+def test_old_runs_that_cannot_be_completed_are_refused_naming_the_run(tmp_path, old_run, marker_module):
+    from training.evaluate import load_agent
+
+    name, marker = marker_module
+    state = torch.load(old_run / "checkpoint.pt", weights_only=True)
+    crafted = _run_dir(tmp_path, {}, [*TINY, f"hydra.searchpath=[pkg://{name}]"], "crafted")
+    torch.save(state, crafted / "checkpoint.pt")
+    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
+        with pytest.raises(CheckpointError, match=r"crafted/checkpoint.pt: .*older micebench.*refusing the stored "
+                                                  r"override 'hydra.searchpath"):
+            load_agent(crafted)
+    assert not marker.exists()
+    gone = _run_dir(tmp_path, {}, [*TINY, "agent=no_such_agent"], "gone")
+    torch.save(state, gone / "checkpoint.pt")
+    with pytest.raises(CheckpointError, match=r"gone/checkpoint.pt: .*older micebench.*retrain it; its stored "
+                                              r"overrides no longer compose"):
+        load_agent(gone)
+    layout = _run_dir(tmp_path, {}, TINY, "layout")
+    torch.save({**state, "config": {**state["config"], "buffer": {"kind": "uniform"}}}, layout / "checkpoint.pt")
+    with pytest.raises(CheckpointError, match=r"layout/checkpoint.pt: .*earlier layout \(buffer.kind\)"):
+        load_agent(layout)
