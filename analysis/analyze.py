@@ -10,6 +10,7 @@ Writes ``metrics.json``, ``metrics.csv``, ``figures/`` and ``report.html`` (see 
 from __future__ import annotations
 
 import pathlib
+import sys
 from collections import OrderedDict
 
 import hydra
@@ -169,4 +170,7 @@ def main(cfg: DictConfig) -> None:
 
 
 if __name__ == "__main__":
+    from .stored import check_arguments
+
+    check_arguments(sys.argv[1:])   # before Hydra parses them
     main()

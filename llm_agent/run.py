@@ -267,5 +267,8 @@ def main(cfg: DictConfig) -> None:
 
 
 if __name__ == "__main__":
+    from analysis.stored import check_arguments
+
+    check_arguments(sys.argv[1:])               # before Hydra parses them
     refuse_key_on_command_line()                # before Hydra, which prints overrides
     main()

@@ -75,11 +75,17 @@ class ModelConfig:
     log_std_max: float = 2.0
     action_space: str = "symmetric"
 
+    #: option → (least, greatest): sizes beyond these are typos or crafted (1e12 would be a raw allocation error)
+    RANGES = {"latent_dim": (1, 65536), "enc_dim": (1, 65536), "mlp_dim": (1, 65536), "num_enc_layers": (1, 64),
+              "num_q": (1, 64), "simnorm_dim": (1, 65536), "num_bins": (1, 100_000)}
+
     def __post_init__(self):
+        for name, (lo, hi) in self.RANGES.items():
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or not lo <= v <= hi:
+                raise ValueError(f"model.{name}={v!r} is outside its allowed range: an integer in [{lo}, {hi}]")
         if self.latent_dim % self.simnorm_dim:
             raise ValueError(f"latent_dim={self.latent_dim} must be divisible by simnorm_dim={self.simnorm_dim}")
-        if self.num_enc_layers < 1:
-            raise ValueError("num_enc_layers must be >= 1")
         if self.action_space not in ("symmetric", "unit"):
             raise ValueError(f"action_space must be 'symmetric' or 'unit', got {self.action_space!r}")
         if not 0.0 <= self.dropout < 1.0:

@@ -28,7 +28,7 @@ def test_train_refused_by_validation_prints_one_line_and_writes_nothing(tmp_path
 @pytest.mark.parametrize("override, message", [
     ("env.reward_puff=-1e308", "BotEvadeConfig.reward_puff must be a finite number"),
     ("env.reward_puff=nan", "BotEvadeConfig.reward_puff must be a finite number"),
-    ("eval.episodes=-2", "eval.episodes >= 1"),
+    ("eval.episodes=-2", r"eval.episodes=-2 is outside its allowed range: an integer in \[1, 1,000,000\]"),
     ("value=variance_penalized", "SACAgent cannot take the value target VariancePenalizedTarget"),
 ])
 def test_every_validation_failure_is_a_launch_error_before_the_directory_is_written(tmp_path, override, message):

@@ -142,3 +142,61 @@ def test_old_runs_that_cannot_be_completed_are_refused_naming_the_run(tmp_path, 
     torch.save({**state, "config": {**state["config"], "buffer": {"kind": "uniform"}}}, layout / "checkpoint.pt")
     with pytest.raises(CheckpointError, match=r"layout/checkpoint.pt: .*earlier layout \(buffer.kind\)"):
         load_agent(layout)
+
+
+# ----------------------------------------------------------------------------- values checked before writing
+@pytest.mark.parametrize("override, message", [
+    ("eval.every=0", r"eval.every=0 is outside its allowed range: an integer in \[1, "),
+    ("checkpoint.every=0", r"checkpoint.every=0 is outside its allowed range: an integer in \[1, "),
+    ("log_every=0", r"log_every=0 is outside its allowed range: an integer in \[1, "),
+    ("discount=nan", r"discount=nan is outside its allowed range: a finite number in \(0, 1\] or null"),
+    ("discount=2", r"discount=2.0 is outside its allowed range: a finite number in \(0, 1\]"),
+    ("seed_steps=-1", r"seed_steps=-1 is outside its allowed range: an integer in \[0, "),
+    ("pretrain_updates=-5", r"pretrain_updates=-5 is outside its allowed range: an integer in \[0, "),
+    ("time_limit_s=-1", r"time_limit_s=-1.0 is outside its allowed range: a finite number in \(0, inf\) or null"),
+    ("num_envs=1000000000000", r"num_envs=1000000000000 is outside its allowed range: an integer in \[1, 4,096\]"),
+    ("buffer_capacity=1000000000000", r"buffer_capacity=1000000000000 is outside its allowed range"),
+    ("model.mlp_dim=1000000000000", r"model.mlp_dim=1000000000000 is outside its allowed range: an integer in \[1, "
+                                    r"65536\]"),
+])
+def test_cli_values_are_refused_with_key_value_and_range_before_anything_is_written(tmp_path, override, message):
+    from training.train import LaunchError, run
+
+    extra = ["agent=tdmpc2_lite"] if override.startswith("model") else []
+    given = ["debug=tiny", *extra, override]
+    with pytest.raises(LaunchError, match=message):
+        run(_compose(*given), str(tmp_path / "run"), given)
+    assert not (tmp_path / "run").exists()
+
+
+def test_huge_sizes_in_a_stored_config_are_refused_on_resume_and_evaluate(tmp_path, tiny_cfg, old_run):
+    from training.evaluate import load_agent
+    from training.train import run
+
+    for key, value in (("num_envs", 10 ** 12), ("batch_size", 10 ** 15)):
+        run_dir = _run_dir(tmp_path, {**tiny_cfg, key: value}, TINY, f"resume-{key}")
+        with pytest.raises(ValueError, match=rf"{key}={value} is outside its allowed range"):
+            run(OmegaConf.create(tiny_cfg), str(run_dir), [])
+    state = torch.load(old_run / "checkpoint.pt", weights_only=True)
+    ckpt = tmp_path / "eval"
+    ckpt.mkdir()
+    torch.save({**state, "config": {**tiny_cfg, "eval": {**tiny_cfg["eval"], "num_envs": 10 ** 12}}},
+               ckpt / "checkpoint.pt")
+    with pytest.raises(CheckpointError, match=r"eval/checkpoint.pt \(its stored config\): .*eval.num_envs="
+                                              r"1000000000000 is outside its allowed range"):
+        load_agent(ckpt)
+
+
+def test_deep_configs_are_refused_without_a_recursion_error(tmp_path):
+    from analysis.stored import check_arguments
+    from training.run_dir import stored_config
+
+    deep = "[" * 5000 + "]" * 5000
+    with pytest.raises(SystemExit, match=r"error: \+env.x: a value nested 5000 brackets deep; at most 64"):
+        check_arguments(["debug=tiny", f"+env.x={deep}"])
+    check_arguments(["data.paths=[a,[b,c]]"])
+    run = tmp_path / "run"
+    (run / ".hydra").mkdir(parents=True)
+    (run / ".hydra" / "config.yaml").write_text("a: " + deep + "\n")
+    with pytest.raises(RunDirError, match=r"config.yaml: nested too deeply"):
+        stored_config(run)

@@ -250,8 +250,11 @@ def check_spelling(overrides: list[str]) -> None:
 
 def load_plugins(argv: list[str] | None = None) -> list[str]:
     """The registration hook, run before Hydra composes: import the modules of ``plugins=[a,b]`` (or
-    ``plugins=a``) on the command line, so they can :func:`register` their schemas; refuse renamed keys."""
+    ``plugins=a``) on the command line, so they can :func:`register` their schemas; refuse renamed keys and absurdly nested values."""
+    from analysis.stored import check_arguments
+
     args = sys.argv[1:] if argv is None else list(argv)
+    check_arguments(args)   # before Hydra parses them
     check_spelling([a for a in args if "=" in a and not a.startswith("-")])
     names = []
     for a in args:

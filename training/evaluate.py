@@ -90,7 +90,7 @@ def _with_targets(cfg: dict, run_dir, path) -> dict:
 def load_agent(run_dir, device="cpu", checkpoint: str = "last"):
     """(training config, agent with the weights of its ``last`` or ``best`` checkpoint) of a training run directory."""
     from .checkpoint import CheckpointError, check_fits, load_checkpoint, mismatch
-    from .setup import make_agent, make_env
+    from .setup import check_run, make_agent, make_env
     from .targets import check_targets, walk
 
     path = _checkpoint_of(run_dir, checkpoint)
@@ -107,8 +107,11 @@ def load_agent(run_dir, device="cpu", checkpoint: str = "last"):
     cfg = _with_targets(cfg, run_dir, path)
     check_targets(cfg, source=f"{path} (its stored config)")   # it names no code but the project's own classes
     try:
+        check_run(cfg)
         env = make_env(cfg["env"], 1, device, cfg["intrinsic"])
         agent = make_agent(cfg, env, device)
+    except ValueError as e:   # a size out of its range, a component's own check
+        raise CheckpointError(f"{path} (its stored config): {e}") from None
     except (KeyError, TypeError) as e:
         raise CheckpointError(f"{path}: its stored config cannot build the agent ({type(e).__name__}: {e}); "
                               "evaluate it with the micebench version that trained it, or retrain it") from None
@@ -178,6 +181,9 @@ def main(cfg: DictConfig) -> None:
 
 
 if __name__ == "__main__":
+    from analysis.stored import check_arguments
+
+    check_arguments(sys.argv[1:])   # before Hydra parses them
     # check run_dir before Hydra creates <run_dir>/evaluate/<time> (a typo must not leave a directory behind)
     given = [a.split("=", 1)[1] for a in sys.argv[1:] if a.startswith("run_dir=")]
     if not given and not {"--help", "-h", "--cfg", "-c", "--info", "--hydra-help"} & set(sys.argv[1:]):

@@ -157,4 +157,7 @@ def main() -> None:
 
 
 if __name__ == "__main__":
+    from analysis.stored import check_arguments
+
+    check_arguments(sys.argv[1:])   # before Hydra parses them
     main()

@@ -31,7 +31,19 @@ def build(node: dict | None, group: str, **run):
     except InstantiationException as e:   # the component's own error (its reason), not Hydra's wrapper
         if isinstance(e.__cause__, (ValueError, TypeError)):
             raise e.__cause__ from None
+        if _out_of_memory(e.__cause__):
+            raise ValueError(f"{group}: building {node.get('_target_')} needs more memory than there is "
+                             f"({type(e.__cause__).__name__}); its sizes are too large for this machine") from None
         raise
+    except (MemoryError, RuntimeError) as e:   # an allocation of a built component, past instantiate's wrapper
+        if not _out_of_memory(e):
+            raise
+        raise ValueError(f"{group}: building {node.get('_target_')} needs more memory than there is "
+                         f"({type(e).__name__}); its sizes are too large for this machine") from None
+
+
+def _out_of_memory(e) -> bool:
+    return isinstance(e, MemoryError) or (isinstance(e, RuntimeError) and "alloc" in str(e).lower())
 
 
 def discount_heuristic(episode_length: int, denom: float = 5, lo: float = 0.95, hi: float = 0.995) -> float:
@@ -49,9 +61,26 @@ def resolve_discount(cfg: dict) -> float:
 OLD_LAYOUT = (("buffer", "options"), ("buffer", "kind"), ("value", "name"), ("intrinsic", "name"), ("agent", "name"))
 
 
+#: key → (least, greatest) value of the run's counts and sizes (the paper's runs: 100k steps, 8 envs, batch 128)
+RANGES = {"total_steps": (1, 10 ** 10), "num_envs": (1, 4096), "batch_size": (1, 65536), "segment_len": (1, 10 ** 6),
+          "buffer_capacity": (1, 10 ** 9), "log_every": (1, 10 ** 10), "eval.every": (1, 10 ** 10),
+          "checkpoint.every": (1, 10 ** 10), "eval.episodes": (1, 10 ** 6), "eval.validation_episodes": (1, 10 ** 6),
+          "eval.num_envs": (1, 4096), "seed_steps": (0, 10 ** 10), "pretrain_updates": (0, 10 ** 10)}
+
+
+def _value(cfg: dict, key: str):
+    node = cfg
+    for part in key.split("."):
+        node = node.get(part) if isinstance(node, dict) else None
+    return node
+
+
 def check_run(cfg: dict) -> None:
-    """Fail at start-up, with a clear message, on run sizes that would crash or mislead mid-run (the components
-    check their own options when they are built)."""
+    """Fail at start-up, before anything is written, with the key, the value and the allowed range, on run sizes
+    that would crash or mislead mid-run (:data:`RANGES`; ``discount`` in (0, 1], ``time_limit_s`` > 0, ``utd_ratio``
+    in (0, 1000]; null where the key allows it). The components check their own options when they are built."""
+    import math
+
     def need(cond, msg):
         if not cond:
             raise ValueError(f"bad config: {msg}")
@@ -60,13 +89,23 @@ def check_run(cfg: dict) -> None:
     need(not old, f"this config has keys of an earlier layout ({', '.join(old)}): a run directory made before the "
                   "buffer, value and agent nodes named their classes (docs/TRAINING.md, Config layout); finish it "
                   "with the micebench version that started it, or start a new run")
-    for key in ("total_steps", "num_envs", "batch_size", "segment_len"):
+    for key in ("total_steps", "num_envs", "batch_size", "segment_len"):   # the message of the common mistake
         need(int(cfg[key]) >= 1, f"{key} must be >= 1, got {cfg[key]}")
-    need(float(cfg["utd_ratio"]) > 0, f"utd_ratio must be > 0, got {cfg['utd_ratio']}")
+    for key, (lo, hi) in RANGES.items():
+        v = _value(cfg, key)
+        if v is None and key in ("seed_steps", "pretrain_updates", "eval.num_envs"):
+            continue
+        need(isinstance(v, int) and not isinstance(v, bool) and lo <= v <= hi,
+             f"{key}={v!r} is outside its allowed range: an integer in [{lo}, {hi:,}]")
+    for key, lo, hi, closed in (("utd_ratio", 0, 1000, True), ("discount", 0, 1, True), ("time_limit_s", 0, math.inf, False)):
+        v = cfg.get(key)
+        if v is None and key != "utd_ratio":
+            continue
+        ok = isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and lo < v and (
+            v <= hi if closed else v < hi)
+        need(ok, f"{key}={v!r} is outside its allowed range: a finite number in ({lo}, {hi:g}{']' if closed else ')'}"
+                 + (" or null" if key != "utd_ratio" else ""))
     ev = cfg["eval"]
-    need(int(ev["episodes"]) >= 1 and (ev.get("num_envs") is None or int(ev["num_envs"]) >= 1),
-         "eval.episodes >= 1 and eval.num_envs >= 1 (or null: one env per episode)")
-    need(int(ev["validation_episodes"]) >= 1, f"eval.validation_episodes must be >= 1, got {ev['validation_episodes']}")
     need(int(ev["validation_seed"]) != int(ev["seed"]),
          f"eval.validation_seed ({ev['validation_seed']}) must differ from eval.seed: the reported episodes are held "
          "out from the best-checkpoint selection")
