@@ -200,3 +200,27 @@ def test_deep_configs_are_refused_without_a_recursion_error(tmp_path):
     (run / ".hydra" / "config.yaml").write_text("a: " + deep + "\n")
     with pytest.raises(RunDirError, match=r"config.yaml: nested too deeply"):
         stored_config(run)
+
+
+# ---------------------------------------------------------------------------------------------- run store
+def test_run_store_copies_only_regular_files_inside_the_run(tmp_path, capsys):
+    import json
+
+    from training.run_store import export
+
+    secret = tmp_path / "home" / "secret.txt"
+    secret.parent.mkdir()
+    secret.write_text("private")
+    (tmp_path / "home" / "config.yaml").write_text("private")
+    run = tmp_path / "sweep" / "experiment=tdmpc2,seed=0"
+    run.mkdir(parents=True)
+    (run / "eval.csv").write_text("step\n1\n")
+    (run / "train.csv").symlink_to(secret)                    # a linked file
+    (run / "extra.traj.pt").symlink_to(tmp_path / "nowhere")  # a dangling link
+    (run / ".hydra").symlink_to(secret.parent)                # a linked folder
+    (run / "summary.json").write_text(json.dumps({"finished": True}))
+    dest = export(run, tmp_path / "store")
+    assert sorted(str(p.relative_to(dest)) for p in dest.rglob("*")) == ["eval.csv", "summary.json"]
+    err = capsys.readouterr().err
+    for name in ("train.csv", "extra.traj.pt", ".hydra/config.yaml"):
+        assert f"store: skipped {run / name}: a link" in err

@@ -4,7 +4,8 @@ A study that sets ``store: true`` (``conf/study/paper_regime.yaml``) keeps, for 
 report is made from in ``<store>/<run id>/`` (``results/<study>/runs/`` by default; the run id is the run
 directory's name, i.e. its overrides): :func:`light_files` (``eval.csv``, ``train.csv``, ``summary.json``, the
 evaluation trajectories ``*.traj.pt`` and the stored ``.hydra/config.yaml`` and ``overrides.yaml``), never
-checkpoints, replay buffers, locks or logs. Committed, the store is what a fresh clone continues from:
+checkpoints, replay buffers, locks or logs; and only regular files inside the run directory (a link is skipped,
+with a message). Committed, the store is what a fresh clone continues from:
 ``python -m training.reproduce`` skips every (condition, seed) whose stored run finished and the report is
 re-made from the store where the sweep directory lacks a run.
 
@@ -26,10 +27,26 @@ from hydra.experimental.callback import Callback
 LIGHT = ("*.csv", "*.traj.pt", ".hydra/config.yaml", ".hydra/overrides.yaml", "summary.json")
 
 
-def light_files(run_dir) -> list[pathlib.Path]:
-    """The run's light files (:data:`LIGHT`), relative to ``run_dir``, ``summary.json`` last."""
+def light_files(run_dir, skipped: list | None = None) -> list[pathlib.Path]:
+    """The run's light files (:data:`LIGHT`), relative to ``run_dir``, ``summary.json`` last: regular files inside
+    the run directory only. A link (to a file, or a linked ``.hydra`` folder) is left out and appended to
+    ``skipped``: a run directory may come from someone else, and its links may point at any file of yours."""
     run_dir = pathlib.Path(run_dir)
-    return [p.relative_to(run_dir) for pattern in LIGHT for p in sorted(run_dir.glob(pattern)) if p.is_file()]
+    out = []
+    for pattern in LIGHT:
+        for p in sorted(run_dir.glob(pattern)):
+            rel = p.relative_to(run_dir)
+            if any((run_dir / part).is_symlink() for part in _prefixes(rel)):
+                if skipped is not None:
+                    skipped.append(rel)
+            elif p.is_file():
+                out.append(rel)
+    return out
+
+
+def _prefixes(rel: pathlib.Path) -> list[pathlib.Path]:
+    """``a/b/c`` → ``a``, ``a/b``, ``a/b/c``."""
+    return [pathlib.Path(*rel.parts[:i + 1]) for i in range(len(rel.parts))]
 
 
 def export(run_dir, store) -> pathlib.Path | None:
@@ -43,9 +60,13 @@ def export(run_dir, store) -> pathlib.Path | None:
     dest = store / run_dir.name
     tmp = store / f".{run_dir.name}.{os.getpid()}.tmp"
     shutil.rmtree(tmp, ignore_errors=True)
-    for rel in light_files(run_dir):
+    skipped: list[pathlib.Path] = []
+    for rel in light_files(run_dir, skipped):
         (tmp / rel).parent.mkdir(parents=True, exist_ok=True)
-        shutil.copy2(run_dir / rel, tmp / rel)
+        shutil.copy2(run_dir / rel, tmp / rel, follow_symlinks=False)
+    for rel in skipped:
+        print(f"store: skipped {run_dir / rel}: a link (only regular files inside the run directory are stored)",
+              file=sys.stderr, flush=True)
     shutil.rmtree(dest, ignore_errors=True)
     tmp.rename(dest)
     return dest
