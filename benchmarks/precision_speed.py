@@ -25,17 +25,13 @@ sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1]))
 
 
 def cpu_line() -> str:
-    name, flags = "unknown CPU", set()
-    try:
-        for line in open("/proc/cpuinfo"):
-            if line.startswith("model name"):
-                name = line.split(":", 1)[1].strip()
-            elif line.startswith("flags"):
-                flags = set(line.split(":", 1)[1].split())
-    except OSError:
-        pass
-    have = [f for f in ("avx2", "avx512f", "avx512_vnni", "avx512_bf16", "amx_tile", "amx_bf16") if f in flags]
-    return f"{name}; flags: {', '.join(have) or 'none of avx2/avx512/amx'}; torch {torch.__version__}"
+    """The CPU (model, family/model numbers, the flags that select torch's kernels), torch, and MKL's path."""
+    from modules.hardware import cpu
+    from modules.mkl_path import active
+
+    name, flags = cpu()
+    mkl = "; MKL AVX-512 path forced (modules/mkl_path.py)" if active() else ""
+    return f"{name}; flags: {', '.join(flags) or 'none of avx2/avx512/amx'}; torch {torch.__version__}{mkl}"
 
 
 def best_ms(fn, repeats: int, calls: int) -> float:

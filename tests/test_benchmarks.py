@@ -134,3 +134,21 @@ def test_compile_speed_smoke():   # compiles the loss twice (cold, then warm): 1
     proc = subprocess.run([sys.executable, "benchmarks/compile_speed.py", "--mode", "whole", "--presets", "regime",
                            "--repeats", "1"], cwd=ROOT, check=True, capture_output=True, text=True, timeout=900)
     assert "| regime (batch 512) |" in proc.stdout and "compile, warm cache" in proc.stdout
+
+
+def test_vp_update_cost_smoke():   # the late batch rolls out the CPU preset's 33 straight-runner episodes
+    proc = subprocess.run([sys.executable, "benchmarks/vp_update_cost.py", "--preset", "cpu", "--rounds", "1",
+                           "--updates", "1", "--variants", "grid4", "--batches", "early", "late"], cwd=ROOT,
+                          check=True, capture_output=True, text=True, timeout=600)
+    rows = [line for line in proc.stdout.splitlines() if line.startswith("| grid 4 x 4")]
+    assert len(rows) == 2 and "| early (100%) |" in rows[0] and "| late (" in rows[1]
+
+
+def test_mkl_path_speed_smoke():
+    from modules.mkl_path import build_shim
+
+    if build_shim() is None:
+        pytest.skip("no C compiler to build the shim")
+    proc = subprocess.run([sys.executable, "benchmarks/mkl_path_speed.py", "--preset", "cpu", "--rounds", "1",
+                           "--calls", "1"], cwd=ROOT, check=True, capture_output=True, text=True, timeout=600)
+    assert "| update (ms) |" in proc.stdout and "flags:" in proc.stdout.splitlines()[0]
