@@ -152,3 +152,9 @@ def test_mkl_path_speed_smoke():
     proc = subprocess.run([sys.executable, "benchmarks/mkl_path_speed.py", "--preset", "cpu", "--rounds", "1",
                            "--calls", "1"], cwd=ROOT, check=True, capture_output=True, text=True, timeout=600)
     assert "| update (ms) |" in proc.stdout and "flags:" in proc.stdout.splitlines()[0]
+
+
+def test_run_anatomy_smoke():
+    proc = subprocess.run([sys.executable, "benchmarks/run_anatomy.py", "--preset", "cpu"], cwd=ROOT, check=True,
+                          capture_output=True, text=True, timeout=600)
+    assert "| one update |" in proc.stdout and "| one env step (0.5 updates + 1/8 plan) |" in proc.stdout
