@@ -37,6 +37,7 @@ import hydra
 import numpy as np
 import torch
 from hydra.core.hydra_config import HydraConfig
+from hydra.types import RunMode
 from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 
@@ -47,7 +48,7 @@ from training.configs import register_configs
 from training.targets import check_targets
 
 from .factory import SCHEMAS as BACKEND_SCHEMAS
-from .scrub import Scrubber, refuse_key_on_command_line
+from .scrub import Scrubber, check_config_keys, refuse_key_on_command_line, scrub_files
 
 register_configs(BACKEND_SCHEMAS)  # conf/backend/*.yaml extend backend/base_<option>
 
@@ -143,6 +144,34 @@ def episode_summary(traj) -> dict:
             "per_episode": per}
 
 
+#: the most characters of a reply's thoughts a caption looks at: three lines of a 512-pixel frame hold ~250
+CAPTION_CHARS = 400
+
+
+def caption_lines(draw, text: str, font, width: float, max_lines: int = 3) -> list[str]:
+    """``text`` wrapped into at most ``max_lines`` lines of at most ``width`` pixels (a word wider than a line is
+    cut), the last ending in "..." when some is left out. Only the first :data:`CAPTION_CHARS` characters are
+    read: a reply of megabytes (one "word" of 8 MB is more than Pillow draws) costs what a short one does."""
+    cut, lines = len(text) > CAPTION_CHARS, [""]
+    for w in text[:CAPTION_CHARS].split():
+        trial = (lines[-1] + " " + w).strip()
+        if draw.textlength(trial, font=font) <= width:
+            lines[-1] = trial
+            continue
+        if lines[-1]:
+            lines.append("")
+        for ch in w:  # a word that does not fit the line: on the next, cut character by character if need be
+            if lines[-1] and draw.textlength(lines[-1] + ch, font=font) > width:
+                lines.append("")
+            lines[-1] += ch
+        if len(lines) > max_lines:
+            break
+    if len(lines) > max_lines or cut:
+        lines = lines[:max_lines]
+        lines[-1] = lines[-1][:-3] + "..."
+    return lines
+
+
 def llm_view_frames(world, traj, rows: list[dict], episode: int, size: int = 512, puff_radius: float = 0.1):
     """The pictures the model is shown at each step of ``episode`` (re-drawn from the recorded poses), each with
     the step number and the model's thoughts (or the fallback) written underneath."""
@@ -167,14 +196,8 @@ def llm_view_frames(world, traj, rows: list[dict], episode: int, size: int = 512
         else:
             text = f"step {t}: end of episode"
         d = ImageDraw.Draw(canvas)
-        words, lines = text.split(), [""]
-        for w in words:  # wrap to the image width
-            trial = (lines[-1] + " " + w).strip()
-            if d.textlength(trial, font=font) > size - 16 and lines[-1]:
-                lines.append(w)
-            else:
-                lines[-1] = trial
-        d.multiline_text((8, size + 4), "\n".join(lines[:3]), fill=(0, 0, 0), font=font)
+        lines = caption_lines(d, text, font, size - 16)
+        d.multiline_text((8, size + 4), "\n".join(lines), fill=(0, 0, 0), font=font)
         frames.append(np.asarray(canvas))
     return frames
 
@@ -188,6 +211,7 @@ def run(cfg: DictConfig, out_dir, scrub: Scrubber | None = None) -> dict:
 
     from training.evaluate import _replay_frames
 
+    check_config_keys(OmegaConf.to_container(cfg, resolve=True), "the llm_agent config")  # before any file
     torch.set_num_threads(int(cfg.num_threads))
     out = pathlib.Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -253,11 +277,20 @@ def run(cfg: DictConfig, out_dir, scrub: Scrubber | None = None) -> dict:
 def main(cfg: DictConfig) -> None:
     scrub = Scrubber.from_env(cfg.backend.get("api_key_env"))
     scrub.install()                             # Hydra's console and run.log handlers
-    out = HydraConfig.get().runtime.output_dir
+    hc = HydraConfig.get()
+    out = hc.runtime.output_dir
+    written = [out] + ([pathlib.Path(hc.sweep.dir) / "multirun.yaml"] if hc.mode == RunMode.MULTIRUN else [])
+    s, code = None, 0
     try:
         s = run(cfg, out, scrub)
     except Exception:  # noqa: BLE001: the traceback is printed, scrubbed, instead of by Hydra
         print(scrub(traceback.format_exc()), file=sys.stderr, flush=True)
+        code = 1
+    finally:
+        leaks = scrub_files(written, scrub)     # the last word: no file of the run keeps the key
+        for line in leaks:
+            print(f"error: {line} (a way in that no check caught: please report it)", file=sys.stderr, flush=True)
+    if code or leaks:
         sys.exit(1)
     print(scrub(f"{s['episodes']} episodes of the LLM agent ({s['backend']}: {s['model']}): success "
                 f"{s['success_rate']:.2f}, goal {s['goal_rate']:.2f}, puffs/episode {s['puffs_per_episode']:.1f}, "

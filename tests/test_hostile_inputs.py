@@ -224,3 +224,146 @@ def test_run_store_copies_only_regular_files_inside_the_run(tmp_path, capsys):
     err = capsys.readouterr().err
     for name in ("train.csv", "extra.traj.pt", ".hydra/config.yaml"):
         assert f"store: skipped {run / name}: a link" in err
+
+
+# ----------------------------------------------------------------------------------------------- the API key
+MARKER = "sk-marker-PROBE-7f3a9c2e"
+
+
+@pytest.mark.parametrize("arg", [
+    f"backend.api_key={MARKER}",                              # the documented refusal
+    f"+backend.api_key={MARKER}",
+    f"++backend.api_key={MARKER}",
+    f"+backend.apikey={MARKER}",                              # other spellings
+    f"+backend.API_KEY={MARKER}",
+    f"+backend.Api-Key={MARKER}",
+    f"+backend.openai_api_key={MARKER}",
+    f"backend={{kind:openai,api_key:{MARKER}}}",             # inside a value
+    f"backend={{kind:openai,opts:{{apiKey:'{MARKER}'}}}}",
+    f"backend.api_key_env={MARKER}",                          # the key pasted in place of the variable's name
+    "backend.api_key_env=sk_live_abc123",
+    f"+hydra.job.env_set.OPENAI_API_KEY={MARKER}",            # Hydra would write it into .hydra/hydra.yaml
+    f"hydra.job.env_set.OPENAI_API_KEY={MARKER}",
+    f"+hydra.job.env_set={{OPENAI_API_KEY:{MARKER}}}",
+    f"+hydra.job.env_set.MY_TOKEN={MARKER}",
+    f"backend.model={MARKER}",                                # the key's value under any other option
+    f"backend.base_url=http://127.0.0.1:9/?key={MARKER}",
+    "backend.model=${oc.env:OPENAI_API_KEY}",                 # an interpolation that would read it
+    "+backend.x=${oc.env:MY_LLM_KEY}",
+])
+def test_every_way_of_giving_the_key_on_the_command_line_is_refused(arg, monkeypatch, capsys):
+    from llm_agent.scrub import refuse_key_on_command_line
+
+    monkeypatch.setenv("OPENAI_API_KEY", MARKER)
+    monkeypatch.setenv("MY_LLM_KEY", MARKER)
+    with pytest.raises(SystemExit) as stop:
+        refuse_key_on_command_line(["backend=openai", arg])
+    err = capsys.readouterr().err
+    assert stop.value.code == 2 and err.startswith("error: ") and len(err.strip().splitlines()) == 1
+    assert "export OPENAI_API_KEY=<key>" in err and "backend.api_key_env=MY_VAR" in err   # how to pass it
+    assert MARKER not in err and "7f3a9c2e" not in err
+
+
+def test_naming_the_keys_variable_and_setting_other_variables_pass(monkeypatch):
+    from llm_agent.scrub import refuse_key_on_command_line
+
+    monkeypatch.setenv("OPENAI_API_KEY", MARKER)
+    refuse_key_on_command_line(["backend=openai", "backend.api_key_env=MY_LLM_KEY", "backend={api_key_env:MY_KEY}",
+                                "+hydra.job.env_set.OMP_NUM_THREADS=1", "backend.model=gpt-4o", "seed=3"])
+
+
+def test_the_app_refuses_the_key_before_hydra_writes_anything(tmp_path):
+    import os
+    import subprocess
+
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    env.pop("OPENAI_API_KEY", None)
+    res = subprocess.run([sys.executable, "-m", "llm_agent", "backend=fake", f"+hydra.job.env_set.OPENAI_API_KEY="
+                          f"{MARKER}", f"hydra.run.dir={tmp_path / 'run'}"], cwd=ROOT, capture_output=True,
+                         text=True, timeout=300, env=env)
+    assert res.returncode == 2 and "export OPENAI_API_KEY=<key>" in res.stderr, res.stderr[-2000:]
+    assert MARKER not in res.stdout + res.stderr and not (tmp_path / "run").exists()
+
+
+def test_a_composed_config_holding_a_key_is_refused_before_any_file(tmp_path):
+    from llm_agent.run import run
+
+    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
+        base = compose(config_name="llm_agent", overrides=["backend=fake", "episodes=1", "env.max_steps=2",
+                                                          "gif=false", "progress=false"])
+    for key, value in (("api_key", MARKER), ("API_KEY", MARKER), ("api_key_env", MARKER)):
+        cfg = OmegaConf.create(OmegaConf.to_container(base))     # untyped: a caller's own config
+        cfg.backend[key] = value
+        with pytest.raises(ValueError, match=rf"the llm_agent config: backend\.{key} .*export OPENAI_API_KEY") as e:
+            run(cfg, tmp_path / key)
+        assert MARKER not in str(e.value) and not (tmp_path / key).exists()
+
+
+def test_scrub_files_masks_text_removes_binaries_and_follows_no_link(tmp_path):
+    from llm_agent.scrub import Scrubber, scrub_files
+
+    outside = tmp_path / "elsewhere.yaml"
+    outside.write_text(f"key: {MARKER}\n")
+    run = tmp_path / "run"
+    (run / ".hydra").mkdir(parents=True)
+    (run / ".hydra" / "hydra.yaml").write_text(f"env_set:\n  OPENAI_API_KEY: {MARKER}\n")
+    (run / "steps.csv").write_text("reply\nclean\n")
+    (run / "rollouts.traj.pt").write_bytes(b"PK\x03\x04" + MARKER.encode() + b"\x00")
+    (run / "linked.yaml").symlink_to(outside)
+    changed = scrub_files([run, tmp_path / "absent.yaml"], Scrubber([MARKER]))
+    assert changed == [f"{run / '.hydra' / 'hydra.yaml'}: held the API key; masked",
+                       f"{run / 'rollouts.traj.pt'}: held the API key; removed"]
+    assert (run / ".hydra" / "hydra.yaml").read_text() == "env_set:\n  OPENAI_API_KEY: ***\n"
+    assert not (run / "rollouts.traj.pt").exists() and (run / "steps.csv").read_text() == "reply\nclean\n"
+    assert MARKER in outside.read_text()                      # not the run's file: untouched
+    assert scrub_files([run], Scrubber([])) == []
+
+
+def test_a_key_that_slips_past_the_checks_is_masked_before_the_run_ends(tmp_path):
+    """The last word: even a launch that skips the command-line check (so Hydra writes the key into
+    ``.hydra/hydra.yaml``) ends with no file holding it, and says so (exit 1)."""
+    import os
+    import subprocess
+
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    env.pop("OPENAI_API_KEY", None)
+    argv = ["llm_agent", "backend=fake", f"+hydra.job.env_set.OPENAI_API_KEY={MARKER}", "episodes=1",
+            "env.max_steps=2", "gif=false", "progress=false", "num_threads=1", f"hydra.run.dir={tmp_path / 'run'}"]
+    code = (f"import runpy, sys; sys.argv = {argv!r}; import llm_agent.scrub as s; "
+            "s.refuse_key_on_command_line = lambda argv=None: None; "   # the check skipped: Hydra gets the key
+            "runpy.run_module('llm_agent.run', run_name='__main__', alter_sys=True)")
+    res = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=300, env=env)
+    files = [p for p in (tmp_path / "run").rglob("*") if p.is_file()]
+    assert {"steps.csv", "summary.json", "hydra.yaml", "overrides.yaml"} <= {p.name for p in files}
+    assert [str(p) for p in files if MARKER.encode() in p.read_bytes()] == []
+    assert res.returncode == 1 and MARKER not in res.stdout + res.stderr
+    hydra_yaml = tmp_path / "run" / ".hydra" / "hydra.yaml"         # its env_set and its list of overrides
+    assert f"error: {hydra_yaml}: held the API key; masked" in res.stderr, res.stderr[-2000:]
+    assert "OPENAI_API_KEY: ***" in hydra_yaml.read_text() and "OPENAI_API_KEY=***" in hydra_yaml.read_text()
+
+
+# ----------------------------------------------------------------------------------------- a huge LLM reply
+def test_an_8_mb_reply_is_captioned_in_three_lines(tmp_path):
+    """The captioned GIF reads a bounded prefix of the thoughts: an 8 MB reply (one 8 MB "word", or 1.6 M short
+    ones) is drawn as three lines ending in "..." (before: Pillow's "too many characters in string" after the
+    results were saved)."""
+    import json
+
+    from PIL import Image, ImageDraw
+
+    from llm_agent.run import CAPTION_CHARS, caption_lines, run
+    from llm_agent.scene import _font
+
+    font, d = _font(12), ImageDraw.Draw(Image.new("RGB", (512, 80)))
+    for text in ("x" * 8_000_000, "word " * 1_600_000):
+        lines = caption_lines(d, text, font, 496)
+        assert len(lines) == 3 and lines[-1].endswith("...") and all(d.textlength(ln, font=font) <= 496
+                                                                      for ln in lines)
+    assert caption_lines(d, "short thoughts", font, 496) == ["short thoughts"]
+    assert sum(map(len, caption_lines(d, "y" * (CAPTION_CHARS + 1), font, 10_000))) == CAPTION_CHARS
+    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
+        cfg = compose(config_name="llm_agent", overrides=["backend=fake", "episodes=1", "env.max_steps=2",
+                                                         "progress=false"])
+    cfg.backend.replies = [json.dumps({"move": [{"x": 0.1, "y": 0.5}], "thoughts": "x" * 8_000_000})]
+    run(cfg, tmp_path)
+    assert Image.open(tmp_path / "llm_view.gif").n_frames == 3

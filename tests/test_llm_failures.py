@@ -221,7 +221,7 @@ def test_key_given_on_the_command_line_is_refused_before_hydra(capsys):
             refuse_key_on_command_line(["backend=openai", arg])
         assert stop.value.code == 2
         err = capsys.readouterr().err
-        assert "backend.api_key is not taken on the command line" in err and "OPENAI_API_KEY" in err
+        assert "backend.api_key: an API key is not taken on the command line" in err and "OPENAI_API_KEY" in err
         assert "SECRET" not in err and len(err.strip().splitlines()) == 1
     refuse_key_on_command_line(["backend=openai", "backend.api_key_env=MY_KEY"])   # naming the variable is fine
 
