@@ -64,7 +64,13 @@ ARENA_TOLERANCE = 0.05
 #: limits checked before anything is allocated: a real episode lasts minutes at ~90 Hz (a few thousand samples)
 MAX_DURATION_S = 3600.0
 MAX_SAMPLES = 2_000_000
-MAX_FILE_BYTES = 512 * 2 ** 20
+MAX_FILE_BYTES = 128 * 2 ** 20
+#: bytes that parsing one file and converting its samples may take, estimated before parsing (:func:`parse_cost`):
+#: a real episode file costs ~14x its size by that estimate (it takes ~6x to parse, ~8x to convert), so files of
+#: real episodes up to ~70 MiB load (~400,000 samples: ~35 minutes of both agents tracked at 90 Hz)
+MAX_PARSE_BYTES = 2 ** 30
+#: the estimate's bytes per JSON value (an empty object, 64 bytes, and its slot; a converted sample's row)
+BYTES_PER_VALUE = 100
 
 _NAME = re.compile(r"^(?P<prefix>[A-Za-z0-9]+)_(?P<date>\d{8})_(?P<time>\d{4})_(?P<subject>[^_]+)_"
                    r"(?P<world>\d+_\d+)_(?P<phase>[A-Za-z]+)(?P<iteration>\d+)"
@@ -124,18 +130,45 @@ def fixture_paths() -> list[pathlib.Path]:
     return sorted(pathlib.Path(str(p)) for p in root.iterdir() if str(p).endswith((".json", ".json.gz")))
 
 
-def read_json(path, max_bytes: int = MAX_FILE_BYTES) -> object:
-    """Read a ``.json`` or gzip-compressed ``.json.gz`` file (at most ``max_bytes`` after decompression), raising
-    :class:`MouseDataError` on bad content."""
+def parse_cost(data: bytes) -> int:
+    """An upper bound (bytes) on the memory that parsing ``data`` as JSON and converting its samples takes: the text
+    twice (bytes, then str) and :data:`BYTES_PER_VALUE` per structural character (``{ [ , :``). Every JSON value
+    but the first follows one of them, and the largest Python object one value becomes (an empty object, 64 bytes,
+    with its slot in its container) fits in that, so no shape of file (``[{},{},...]`` takes ~26x its size) can
+    exceed it. Counted in C over the bytes already read: no parse needed."""
+    return 2 * len(data) + BYTES_PER_VALUE * sum(data.count(c) for c in b"{[,:")
+
+
+def read_json(path, max_bytes: int = MAX_FILE_BYTES, max_parse_bytes: int = MAX_PARSE_BYTES) -> object:
+    """Read a ``.json`` or gzip-compressed ``.json.gz`` file (at most ``max_bytes`` after decompression, and at most
+    ``max_parse_bytes`` of memory to parse by :func:`parse_cost`), raising :class:`MouseDataError` naming the file
+    on bad content, on either limit and on running out of memory."""
     path = pathlib.Path(path)
+    size = None
     try:
+        data = bytearray()
         with (gzip.open(path, "rb") if path.suffix == ".gz" else open(path, "rb")) as f:
-            data = f.read(max_bytes + 1)
-        if len(data) > max_bytes:
+            while len(data) <= max_bytes:   # in 1 MiB pieces: read(max_bytes + 1) would allocate all of it at once
+                piece = f.read(min(2 ** 20, max_bytes + 1 - len(data)))
+                if not piece:
+                    break
+                data += piece
+        size = len(data)
+        if size > max_bytes:
             raise MouseDataError(f"{path}: larger than {max_bytes} bytes (decompressed); not a mouse episode file")
-        return json.loads(data.decode("utf-8"), parse_int=_json_int)
-    except FileNotFoundError:
+        cost = parse_cost(data)
+        if cost > max_parse_bytes:
+            raise MouseDataError(f"{path}: parsing its {size} bytes would take up to {cost / 2 ** 20:.0f} MiB of "
+                                 f"memory, more than the {max_parse_bytes / 2 ** 20:.0f} MiB allowed "
+                                 f"(cellworld.mouse.MAX_PARSE_BYTES; a real episode file takes ~14x its size)")
+        text = data.decode("utf-8")
+        del data
+        return json.loads(text, parse_int=_json_int)
+    except (FileNotFoundError, MouseDataError):
         raise
+    except MemoryError:
+        raise MouseDataError(f"{path}: out of memory parsing it ({size} bytes); lower "
+                             f"cellworld.mouse.MAX_PARSE_BYTES to what this machine holds") from None
     except (json.JSONDecodeError, UnicodeDecodeError, OSError, EOFError, RecursionError, ValueError) as e:
         raise MouseDataError(f"{path}: not a valid JSON file ({type(e).__name__}: {e})") from e
 
@@ -400,6 +433,25 @@ def _expand(paths) -> list[pathlib.Path]:
     return out
 
 
+def _load_file(path: pathlib.Path, w: World, world: str, opts: MouseOptions, skip_empty: bool, episodes: list,
+               infos: list, skipped: list) -> None:
+    """Convert the episodes of one file, appending them to ``episodes`` / ``infos`` (empty ones to ``skipped``)."""
+    obj = read_json(path)
+    for ep, label, info in _episodes_of(obj, path, world)[0]:
+        if skip_empty and info.pop("in_experiment", False) and isinstance(ep, dict) and isinstance(
+                ep.get("trajectories"), list) and not any(isinstance(s, dict) and s.get("agent_name") == "prey"
+                                                          for s in ep["trajectories"]):
+            skipped.append(label)
+            continue
+        info.pop("in_experiment", None)
+        conv = convert_episode(ep, w, opts, where=label)
+        extra = conv.pop("_info")
+        info = dict(info, **extra, unit=str(info["subject"]))
+        conv["episode_id"] = len(episodes)
+        episodes.append(conv)
+        infos.append(info)
+
+
 def load_mouse(paths=None, world: str = "21_05", condition: str = "mice", skip_empty: bool = True,
                **options) -> Trajectories:
     """Load Episode and/or Experiment JSON files (``.json`` or ``.json.gz``; folders are searched recursively)
@@ -416,20 +468,11 @@ def load_mouse(paths=None, world: str = "21_05", condition: str = "mice", skip_e
     files = fixture_paths() if paths is None else _expand(paths)
     episodes, infos, skipped = [], [], []
     for path in files:
-        obj = read_json(path)
-        for ep, label, info in _episodes_of(obj, path, world)[0]:
-            if skip_empty and info.pop("in_experiment", False) and isinstance(ep, dict) and isinstance(
-                    ep.get("trajectories"), list) and not any(isinstance(s, dict) and s.get("agent_name") == "prey"
-                                                              for s in ep["trajectories"]):
-                skipped.append(label)
-                continue
-            info.pop("in_experiment", None)
-            conv = convert_episode(ep, w, opts, where=label)
-            extra = conv.pop("_info")
-            info = dict(info, **extra, unit=str(info["subject"]))
-            conv["episode_id"] = len(episodes)
-            episodes.append(conv)
-            infos.append(info)
+        try:
+            _load_file(path, w, world, opts, skip_empty, episodes, infos, skipped)
+        except MemoryError:
+            raise MouseDataError(f"{path}: out of memory converting its samples; lower "
+                                 f"cellworld.mouse.MAX_PARSE_BYTES to what this machine holds") from None
     if not episodes:
         raise MouseDataError(f"no usable episode in {list(map(str, files))}")
     meta = {"world": world, "source": "mouse", "condition": condition, "seed": None, "dt_s": opts.dt,

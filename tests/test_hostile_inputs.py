@@ -14,6 +14,7 @@ from omegaconf import OmegaConf
 
 import training  # noqa: F401  (registers the schemas)
 from training.checkpoint import CheckpointError
+from cellworld.mouse import MouseDataError, load_mouse, read_json
 from training.run_dir import RunDirError, check_overrides
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
@@ -367,3 +368,70 @@ def test_an_8_mb_reply_is_captioned_in_three_lines(tmp_path):
     cfg.backend.replies = [json.dumps({"move": [{"x": 0.1, "y": 0.5}], "thoughts": "x" * 8_000_000})]
     run(cfg, tmp_path)
     assert Image.open(tmp_path / "llm_view.gif").n_frames == 3
+
+
+# ------------------------------------------------------------------------------------- mouse file memory
+def _episode_file(path, n: int) -> pathlib.Path:
+    """An Episode JSON of ``n`` prey and ``n`` robot samples shaped as the lab's (the ``data`` string included)."""
+    import json
+
+    samples = [{"time_stamp": 0.011 * i, "agent_name": a, "frame": i, "location": {"x": 0.5 + 1e-6 * i, "y": 0.5},
+                "rotation": 149.938, "data": '{"capture":false,"human_intervention":false,"best_camera":3}'}
+               for i in range(n) for a in ("prey", "predator")]
+    path.write_text(json.dumps({"trajectories": samples, "captures": []}))
+    return path
+
+
+def _peak_bytes(fn) -> int:
+    import gc
+    import tracemalloc
+
+    gc.collect()
+    tracemalloc.start()
+    try:
+        fn()
+        return tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+
+
+def test_mouse_file_memory_stays_within_the_estimate_checked_before_parsing(tmp_path):
+    """Loading takes at most :func:`parse_cost` of the file (measured: the shipped episodes' shape, and the worst
+    shape, ``[{},{},...]``, ~26x its size), and a file whose estimate exceeds the limit is refused before it is
+    parsed, naming the file (before: a 494 MiB file under the 512 MiB limit needed 3.9 GB; a bare MemoryError)."""
+    from cellworld.mouse import MAX_FILE_BYTES, MAX_PARSE_BYTES, parse_cost
+
+    real = _episode_file(tmp_path / "real.json", 3000)
+    worst = tmp_path / "worst.json"
+    worst.write_text("[" + ",".join(["{}"] * 200_000) + "]")
+    load_mouse([_episode_file(tmp_path / "warm.json", 5)])       # the world's tables: built once per process
+    for path, fn in ((real, lambda: load_mouse([real])), (worst, lambda: read_json(worst))):
+        data = path.read_bytes()
+        assert _peak_bytes(fn) <= parse_cost(data), path.name
+    assert parse_cost(real.read_bytes()) <= 16 * real.stat().st_size                 # a small multiple for real files
+    assert MAX_PARSE_BYTES <= 8 * MAX_FILE_BYTES                                     # a cap the default limits honour
+    for path in (real, worst):
+        cost = parse_cost(path.read_bytes())
+        with pytest.raises(MouseDataError, match=rf"{path}: parsing its \d+ bytes would take up to \d+ MiB of "
+                                                 rf"memory, more than the \d+ MiB allowed"):
+            read_json(path, max_parse_bytes=cost - 1)
+    with pytest.raises(MouseDataError, match=rf"{real}: larger than 1000 bytes"):
+        read_json(real, max_bytes=1000)
+
+
+def test_running_out_of_memory_on_a_mouse_file_names_it(tmp_path, monkeypatch):
+    import cellworld.mouse as mouse
+
+    real = _episode_file(tmp_path / "real.json", 50)
+
+    def exhausted(*a, **k):
+        raise MemoryError
+
+    with monkeypatch.context() as m:
+        m.setattr(mouse.json, "loads", exhausted)
+        with pytest.raises(MouseDataError, match=rf"{real}: out of memory parsing it \(\d+ bytes\); lower "
+                                                 r"cellworld.mouse.MAX_PARSE_BYTES"):
+            load_mouse([real])
+    monkeypatch.setattr(mouse, "convert_episode", exhausted)
+    with pytest.raises(MouseDataError, match=rf"{real}: out of memory converting its samples"):
+        load_mouse([real])
