@@ -435,3 +435,38 @@ def test_running_out_of_memory_on_a_mouse_file_names_it(tmp_path, monkeypatch):
     monkeypatch.setattr(mouse, "convert_episode", exhausted)
     with pytest.raises(MouseDataError, match=rf"{real}: out of memory converting its samples"):
         load_mouse([real])
+
+
+# ------------------------------------------------------------------------------------------ a clean clone
+def test_scratch_studies_and_debug_settings_report_under_the_sweep_directory(tmp_path):
+    from training.reproduce import ROOT as REPO, load_study, results_dir, results_root
+
+    smoke, ablation, sweep = load_study("smoke"), load_study("ablation"), tmp_path / "sweep"
+    assert smoke["scratch"] is True and not ablation.get("scratch")
+    assert results_root(None, smoke, [], sweep) == sweep / "results"
+    assert results_root(None, ablation, ["debug=tiny"], sweep) == sweep / "results"   # seconds-long runs
+    assert results_root(None, ablation, ["num_threads=1"], sweep) == REPO / "results"
+    assert results_root(str(tmp_path / "mine"), smoke, ["debug=tiny"], sweep) == tmp_path / "mine"
+    assert results_dir(sweep / "results", smoke, "cpu debug=tiny", sweep, False) == sweep / "results" / "smoke"
+
+
+def test_the_readme_smoke_command_leaves_the_clone_clean(tmp_path):
+    """``python -m training.reproduce smoke debug=tiny`` (here its report step) writes nothing the tree tracks or
+    would show as untracked (before: an untracked ``results/smoke/``)."""
+    import shutil
+    import subprocess
+
+    if shutil.which("git") is None or not (ROOT / ".git").exists():
+        pytest.skip("not a git checkout")
+
+    def status():
+        return subprocess.run(["git", "status", "--porcelain", "--untracked-files=all"], cwd=ROOT, check=True,
+                              capture_output=True, text=True).stdout
+
+    before = status()
+    res = subprocess.run([sys.executable, "-m", "training.reproduce", "smoke", "debug=tiny", "--analyze-only",
+                          f"--sweep-dir={tmp_path / 'sweep'}"], cwd=ROOT, capture_output=True, text=True,
+                         timeout=600)
+    assert res.returncode == 0, res.stderr[-2000:]
+    assert (tmp_path / "sweep" / "results" / "smoke" / "summary.json").exists()
+    assert status() == before

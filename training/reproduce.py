@@ -21,6 +21,10 @@ For each study this command
    the mouse reference, the power table), ``report.html`` and ``README.md`` with the same tables, figures, and the
    command, commit, machine, wall-clock and CPU load.
 
+A study marked ``scratch: true`` (the smoke study) and a setting with a ``debug=`` override write their report
+under the sweep directory (``outputs/reproduce/<preset>/results/<study>/``), not ``results/``: a first try leaves
+the clone clean (``--results DIR`` chooses).
+
 A study may name its own ``preset`` (the default of ``--preset``) and set ``store: true``: then every finished run's
 light outputs are committed with the study, in ``results/<study>/runs/<run id>/`` (:mod:`training.run_store`;
 ``--store DIR`` elsewhere, ``--no-store`` off). Before launching, every (condition, seed) whose stored run
@@ -103,8 +107,9 @@ def load_study(name: str) -> dict:
     chunk = study.get("seeds_per_launch")
     if chunk is not None and not (isinstance(chunk, int) and chunk >= 1):
         raise SystemExit(f"{path}: seeds_per_launch must be a positive integer, got {chunk!r}")
-    if not isinstance(study.get("store", False), bool):
-        raise SystemExit(f"{path}: store must be true or false, got {study['store']!r}")
+    for flag in ("store", "scratch"):
+        if not isinstance(study.get(flag, False), bool):
+            raise SystemExit(f"{path}: {flag} must be true or false, got {study[flag]!r}")
     if study.get("preset") is not None and study["preset"] not in PRESETS:
         raise SystemExit(f"{path}: unknown preset {study['preset']!r} (known: {', '.join(sorted(PRESETS))})")
     study["name"] = name
@@ -197,6 +202,20 @@ def launch(cmds: list[list[str]], log_path: pathlib.Path, dry_run: bool = False)
     return codes
 
 
+def results_root(results: str | None, study: dict, extra: list[str], sweep_dir: pathlib.Path) -> pathlib.Path:
+    """The folder that receives ``<study>/``: ``results`` (``--results``) if given; else the sweep directory's
+    ``results/`` for a study marked ``scratch: true`` (the smoke study) or a setting with a ``debug=`` override
+    (seconds-long runs, nothing to commit), so that such a command leaves the clone as it was; else the
+    repository's ``results/``."""
+    if results is not None:
+        return pathlib.Path(results)
+    from .run_dir import override_key
+
+    if study.get("scratch") or any(override_key(o) == "debug" for o in extra):
+        return sweep_dir / "results"
+    return ROOT / "results"
+
+
 def results_dir(results: pathlib.Path, study: dict, label: str, sweep_dir: pathlib.Path,
                 overwrite: bool) -> pathlib.Path:
     """``results/<study>``, unless it holds a summary of another setting than ``label`` or the study names its own
@@ -204,7 +223,7 @@ def results_dir(results: pathlib.Path, study: dict, label: str, sweep_dir: pathl
     ``results/<study>`` always)."""
     out, alt = results / study["name"], sweep_dir / "results" / study["name"]
     own = study.get("preset")
-    if overwrite:
+    if overwrite or out == alt:
         return out
     if own is not None and label != own:
         print(f"{study['name']} is a study of preset {own!r}, not {label!r}: its report (and store) go to {alt} "
@@ -289,7 +308,8 @@ def main(argv=None) -> int:
     ap.add_argument("--launcher", default=None, help="hydra/launcher: local (joblib), slurm (submitit), basic "
                                                      "(one run at a time); default: the preset's")
     ap.add_argument("--sweep-dir", default=None, help="where the runs live (default outputs/reproduce/<preset>)")
-    ap.add_argument("--results", default=str(ROOT / "results"), help="where results/<study>/ is written")
+    ap.add_argument("--results", default=None, help="where <study>/ is written (default: results/, or the sweep "
+                                                     "directory's results/ for a scratch study or a debug= setting)")
     ap.add_argument("--store", default=None, help="the committed-run store: skip runs finished there, copy each run "
                                                   "there as it ends (default: results/<study>/runs for a study "
                                                   "with store: true)")
@@ -339,7 +359,7 @@ def main(argv=None) -> int:
         from analysis.study import remake_study
 
         for study in studies:
-            out = pathlib.Path(args.results) / study["name"]
+            out = pathlib.Path(args.results or ROOT / "results") / study["name"]
             old = json.loads((out / "summary.json").read_text())
             first = next(iter(old["conditions"].values()))["overrides"]
             remake_study(study, old, out, eval_setup(first), command=command, mice_paths=args.mice_paths)
@@ -349,7 +369,8 @@ def main(argv=None) -> int:
 
     # the setting a report describes: the preset and the overrides that change what is trained (not num_threads)
     label = " ".join([preset, *(o for o in extra if override_key(o) not in RUNTIME_KEYS)])
-    outs = {s["name"]: results_dir(pathlib.Path(args.results), s, label, sweep_dir, args.overwrite_results)
+    outs = {s["name"]: results_dir(results_root(args.results, s, extra, sweep_dir), s, label, sweep_dir,
+                                   args.overwrite_results)
             for s in studies}
     stores = {s["name"]: store_dir(s, outs[s["name"]], args.store, args.no_store) for s in studies}
     if not args.analyze_only:
