@@ -170,6 +170,17 @@ def test_cli_values_are_refused_with_key_value_and_range_before_anything_is_writ
     assert not (tmp_path / "run").exists()
 
 
+def test_a_cli_value_out_of_range_is_one_error_line_and_no_run_directory(tmp_path):
+    import subprocess
+
+    res = subprocess.run([sys.executable, "-m", "training.train", "debug=tiny", "eval.every=0",
+                          f"hydra.run.dir={tmp_path / 'run'}"], cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert res.returncode == 2 and "Traceback" not in res.stdout + res.stderr
+    assert (res.stdout + res.stderr).strip().splitlines() == [
+        "error: bad config: eval.every=0 is outside its allowed range: an integer in [1, 10,000,000,000]"]
+    assert not (tmp_path / "run").exists()
+
+
 def test_huge_sizes_in_a_stored_config_are_refused_on_resume_and_evaluate(tmp_path, tiny_cfg, old_run):
     from training.evaluate import load_agent
     from training.train import run
