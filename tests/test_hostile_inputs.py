@@ -14,6 +14,7 @@ from omegaconf import OmegaConf
 
 import training  # noqa: F401  (registers the schemas)
 from training.checkpoint import CheckpointError
+from cellworld.mouse import MouseDataError, load_mouse, read_json
 from training.run_dir import RunDirError, check_overrides
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
@@ -169,6 +170,17 @@ def test_cli_values_are_refused_with_key_value_and_range_before_anything_is_writ
     assert not (tmp_path / "run").exists()
 
 
+def test_a_cli_value_out_of_range_is_one_error_line_and_no_run_directory(tmp_path):
+    import subprocess
+
+    res = subprocess.run([sys.executable, "-m", "training.train", "debug=tiny", "eval.every=0",
+                          f"hydra.run.dir={tmp_path / 'run'}"], cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert res.returncode == 2 and "Traceback" not in res.stdout + res.stderr
+    assert (res.stdout + res.stderr).strip().splitlines() == [
+        "error: bad config: eval.every=0 is outside its allowed range: an integer in [1, 10,000,000,000]"]
+    assert not (tmp_path / "run").exists()
+
+
 def test_huge_sizes_in_a_stored_config_are_refused_on_resume_and_evaluate(tmp_path, tiny_cfg, old_run):
     from training.evaluate import load_agent
     from training.train import run
@@ -224,3 +236,248 @@ def test_run_store_copies_only_regular_files_inside_the_run(tmp_path, capsys):
     err = capsys.readouterr().err
     for name in ("train.csv", "extra.traj.pt", ".hydra/config.yaml"):
         assert f"store: skipped {run / name}: a link" in err
+
+
+# ----------------------------------------------------------------------------------------------- the API key
+MARKER = "sk-marker-PROBE-7f3a9c2e"
+
+
+@pytest.mark.parametrize("arg", [
+    f"backend.api_key={MARKER}",                              # the documented refusal
+    f"+backend.api_key={MARKER}",
+    f"++backend.api_key={MARKER}",
+    f"+backend.apikey={MARKER}",                              # other spellings
+    f"+backend.API_KEY={MARKER}",
+    f"+backend.Api-Key={MARKER}",
+    f"+backend.openai_api_key={MARKER}",
+    f"backend={{kind:openai,api_key:{MARKER}}}",             # inside a value
+    f"backend={{kind:openai,opts:{{apiKey:'{MARKER}'}}}}",
+    f"backend.api_key_env={MARKER}",                          # the key pasted in place of the variable's name
+    "backend.api_key_env=sk_live_abc123",
+    f"+hydra.job.env_set.OPENAI_API_KEY={MARKER}",            # Hydra would write it into .hydra/hydra.yaml
+    f"hydra.job.env_set.OPENAI_API_KEY={MARKER}",
+    f"+hydra.job.env_set={{OPENAI_API_KEY:{MARKER}}}",
+    f"+hydra.job.env_set.MY_TOKEN={MARKER}",
+    f"backend.model={MARKER}",                                # the key's value under any other option
+    f"backend.base_url=http://127.0.0.1:9/?key={MARKER}",
+    "backend.model=${oc.env:OPENAI_API_KEY}",                 # an interpolation that would read it
+    "+backend.x=${oc.env:MY_LLM_KEY}",
+])
+def test_every_way_of_giving_the_key_on_the_command_line_is_refused(arg, monkeypatch, capsys):
+    from llm_agent.scrub import refuse_key_on_command_line
+
+    monkeypatch.setenv("OPENAI_API_KEY", MARKER)
+    monkeypatch.setenv("MY_LLM_KEY", MARKER)
+    with pytest.raises(SystemExit) as stop:
+        refuse_key_on_command_line(["backend=openai", arg])
+    err = capsys.readouterr().err
+    assert stop.value.code == 2 and err.startswith("error: ") and len(err.strip().splitlines()) == 1
+    assert "export OPENAI_API_KEY=<key>" in err and "backend.api_key_env=MY_VAR" in err   # how to pass it
+    assert MARKER not in err and "7f3a9c2e" not in err
+
+
+def test_naming_the_keys_variable_and_setting_other_variables_pass(monkeypatch):
+    from llm_agent.scrub import refuse_key_on_command_line
+
+    monkeypatch.setenv("OPENAI_API_KEY", MARKER)
+    refuse_key_on_command_line(["backend=openai", "backend.api_key_env=MY_LLM_KEY", "backend={api_key_env:MY_KEY}",
+                                "+hydra.job.env_set.OMP_NUM_THREADS=1", "backend.model=gpt-4o", "seed=3"])
+
+
+def test_the_app_refuses_the_key_before_hydra_writes_anything(tmp_path):
+    import os
+    import subprocess
+
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    env.pop("OPENAI_API_KEY", None)
+    res = subprocess.run([sys.executable, "-m", "llm_agent", "backend=fake", f"+hydra.job.env_set.OPENAI_API_KEY="
+                          f"{MARKER}", f"hydra.run.dir={tmp_path / 'run'}"], cwd=ROOT, capture_output=True,
+                         text=True, timeout=300, env=env)
+    assert res.returncode == 2 and "export OPENAI_API_KEY=<key>" in res.stderr, res.stderr[-2000:]
+    assert MARKER not in res.stdout + res.stderr and not (tmp_path / "run").exists()
+
+
+def test_a_composed_config_holding_a_key_is_refused_before_any_file(tmp_path):
+    from llm_agent.run import run
+
+    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
+        base = compose(config_name="llm_agent", overrides=["backend=fake", "episodes=1", "env.max_steps=2",
+                                                          "gif=false", "progress=false"])
+    for key, value in (("api_key", MARKER), ("API_KEY", MARKER), ("api_key_env", MARKER)):
+        cfg = OmegaConf.create(OmegaConf.to_container(base))     # untyped: a caller's own config
+        cfg.backend[key] = value
+        with pytest.raises(ValueError, match=rf"the llm_agent config: backend\.{key} .*export OPENAI_API_KEY") as e:
+            run(cfg, tmp_path / key)
+        assert MARKER not in str(e.value) and not (tmp_path / key).exists()
+
+
+def test_scrub_files_masks_text_removes_binaries_and_follows_no_link(tmp_path):
+    from llm_agent.scrub import Scrubber, scrub_files
+
+    outside = tmp_path / "elsewhere.yaml"
+    outside.write_text(f"key: {MARKER}\n")
+    run = tmp_path / "run"
+    (run / ".hydra").mkdir(parents=True)
+    (run / ".hydra" / "hydra.yaml").write_text(f"env_set:\n  OPENAI_API_KEY: {MARKER}\n")
+    (run / "steps.csv").write_text("reply\nclean\n")
+    (run / "rollouts.traj.pt").write_bytes(b"PK\x03\x04" + MARKER.encode() + b"\x00")
+    (run / "linked.yaml").symlink_to(outside)
+    changed = scrub_files([run, tmp_path / "absent.yaml"], Scrubber([MARKER]))
+    assert changed == [f"{run / '.hydra' / 'hydra.yaml'}: held the API key; masked",
+                       f"{run / 'rollouts.traj.pt'}: held the API key; removed"]
+    assert (run / ".hydra" / "hydra.yaml").read_text() == "env_set:\n  OPENAI_API_KEY: ***\n"
+    assert not (run / "rollouts.traj.pt").exists() and (run / "steps.csv").read_text() == "reply\nclean\n"
+    assert MARKER in outside.read_text()                      # not the run's file: untouched
+    assert scrub_files([run], Scrubber([])) == []
+
+
+def test_a_key_that_slips_past_the_checks_is_masked_before_the_run_ends(tmp_path):
+    """The last word: even a launch that skips the command-line check (so Hydra writes the key into
+    ``.hydra/hydra.yaml``) ends with no file holding it, and says so (exit 1)."""
+    import os
+    import subprocess
+
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    env.pop("OPENAI_API_KEY", None)
+    argv = ["llm_agent", "backend=fake", f"+hydra.job.env_set.OPENAI_API_KEY={MARKER}", "episodes=1",
+            "env.max_steps=2", "gif=false", "progress=false", "num_threads=1", f"hydra.run.dir={tmp_path / 'run'}"]
+    code = (f"import runpy, sys; sys.argv = {argv!r}; import llm_agent.scrub as s; "
+            "s.refuse_key_on_command_line = lambda argv=None: None; "   # the check skipped: Hydra gets the key
+            "runpy.run_module('llm_agent.run', run_name='__main__', alter_sys=True)")
+    res = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=300, env=env)
+    files = [p for p in (tmp_path / "run").rglob("*") if p.is_file()]
+    assert {"steps.csv", "summary.json", "hydra.yaml", "overrides.yaml"} <= {p.name for p in files}
+    assert [str(p) for p in files if MARKER.encode() in p.read_bytes()] == []
+    assert res.returncode == 1 and MARKER not in res.stdout + res.stderr
+    hydra_yaml = tmp_path / "run" / ".hydra" / "hydra.yaml"         # its env_set and its list of overrides
+    assert f"error: {hydra_yaml}: held the API key; masked" in res.stderr, res.stderr[-2000:]
+    assert "OPENAI_API_KEY: ***" in hydra_yaml.read_text() and "OPENAI_API_KEY=***" in hydra_yaml.read_text()
+
+
+# ----------------------------------------------------------------------------------------- a huge LLM reply
+def test_an_8_mb_reply_is_captioned_in_three_lines(tmp_path):
+    """The captioned GIF reads a bounded prefix of the thoughts: an 8 MB reply (one 8 MB "word", or 1.6 M short
+    ones) is drawn as three lines ending in "..." (before: Pillow's "too many characters in string" after the
+    results were saved)."""
+    import json
+
+    from PIL import Image, ImageDraw
+
+    from llm_agent.run import CAPTION_CHARS, caption_lines, run
+    from llm_agent.scene import _font
+
+    font, d = _font(12), ImageDraw.Draw(Image.new("RGB", (512, 80)))
+    for text in ("x" * 8_000_000, "word " * 1_600_000):
+        lines = caption_lines(d, text, font, 496)
+        assert len(lines) == 3 and lines[-1].endswith("...") and all(d.textlength(ln, font=font) <= 496
+                                                                      for ln in lines)
+    assert caption_lines(d, "short thoughts", font, 496) == ["short thoughts"]
+    assert sum(map(len, caption_lines(d, "y" * (CAPTION_CHARS + 1), font, 10_000))) == CAPTION_CHARS
+    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
+        cfg = compose(config_name="llm_agent", overrides=["backend=fake", "episodes=1", "env.max_steps=2",
+                                                         "progress=false"])
+    cfg.backend.replies = [json.dumps({"move": [{"x": 0.1, "y": 0.5}], "thoughts": "x" * 8_000_000})]
+    run(cfg, tmp_path)
+    assert Image.open(tmp_path / "llm_view.gif").n_frames == 3
+
+
+# ------------------------------------------------------------------------------------- mouse file memory
+def _episode_file(path, n: int) -> pathlib.Path:
+    """An Episode JSON of ``n`` prey and ``n`` robot samples shaped as the lab's (the ``data`` string included)."""
+    import json
+
+    samples = [{"time_stamp": 0.011 * i, "agent_name": a, "frame": i, "location": {"x": 0.5 + 1e-6 * i, "y": 0.5},
+                "rotation": 149.938, "data": '{"capture":false,"human_intervention":false,"best_camera":3}'}
+               for i in range(n) for a in ("prey", "predator")]
+    path.write_text(json.dumps({"trajectories": samples, "captures": []}))
+    return path
+
+
+def _peak_bytes(fn) -> int:
+    import gc
+    import tracemalloc
+
+    gc.collect()
+    tracemalloc.start()
+    try:
+        fn()
+        return tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+
+
+def test_mouse_file_memory_stays_within_the_estimate_checked_before_parsing(tmp_path):
+    """Loading takes at most :func:`parse_cost` of the file (measured: the shipped episodes' shape, and the worst
+    shape, ``[{},{},...]``, ~26x its size), and a file whose estimate exceeds the limit is refused before it is
+    parsed, naming the file (before: a 494 MiB file under the 512 MiB limit needed 3.9 GB; a bare MemoryError)."""
+    from cellworld.mouse import MAX_FILE_BYTES, MAX_PARSE_BYTES, parse_cost
+
+    real = _episode_file(tmp_path / "real.json", 3000)
+    worst = tmp_path / "worst.json"
+    worst.write_text("[" + ",".join(["{}"] * 200_000) + "]")
+    load_mouse([_episode_file(tmp_path / "warm.json", 5)])       # the world's tables: built once per process
+    for path, fn in ((real, lambda: load_mouse([real])), (worst, lambda: read_json(worst))):
+        data = path.read_bytes()
+        assert _peak_bytes(fn) <= parse_cost(data), path.name
+    assert parse_cost(real.read_bytes()) <= 16 * real.stat().st_size                 # a small multiple for real files
+    assert MAX_PARSE_BYTES <= 8 * MAX_FILE_BYTES                                     # a cap the default limits honour
+    for path in (real, worst):
+        cost = parse_cost(path.read_bytes())
+        with pytest.raises(MouseDataError, match=rf"{path}: parsing its \d+ bytes would take up to \d+ MiB of "
+                                                 rf"memory, more than the \d+ MiB allowed"):
+            read_json(path, max_parse_bytes=cost - 1)
+    with pytest.raises(MouseDataError, match=rf"{real}: larger than 1000 bytes"):
+        read_json(real, max_bytes=1000)
+
+
+def test_running_out_of_memory_on_a_mouse_file_names_it(tmp_path, monkeypatch):
+    import cellworld.mouse as mouse
+
+    real = _episode_file(tmp_path / "real.json", 50)
+
+    def exhausted(*a, **k):
+        raise MemoryError
+
+    with monkeypatch.context() as m:
+        m.setattr(mouse.json, "loads", exhausted)
+        with pytest.raises(MouseDataError, match=rf"{real}: out of memory parsing it \(\d+ bytes\); lower "
+                                                 r"cellworld.mouse.MAX_PARSE_BYTES"):
+            load_mouse([real])
+    monkeypatch.setattr(mouse, "convert_episode", exhausted)
+    with pytest.raises(MouseDataError, match=rf"{real}: out of memory converting its samples"):
+        load_mouse([real])
+
+
+# ------------------------------------------------------------------------------------------ a clean clone
+def test_scratch_studies_and_debug_settings_report_under_the_sweep_directory(tmp_path):
+    from training.reproduce import ROOT as REPO, load_study, results_dir, results_root
+
+    smoke, ablation, sweep = load_study("smoke"), load_study("ablation"), tmp_path / "sweep"
+    assert smoke["scratch"] is True and not ablation.get("scratch")
+    assert results_root(None, smoke, [], sweep) == sweep / "results"
+    assert results_root(None, ablation, ["debug=tiny"], sweep) == sweep / "results"   # seconds-long runs
+    assert results_root(None, ablation, ["num_threads=1"], sweep) == REPO / "results"
+    assert results_root(str(tmp_path / "mine"), smoke, ["debug=tiny"], sweep) == tmp_path / "mine"
+    assert results_dir(sweep / "results", smoke, "cpu debug=tiny", sweep, False) == sweep / "results" / "smoke"
+
+
+def test_the_readme_smoke_command_leaves_the_clone_clean(tmp_path):
+    """``python -m training.reproduce smoke debug=tiny`` (here its report step) writes nothing the tree tracks or
+    would show as untracked (before: an untracked ``results/smoke/``)."""
+    import shutil
+    import subprocess
+
+    if shutil.which("git") is None or not (ROOT / ".git").exists():
+        pytest.skip("not a git checkout")
+
+    def status():
+        return subprocess.run(["git", "status", "--porcelain", "--untracked-files=all"], cwd=ROOT, check=True,
+                              capture_output=True, text=True).stdout
+
+    before = status()
+    res = subprocess.run([sys.executable, "-m", "training.reproduce", "smoke", "debug=tiny", "--analyze-only",
+                          f"--sweep-dir={tmp_path / 'sweep'}"], cwd=ROOT, capture_output=True, text=True,
+                         timeout=600)
+    assert res.returncode == 0, res.stderr[-2000:]
+    assert (tmp_path / "sweep" / "results" / "smoke" / "summary.json").exists()
+    assert status() == before
