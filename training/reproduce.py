@@ -295,6 +295,10 @@ def main(argv=None) -> int:
                                                   "with store: true)")
     ap.add_argument("--no-store", action="store_true", help="no store, even for a study with store: true")
     ap.add_argument("--analyze-only", action="store_true", help="skip training; report on the finished runs")
+    ap.add_argument("--pack-inflight", action="store_true",
+                    help="write every run in progress (a checkpoint, not finished) into results/<study>/inflight/"
+                         "<run id>/, compact and exact (training.inflight), and stop: commit it at the end of a "
+                         "job after which the machine may be lost; the study command continues from it")
     ap.add_argument("--no-analyze", action="store_true", help="train only")
     ap.add_argument("--dry-run", action="store_true", help="print the multirun commands and stop")
     ap.add_argument("--seeds-per-launch", type=int, default=None,
@@ -352,10 +356,25 @@ def main(argv=None) -> int:
     outs = {s["name"]: results_dir(pathlib.Path(args.results), s, label, sweep_dir, args.overwrite_results)
             for s in studies}
     stores = {s["name"]: store_dir(s, outs[s["name"]], args.store, args.no_store) for s in studies}
+    if args.pack_inflight:
+        from .inflight import pack_study
+
+        for study in studies:
+            conds, seeds = condition_overrides(study, preset, extra), condition_seeds(study)
+            lines = pack_study(conds, seeds, sweep_dir, outs[study["name"]])
+            print(f"{study['name']}: {len(lines)} run(s) in progress packed", flush=True)
+            for line in lines:
+                print(line, flush=True)
+        return 0
     if not args.analyze_only:
         for study in studies:
             conds, seeds = condition_overrides(study, preset, extra), condition_seeds(study)
             store = stores[study["name"]]
+            if not args.dry_run:
+                from .inflight import restore_study
+
+                for line in restore_study(conds, seeds, sweep_dir, outs[study["name"]]):
+                    print(line, flush=True)
             todo, committed, done = to_train(conds, seeds, sweep_dir, store)
             if args.only is not None:
                 todo = only(todo, args.only, conds)

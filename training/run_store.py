@@ -22,6 +22,8 @@ import sys
 
 from hydra.experimental.callback import Callback
 
+from .inflight import INFLIGHT, drop
+
 #: the light outputs of a run directory (globs relative to it): what the study's analysis reads
 LIGHT = ("*.csv", "*.traj.pt", ".hydra/config.yaml", ".hydra/overrides.yaml", "summary.json")
 
@@ -48,6 +50,7 @@ def export(run_dir, store) -> pathlib.Path | None:
         shutil.copy2(run_dir / rel, tmp / rel)
     shutil.rmtree(dest, ignore_errors=True)
     tmp.rename(dest)
+    drop(store.parent / INFLIGHT, run_dir.name)   # stored: its in-flight state (training.inflight) is obsolete
     return dest
 
 
