@@ -70,9 +70,22 @@ def test_pack_then_unpack_gives_the_checkpoint_bit_for_bit(tiny_run, tmp_path):
     assert inflight.unpack_run(tmp_path / "packed", tmp_path / "fresh") == 240
     a, b = (load_checkpoint(d / "checkpoint.pt") for d in (tiny_run, tmp_path / "fresh"))
     assert inflight.same(_without_unread_rows(a), _without_unread_rows(b))
-    assert inflight.same(load_checkpoint(tiny_run / "best.pt"), load_checkpoint(tmp_path / "fresh" / "best.pt"))
+    best, restored = (load_checkpoint(d / "best.pt") for d in (tiny_run, tmp_path / "fresh"))
+    assert best["step"] == 120 and a["counters"]["step"] == 240          # the best is not the checkpoint
+    optimisers = {k for k in best["agent"] if k.endswith("optim")}
+    assert optimisers == {"optim", "pi_optim"}
+    assert inflight.same({**best, "agent": {k: v for k, v in best["agent"].items() if k not in optimisers}},
+                         {**restored, "agent": {k: v for k, v in restored["agent"].items() if k not in optimisers}})
+    assert all(inflight.same(restored["agent"][k], a["agent"][k]) for k in optimisers)   # never read: evaluation
     for name in ("train.csv", "eval.csv", ".hydra/config.yaml", ".hydra/overrides.yaml"):
         assert (tmp_path / "fresh" / name).read_text() == (tiny_run / name).read_text(), name
+
+
+def test_a_best_checkpoint_at_the_checkpoints_step_is_not_packed_twice(tiny_run, tmp_path):
+    state = load_checkpoint(tiny_run / "checkpoint.pt")
+    best = {"agent": state["agent"], "config": state["config"], "step": 240, "score": [0.5, 0.5]}
+    packed = inflight._pack_best(best, state)
+    assert packed["file"]["agent"] == {} and inflight.same(inflight._unpack_best(packed, state), best)
 
 
 def test_actions_come_back_in_time_order(tiny_run):

@@ -8,7 +8,9 @@ runs are committed (:mod:`training.run_store`); a run still training lives only 
 
 * ``state.pt.xz`` (:data:`PACK`): the checkpoint with its replay buffer (the storage and the segment writer's
   partial segments) replaced by what regenerates it exactly — the training env's actions in time order, [N envs,
-  T steps, action dims] — and a SHA-256 of the buffer (:func:`replay_digest`); the run's ``best.pt``; and its
+  T steps, action dims] — and a SHA-256 of the buffer (:func:`replay_digest`); the run's ``best.pt`` less what the
+  checkpoint holds (:func:`_pack_best`: nothing of it when the best is the checkpoint, else all but the
+  optimisers' moments, which evaluating the best never reads); and its
   ``train.csv`` / ``eval.csv`` up to the checkpoint's step. Float tensors are stored byte-plane shuffled (the
   exponent bytes of a float32 array compress well once they sit together), the whole LZMA-compressed; every byte
   of every tensor is kept, so the state is exact. Written through a temporary file and renamed into place.
@@ -264,6 +266,25 @@ def _csv_upto(text: str, step: int) -> str:
     return "".join(lines[:1] + keep)
 
 
+def _pack_best(best: dict, state: dict) -> dict:
+    """``best.pt`` less what the checkpoint already holds: its whole agent when the best is the checkpoint's (a
+    validation pass and a checkpoint at one step), else its optimisers' moments (1.6 of its 3.0 MB compressed at
+    ``preset=regime``), which the evaluation of the best never reads (it loads the best agent for rollouts and
+    restores the current one after): the restored ``best.pt`` carries the checkpoint's instead."""
+    agent = state["agent"]
+    if same(best["agent"], agent):
+        taken = list(agent)
+    else:
+        taken = [k for k in best["agent"] if k.endswith("optim") and k in agent]
+    return {"file": {**best, "agent": {k: v for k, v in best["agent"].items() if k not in taken}},
+            "from_checkpoint": taken}
+
+
+def _unpack_best(packed: dict, state: dict) -> dict:
+    best = packed["file"]
+    return {**best, "agent": {**best["agent"], **{k: state["agent"][k] for k in packed["from_checkpoint"]}}}
+
+
 def pack_run(run_dir, dest) -> dict:
     """Pack the run in ``run_dir`` (a checkpoint, not finished) into ``dest`` (replacing an older pack) after
     checking that its buffer regenerates; returns the manifest."""
@@ -283,7 +304,8 @@ def pack_run(run_dir, dest) -> dict:
     reduced = copy.copy(state)
     reduced["rb"] = {**state["rb"], "_storage": {k: v for k, v in state["rb"]["_storage"].items() if k != "_storage"}}
     reduced["writer"] = {k: v for k, v in state["writer"].items() if k != "buffer"}
-    best = load_checkpoint(run_dir / BEST, map_location="cpu") if (run_dir / BEST).is_file() else None
+    best = _pack_best(load_checkpoint(run_dir / BEST, map_location="cpu"), state) if (run_dir / BEST).is_file() \
+        else None
     files = {name: _csv_upto((run_dir / name).read_text(), step) for name in CSVS if (run_dir / name).is_file()}
     payload = {"format": FORMAT, "run_id": run_dir.name, "step": step, "state": reduced, "actions": actions,
                "replay_sha256": digest, "best": best, "files": files}
@@ -362,7 +384,7 @@ def unpack_run(src, run_dir) -> int:
     for name, text in payload["files"].items():
         (run_dir / name).write_text(text)
     if payload["best"] is not None:
-        save_checkpoint(run_dir / BEST, payload["best"])
+        save_checkpoint(run_dir / BEST, _unpack_best(payload["best"], state))
     save_checkpoint(run_dir / CHECKPOINT, state)
     return int(payload["step"])
 

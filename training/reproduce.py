@@ -29,6 +29,10 @@ its job ends (a Hydra callback in the job's process), and the report reads a run
 directory lacks it. So a fresh clone continues the study where the committed runs stop, and re-makes its report
 from them (``--analyze-only``).
 
+Runs still training when the machine may be lost are packed into the repository with ``--pack-inflight``
+(:mod:`training.inflight`: ``results/<study>/inflight/<run id>/``, exact, 3-5 MB a run at ``preset=regime``); before
+launching, the command restores every packed run that the sweep directory lacks, and the launch continues it.
+
 A committed ``results/<study>/`` is never overwritten by a run of another setting: when its ``summary.json`` names a
 different preset (the preset plus the extra overrides, e.g. ``cpu debug=tiny``), or the study names its own preset
 and this is another setting, the report (and the store) go to ``outputs/reproduce/<preset>/results/<study>/``

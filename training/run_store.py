@@ -11,7 +11,8 @@ re-made from the store where the sweep directory lacks a run.
 :class:`StoreRuns` is the Hydra callback that exports a run when its job ends, in the job's own process: a
 multirun's first run is stored as soon as it ends, whatever the launcher (joblib workers, SLURM jobs), and two
 jobs never write the same directory. :func:`export` copies into a temporary directory and renames it into
-place, ``summary.json`` last, so a reader never sees a half-copied run as finished.
+place, ``summary.json`` last, so a reader never sees a half-copied run as finished, and deletes the run's packed
+in-flight state (``<store>/../inflight/<run id>/``, :mod:`training.inflight`), which the stored run supersedes.
 """
 from __future__ import annotations
 
