@@ -385,6 +385,8 @@ def unpack_run(src, run_dir) -> int:
         (run_dir / name).write_text(text)
     if payload["best"] is not None:
         save_checkpoint(run_dir / BEST, _unpack_best(payload["best"], state))
+    else:                                       # no validation yet at the packed step: an older attempt's is stale
+        (run_dir / BEST).unlink(missing_ok=True)
     save_checkpoint(run_dir / CHECKPOINT, state)
     return int(payload["step"])
 
