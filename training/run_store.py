@@ -12,7 +12,8 @@ re-made from the store where the sweep directory lacks a run.
 :class:`StoreRuns` is the Hydra callback that exports a run when its job ends, in the job's own process: a
 multirun's first run is stored as soon as it ends, whatever the launcher (joblib workers, SLURM jobs), and two
 jobs never write the same directory. :func:`export` copies into a temporary directory and renames it into
-place, ``summary.json`` last, so a reader never sees a half-copied run as finished.
+place, ``summary.json`` last, so a reader never sees a half-copied run as finished, and deletes the run's packed
+in-flight state (``<store>/../inflight/<run id>/``, :mod:`training.inflight`), which the stored run supersedes.
 """
 from __future__ import annotations
 
@@ -22,6 +23,8 @@ import shutil
 import sys
 
 from hydra.experimental.callback import Callback
+
+from .inflight import INFLIGHT, drop
 
 #: the light outputs of a run directory (globs relative to it): what the study's analysis reads
 LIGHT = ("*.csv", "*.traj.pt", ".hydra/config.yaml", ".hydra/overrides.yaml", "summary.json")
@@ -69,6 +72,7 @@ def export(run_dir, store) -> pathlib.Path | None:
               file=sys.stderr, flush=True)
     shutil.rmtree(dest, ignore_errors=True)
     tmp.rename(dest)
+    drop(store.parent / INFLIGHT, run_dir.name)   # stored: its in-flight state (training.inflight) is obsolete
     return dest
 
 
