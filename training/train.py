@@ -13,8 +13,10 @@ Each run writes to its own directory (printed at start): the resolved config and
 once), train.csv, eval.csv, checkpoint.pt, rollouts.traj.pt (last evaluation) and summary.json. A multirun job's
 directory is named by its overrides (``<sweep dir>/<override_dirname>``), so every job is its own run and
 re-launching a sweep resumes unfinished jobs and skips finished ones. ``hydra.run.dir=<dir>`` alone resumes a run
-with its stored config; other overrides that change it are refused (:mod:`training.run_dir`). SIGINT / SIGTERM
-checkpoint and exit (code 128 + signal); under submitit, its preemption signal checkpoints and requeues.
+with its stored config; other overrides that change it are refused (:mod:`training.run_dir`). SIGINT / SIGTERM /
+SIGHUP checkpoint and exit (code 128 + signal) whatever stdout and stderr are connected to (a closed pipe, a closed
+terminal: :mod:`training.console`); under submitit, its preemption signal checkpoints and requeues. The last line
+names the run's stored experiment and seed and what its directory holds.
 """
 from __future__ import annotations
 
@@ -54,6 +56,18 @@ def _compose(overrides: list[str]) -> dict:
     return OmegaConf.to_container(compose(config_name="train", overrides=overrides), resolve=True, enum_to_str=True)
 
 
+class StoppedEarly(BaseException):
+    """A stop signal before the trainer took the signals over (start-up: imports, building the run)."""
+
+    def __init__(self, signum: int):
+        super().__init__(signum)
+        self.signum = int(signum)
+
+
+def _stop_early(signum, frame):
+    raise StoppedEarly(signum)
+
+
 class LaunchError(ValueError):
     """A launch refused before anything is written: a config that fails validation."""
 
@@ -87,12 +101,24 @@ def run(cfg: DictConfig, run_dir: str, overrides: list[str] = ()) -> dict:
 
 @hydra.main(version_base="1.3", config_path="../conf", config_name="train")
 def main(cfg: DictConfig) -> float:
-    from .run_dir import RunDirError, discard_fresh_dir
-    from .trainer import RunInterrupted
+    import signal
+
+    from cellworld.listing import describe_dir
+
+    from .console import say
+    from .run_dir import RunDirError, discard_fresh_dir, stored_config
+    from .trainer import RunInterrupted, resume_command
 
     hc = HydraConfig.get()
+    run_dir = hc.runtime.output_dir
     try:
-        summary = run(cfg, hc.runtime.output_dir, list(hc.overrides.task))
+        summary = run(cfg, run_dir, list(hc.overrides.task))
+    except (KeyboardInterrupt, StoppedEarly) as e:
+        signum = getattr(e, "signum", signal.SIGINT)
+        then = (f"resume with: {resume_command(run_dir)}" if stored_config(run_dir) is not None
+                else "nothing of the run was written: start it again with the same command")
+        say(f"stopped by {signal.Signals(signum).name} outside the training loop (building or opening the run); {then}")
+        sys.exit(128 + signum)
     except LaunchError as e:
         discard_fresh_dir(hc.runtime.output_dir)  # only Hydra's log in it: nothing of a run is left behind
         print(f"error: {e}", file=sys.stderr, flush=True)
@@ -100,13 +126,15 @@ def main(cfg: DictConfig) -> float:
     except RunDirError as e:
         print(f"error: {e}", file=sys.stderr, flush=True)
         sys.exit(2)
-    except RunInterrupted as e:
-        print(str(e), file=sys.stderr, flush=True)
+    except RunInterrupted as e:      # the checkpoint is on disk: the message may find no reader (say)
+        say(str(e))
         sys.exit(128 + e.signum)
+    stored = stored_config(run_dir) or OmegaConf.to_container(cfg)   # a resumed run trains its stored config
     steps = "" if summary["offline"] else f"{summary['step']} env steps, "
-    print(f"{cfg.experiment_name} seed {cfg.seed}: {steps}{summary['updates']} updates, "
+    print(f"{stored['experiment_name']} seed {stored['seed']}: {steps}{summary['updates']} updates, "
           f"eval success {summary.get('eval_success', float('nan')):.2f}, puffs {summary.get('eval_puffs', 0):.2f} "
           f"({summary['wall_s']:.0f} s)")
+    print(describe_dir(run_dir))
     return float(summary.get("eval_success", 0.0))
 
 
@@ -121,11 +149,24 @@ def check_launcher(argv: list[str]) -> None:
 
 
 if __name__ == "__main__":
+    import signal
+
     from modules.mkl_path import ensure
+
+    ensure()                       # AMD CPUs with AVX-512: re-executes once with MKL's AVX-512 kernels (modules/mkl_path.py)
     from .configs import load_plugins
+    from .console import STOP_SIGNALS, say, tolerate_closed_output
 
-    ensure()            # AMD CPUs with AVX-512: re-executes once with MKL's AVX-512 kernels (modules/mkl_path.py)
-
-    check_launcher(sys.argv[1:])
-    load_plugins()      # plugins=[mypkg]: imported (their schemas registered) before Hydra composes
-    main()
+    tolerate_closed_output()       # before Hydra's logging and the progress bar take references to the streams
+    for sig in STOP_SIGNALS:       # SIGINT raises KeyboardInterrupt already; the trainer takes them over later
+        if sig != signal.SIGINT:
+            signal.signal(sig, _stop_early)
+    try:
+        check_launcher(sys.argv[1:])
+        load_plugins()      # plugins=[mypkg]: imported (their schemas registered) before Hydra composes
+        main()
+    except (KeyboardInterrupt, StoppedEarly) as e:   # before main() opened the run: nothing of it was written
+        signum = getattr(e, "signum", signal.SIGINT)
+        say(f"stopped by {signal.Signals(signum).name} while starting: nothing of the run was written; start it "
+            "again with the same command")
+        sys.exit(128 + signum)

@@ -9,7 +9,8 @@ Schedule (env steps = transitions summed over the N envs):
    episodes on a separate eval env (same options, but ``episode_mode=terminate`` so an episode ends at the goal)
    from ``eval.validation_seed``, without exploration noise; logged to eval.csv (the learning curve) and used to
    select the best checkpoint;
-5. every ``checkpoint.every`` env steps, at the end, and on SIGINT / SIGTERM (and submitit's preemption signal):
+5. every ``checkpoint.every`` env steps, at the end, and on SIGINT / SIGTERM / SIGHUP (and submitit's preemption
+   signal; the save comes before any output, so a closed pipe or terminal cannot lose it):
    ``checkpoint.pt`` in the run directory with everything needed to continue exactly — model, optimisers, replay
    buffer, writer, env and planner state, all generators, counters. Starting again with the same run directory
    resumes from it (CSV rows after the checkpoint's step are dropped, so no step appears twice); a directory
@@ -56,7 +57,9 @@ from cellworld.trajectory import record_episodes
 from modules.hardware import hardware, kind
 
 from .checkpoint import check_fits, load_checkpoint, mismatch, save_checkpoint
+from .console import STOP_SIGNALS, say
 from .logger import RunLogger
+from .progress import EvaluationProgress, TrainingProgress
 from .segment_writer import SegmentWriter
 from .setup import base_env, build, check_run, default_device, make_agent, make_buffer, make_dataset, make_env
 
@@ -64,7 +67,6 @@ CHECKPOINT = "checkpoint.pt"
 BEST = "best.pt"
 #: what a fresh start removes
 OUTPUTS = ("train.csv", "eval.csv", "summary.json", "rollouts.traj.pt", "rollouts_best.traj.pt", BEST)
-STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
 
 def resume_command(run_dir) -> str:
@@ -283,17 +285,26 @@ class Trainer:
             self.last_train = self._update()
 
     @torch.no_grad()
-    def rollouts(self, episodes: int, mpc: bool, seed: int):
-        """Episodes of the current agent on the eval env (no exploration), in the shared trajectory format."""
-        with self.agent.eval_policy(mpc=bool(mpc), seed=seed) as policy:
-            return record_episodes(self.eval_env, policy, episodes, seed=seed,
-                                   condition=self.cfg.get("experiment_name"), source="agent",
-                                   on_step=lambda *_: self._check_stop("an evaluation"))
+    def rollouts(self, episodes: int, mpc: bool, seed: int, desc: str = "evaluation"):
+        """Episodes of the current agent on the eval env (no exploration), in the shared trajectory format; a
+        progress bar ``desc`` over its env steps."""
+        bar = EvaluationProgress(desc, episodes, base_env(self.eval_env).num_envs, int(self.cfg["env"]["max_steps"]),
+                                 disable=not self.cfg["progress"])
 
-    def _timed_rollouts(self, episodes: int, seed: int):
+        def on_step(*_):
+            self._check_stop("an evaluation")
+            bar.step()
+        try:
+            with self.agent.eval_policy(mpc=bool(mpc), seed=seed) as policy:
+                return record_episodes(self.eval_env, policy, episodes, seed=seed,
+                                       condition=self.cfg.get("experiment_name"), source="agent", on_step=on_step)
+        finally:
+            bar.close()
+
+    def _timed_rollouts(self, episodes: int, seed: int, desc: str):
         """Rollouts whose wall-clock and CPU seconds are counted as evaluation (``eval_cpu_s``) → (traj, stats)."""
         t0, c0 = time.perf_counter(), time.process_time()
-        traj = self.rollouts(episodes, bool(self.cfg["eval"]["mpc"]), seed)
+        traj = self.rollouts(episodes, bool(self.cfg["eval"]["mpc"]), seed, desc)
         stats = episode_stats(traj)
         stats["eval_s"] = time.perf_counter() - t0
         self.counters["eval_cpu_s"] += time.process_time() - c0
@@ -302,7 +313,8 @@ class Trainer:
     def validate(self) -> dict:
         """A validation pass: one learning-curve point (eval.csv) and the best-checkpoint selection (``best.pt``)."""
         ev, c = self.cfg["eval"], self.counters
-        _, stats = self._timed_rollouts(int(ev["validation_episodes"]), int(ev["validation_seed"]))
+        _, stats = self._timed_rollouts(int(ev["validation_episodes"]), int(ev["validation_seed"]),
+                                        f"validation pass at step {c['step']}")
         stats.update(episodes=int(ev["validation_episodes"]), wall_s=c["wall_s"], updates=c["updates"], step=c["step"])
         c["evals"] += 1
         self.last_eval = stats
@@ -319,7 +331,7 @@ class Trainer:
         checkpoint: ``rollouts.traj.pt``, ``rollouts_best.traj.pt`` → {"last": stats, "best": stats}."""
         ev, c = self.cfg["eval"], self.counters
         episodes, seed = int(ev["episodes"]), int(ev["seed"])
-        traj, last = self._timed_rollouts(episodes, seed)
+        traj, last = self._timed_rollouts(episodes, seed, "reported evaluation, last agent")
         last.update(step=c["step"], episodes=episodes)
         traj.meta.update(seed=int(self.cfg["seed"]), notes=f"evaluation of the last agent, {c['step']} env steps")
         traj.save(self.dir / "rollouts.traj.pt")
@@ -328,7 +340,7 @@ class Trainer:
             current = copy.deepcopy(self.agent.state_dict())
             self.agent.load_state_dict(load_checkpoint(self.dir / BEST, map_location=self.device)["agent"])
             try:
-                traj, best = self._timed_rollouts(episodes, seed)
+                traj, best = self._timed_rollouts(episodes, seed, f"reported evaluation, best checkpoint ({best_step})")
             finally:
                 self.agent.load_state_dict(current)
         else:
@@ -353,7 +365,7 @@ class Trainer:
             return None
         return summary if summary.get("finished") else None
 
-    #: after SIGINT / SIGTERM the process ends within this many seconds (s), its checkpoint written or abandoned
+    #: after a stop signal the process ends within this many seconds (s), its checkpoint written or abandoned
     stop_deadline_s = 60.0
 
     def _on_signal(self, signum, frame) -> None:
@@ -365,9 +377,9 @@ class Trainer:
 
     def _abandon(self, signum: int) -> None:
         """The deadline passed (a save stuck, e.g.): exit now; the atomic write leaves the previous checkpoint."""
-        print(f"stopped by {signal.Signals(signum).name}: the checkpoint did not finish within "
-              f"{self.stop_deadline_s:g} s and was abandoned (the previous one is intact); resume with: "
-              f"{resume_command(self.dir)}", file=sys.stderr, flush=True)
+        say(f"stopped by {signal.Signals(signum).name}: the checkpoint did not finish within "
+            f"{self.stop_deadline_s:g} s and was abandoned (the previous one is intact); resume with: "
+            f"{resume_command(self.dir)}")
         os._exit(128 + signum)
 
     def _check_stop(self, during: str) -> None:
@@ -375,9 +387,9 @@ class Trainer:
             raise _Abandoned(during)
 
     def _install_signal_handlers(self) -> dict:
-        """SIGINT / SIGTERM (and SIGUSR2 when submitit handles it) only set a flag: the loop stops at the next step
+        """The stop signals (and SIGUSR2 when submitit handles it) only set a flag: the loop stops at the next step
         boundary, checkpoints and exits; pretraining and an evaluation stop at their next update or env step,
-        without a checkpoint (their state is not one to resume from). After SIGINT / SIGTERM the process ends
+        without a checkpoint (their state is not one to resume from). After a stop signal the process ends
         within :attr:`stop_deadline_s` in any case. Returns the previous handlers."""
         if threading.current_thread() is not threading.main_thread():
             return {}
@@ -405,7 +417,8 @@ class Trainer:
         resumed = self.checkpoint_path.exists()
         if resumed:
             self.load()
-            print(f"resuming {self.dir} from step {c['step']}", flush=True)
+            print(f"resuming {self.dir} from step {c['step']} ({cfg.get('experiment_name')} seed {cfg['seed']}, its "
+                  "stored config)", flush=True)
         else:
             self._start_fresh()
         hw = hardware(self.device)
@@ -416,28 +429,28 @@ class Trainer:
                                                                       resume_step=c["step"] if resumed else None)
         previous = self._install_signal_handlers()
         try:
-            self._loop()
-            if self._stop is None and self.last_eval.get("step") != c["step"]:  # stopped by the time limit
-                self.validate()                                                   # between validation passes
-                self.save()
-            report = self.evaluate() if self._stop is None else None
-        except _Abandoned as e:
-            self.logger.close()
-            if self._deadline is not None:
-                self._deadline.cancel()
-            raise RunInterrupted(self._stop, self.saved_step, self.dir, during=str(e)) from None
-        finally:
-            for s, h in previous.items():
-                signal.signal(s, h)
-        if self._stop is not None:
-            self.save()
+            try:
+                self._loop()
+                if self._stop is None and self.last_eval.get("step") != c["step"]:  # stopped by the time limit
+                    self.validate()                                                   # between validation passes
+                    self.save()
+                report = self.evaluate() if self._stop is None else None
+            except _Abandoned as e:
+                raise RunInterrupted(self._stop, self.saved_step, self.dir, during=str(e)) from None
+            if self._stop is not None:
+                self.save()                      # first: nothing written to the console before it can stop it
+                raise RunInterrupted(self._stop, c["step"], self.dir)
+        except RunInterrupted:
             if self._deadline is not None:
                 self._deadline.cancel()
             self.logger.close()
             handler = previous.get(self._stop)
             if self._stop not in STOP_SIGNALS and callable(handler):
                 handler(self._stop, None)        # submitit: requeue this job (it exits here)
-            raise RunInterrupted(self._stop, c["step"], self.dir)
+            raise
+        finally:                                 # the handlers stay until the checkpoint is on disk
+            for s, h in previous.items():
+                signal.signal(s, h)
         summary = {"finished": True, "step": c["step"], "updates": c["updates"], "episodes": c["episodes"],
                    "offline": self.offline, "wall_s": round(c["wall_s"], 2),
                    "tables_source": getattr(getattr(base_env(self.eval_env), "world", None), "tables_source", None),
@@ -457,9 +470,8 @@ class Trainer:
         cfg, c = self.cfg, self.counters
         total, every_eval = int(cfg["total_steps"]), int(cfg["eval"]["every"])
         every_ckpt, every_log = int(cfg["checkpoint"]["every"]), int(cfg["log_every"])
-        bar = tqdm(total=total, initial=c["step"], desc=cfg.get("experiment_name") or "train",
-                   unit="update" if self.offline else "step",
-                   disable=not cfg["progress"], mininterval=2.0, dynamic_ncols=True)
+        bar = TrainingProgress(total, c["step"], cfg.get("experiment_name") or "train",
+                               "update" if self.offline else "step", every_eval, disable=not cfg["progress"])
         t_last, cpu_last = time.perf_counter(), time.process_time()
         next_eval = (c["step"] // every_eval + 1) * every_eval
         next_ckpt = (c["step"] // every_ckpt + 1) * every_ckpt
@@ -479,7 +491,8 @@ class Trainer:
                 c["wall_s"] += now - t_last
                 c["train_cpu_s"] += cpu - cpu_last
                 t_last, cpu_last = now, cpu
-                bar.update(self.n)
+                bar.update(self.n, c["step"], c["wall_s"], "updates" if self.offline or c["pretrained"] else
+                           "random actions")
                 if c["step"] >= next_log:
                     next_log += every_log
                     if self.last_train:
@@ -490,8 +503,8 @@ class Trainer:
                     stats = self.validate()
                     t_last, cpu_last = time.perf_counter(), time.process_time()  # evaluation is not training
                     loss = self.last_train.get("loss_model", self.last_train.get("loss_total", float("nan")))
-                    bar.set_postfix(success=f"{stats['success']:.2f}", puffs=f"{stats['puffs']:.2f}",
-                                    loss=f"{loss:.3f}", upd=c["updates"])
+                    bar.validated(stats["eval_s"], success=f"{stats['success']:.2f}", puffs=f"{stats['puffs']:.2f}",
+                                  loss=f"{loss:.3f}", upd=str(c["updates"]))
                 if c["step"] >= next_ckpt or c["step"] >= total:
                     next_ckpt += every_ckpt
                     self.save()
