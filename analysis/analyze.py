@@ -1,7 +1,9 @@
 """``python -m analysis.analyze``: the behaviour report from rollout files (and the mouse data).
 
 Inputs are rollout files written by :meth:`cellworld.trajectory.Trajectories.save` (``*.traj.pt``) or folders,
-searched recursively (a Hydra multirun folder works as is); files are grouped into conditions (``group_by``) and
+searched recursively (a Hydra multirun folder works as is; a training run directory holds two evaluations of the
+same episodes, ``rollouts.traj.pt`` of the last agent and ``rollouts_best.traj.pt`` of the best checkpoint, and a
+folder search takes one of them per run: ``checkpoint=last``, the default, or ``best``); files are grouped into conditions (``group_by``) and
 the episodes of a condition's files are pooled, each file's seed being its statistical unit. With no inputs the
 scripted policies of :mod:`cellworld.demo` (random, straight, cautious) are rolled out first (saved under
 ``<out>/rollouts/``). The mouse episodes (the shipped fixture by default) are added as the reference condition.
@@ -25,13 +27,31 @@ from .report import write_report
 _SEED_KEYS = ("seed", "env.seed", "eval.seed", "train.seed")
 
 
-def find_rollouts(inputs) -> list[pathlib.Path]:
-    """Rollout files (``*.traj.pt``) named in ``inputs`` or found recursively under its folders, sorted."""
+#: a training run's two reported evaluations (analysis.study reads them the same way)
+LAST, BEST = f"rollouts{SUFFIX}", f"rollouts_best{SUFFIX}"
+
+
+def _one_per_run(found: list[pathlib.Path], checkpoint: str) -> list[pathlib.Path]:
+    """Of a run directory's ``rollouts.traj.pt`` and ``rollouts_best.traj.pt`` (the same evaluation episodes of
+    two checkpoints) keep one, so no episode is counted twice: the last agent's, or the best checkpoint's where
+    the run has one."""
+    if checkpoint not in ("last", "best"):
+        raise ValueError(f"checkpoint must be last or best, got {checkpoint!r}")
+    names = {(f.parent, f.name) for f in found}
+    if checkpoint == "last":
+        return [f for f in found if not (f.name == BEST and (f.parent, LAST) in names)]
+    return [f for f in found if not (f.name == LAST and (f.parent, BEST) in names)]
+
+
+def find_rollouts(inputs, checkpoint: str = "last") -> list[pathlib.Path]:
+    """Rollout files (``*.traj.pt``) named in ``inputs`` or found recursively under its folders, sorted; of a run
+    directory's last and best evaluations only ``checkpoint``'s (see :func:`_one_per_run`; a file named in
+    ``inputs`` is always kept)."""
     files = []
     for p in inputs:
         p = pathlib.Path(p)
         if p.is_dir():
-            files += sorted(p.rglob(f"*{SUFFIX}"))
+            files += _one_per_run(sorted(p.rglob(f"*{SUFFIX}")), checkpoint)
         elif p.is_file():
             files.append(p)
         else:
@@ -129,7 +149,7 @@ def run(cfg: DictConfig, out_dir) -> dict:
     inputs = list(cfg.inputs or [])
     described: dict[str, str] = {}
     if inputs:
-        files = find_rollouts(inputs)
+        files = find_rollouts(inputs, str(cfg.checkpoint))
         conditions = load_conditions(files, str(cfg.group_by), progress)
         for n, tr in conditions.items():
             described[n] = f"{len(tr)} episodes from {len({i.get('unit') for i in tr.meta['episodes']})} unit(s); " \

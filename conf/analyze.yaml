@@ -6,6 +6,8 @@
 inputs: []
 group_by: condition     # condition (meta["condition"]) | folder (the file's parent folder) | overrides (the job's
                         # .hydra/overrides.yaml without seed keys) | file
+checkpoint: last        # a training run directory's evaluation found in a folder: last (rollouts.traj.pt, the
+                        # last agent) | best (rollouts_best.traj.pt, the best checkpoint); never both
 out_dir: null           # null: the Hydra run dir below
 
 mouse:

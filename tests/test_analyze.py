@@ -87,3 +87,26 @@ def test_order_and_paper_columns():
     assert order_conditions(names) == ["mice", "tdmpc2", "vp_tdmpc2", "tdmpc2_tisb", "llm", "random", "zeta"]
     assert paper_column("vp_tdmpc2", "agent") == "vp" and paper_column("tdmpc2", "agent") == "rl"
     assert paper_column("anything", "mouse") == "mice" and paper_column("random", "scripted") is None
+
+
+def test_a_sweep_folder_counts_each_episode_once(report, tmp_path):
+    """A training sweep's run directories hold the last and the best checkpoint's evaluation of the same episodes:
+    a folder search takes one per run (the last by default, the best on request), never both."""
+    out, _ = report
+    sweep = tmp_path / "sweep"
+    for seed in (0, 1):
+        d = sweep / f"experiment=tdmpc2,seed={seed}"
+        tr = Trajectories.load(out / "rollouts" / f"straight_seed{seed}.traj.pt")
+        tr.meta.update(condition="tdmpc2", seed=seed)
+        tr.save(d / "rollouts.traj.pt")
+        tr.meta["notes"] = "best"
+        tr.save(d / "rollouts_best.traj.pt")
+    last, best = find_rollouts([sweep]), find_rollouts([sweep], checkpoint="best")
+    assert [f.name for f in last] == ["rollouts.traj.pt"] * 2 and [f.name for f in best] == ["rollouts_best.traj.pt"] * 2
+    assert len(load_conditions(last)["tdmpc2"]) == 6                      # 2 seeds x 3 episodes, not 12
+    res = run(config([f"inputs=[{sweep}]", "progress=false", "mouse.enabled=false"]), tmp_path / "rep")
+    assert res["metrics"]["tdmpc2"]["n_episodes"]["value"] == 6 and res["metrics"]["tdmpc2"]["n_units"]["value"] == 2
+    named = find_rollouts([sweep / "experiment=tdmpc2,seed=0" / "rollouts_best.traj.pt"])
+    assert [f.name for f in named] == ["rollouts_best.traj.pt"]           # a file named as input is always kept
+    with pytest.raises(ValueError, match="last or best"):
+        find_rollouts([sweep], checkpoint="final")
