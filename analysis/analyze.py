@@ -20,6 +20,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from cellworld.trajectory import SUFFIX, Trajectories
 
+from cellworld.listing import describe_dir
 from cellworld.mouse import load_mouse
 from . import stored  # registers the launch_id resolver of the output directory; reads stored overrides
 from .report import write_report
@@ -186,6 +187,7 @@ def main(cfg: DictConfig) -> None:
     res = run(cfg, out_dir)
     meta = res["metrics"]["_meta"]
     print(f"report of {len(meta['order'])} conditions ({', '.join(meta['order'])}): {res['paths']['html']}")
+    print(describe_dir(out_dir))
 
 
 if __name__ == "__main__":

@@ -19,6 +19,7 @@ from omegaconf import DictConfig, OmegaConf
 from tqdm import tqdm
 
 from .config import BotEvadeEnvConfig
+from .listing import describe_dir
 from .policies import SCHEMAS as POLICY_SCHEMAS
 from .render import write_video
 
@@ -111,8 +112,8 @@ def main(cfg: DictConfig) -> None:
     s = run(cfg, out_dir)
     print(f"{s['episodes']} episodes of policy '{cfg.policy.name}': success {s['success_rate']:.2f}, "
           f"goal {s['goal_rate']:.2f}, puffs/episode {s['puffs_per_episode']:.1f}, steps {s['mean_steps']:.1f}, "
-          f"predator visible {s['predator_visible_share']:.2f} ({s['env_steps_per_s']:.0f} env steps/s); "
-          f"wrote {out_dir}")
+          f"predator visible {s['predator_visible_share']:.2f} ({s['env_steps_per_s']:.0f} env steps/s)")
+    print(describe_dir(out_dir))
 
 
 if __name__ == "__main__":

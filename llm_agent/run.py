@@ -43,6 +43,7 @@ from omegaconf import DictConfig, OmegaConf
 import training  # noqa: F401  (registers the config schemas that conf/env extends)
 import analysis.stored  # noqa: F401  (registers the launch_id resolver of the output directory)
 from analysis.jsonio import write_json
+from cellworld.listing import describe_dir
 from training.configs import register_configs
 from training.targets import check_targets
 
@@ -263,7 +264,8 @@ def main(cfg: DictConfig) -> None:
                 f"{s['success_rate']:.2f}, goal {s['goal_rate']:.2f}, puffs/episode {s['puffs_per_episode']:.1f}, "
                 f"length {s['mean_length']:.1f}; {s['model_calls']} model calls, parse failures "
                 f"{s['parse_failure_rate']:.1%}, fallbacks {s['fallback_rate']:.1%}, {s['latency_s_per_step']:.2f} "
-                f"s/step; wrote {out}"))
+                f"s/step"))
+    print(scrub(describe_dir(out)))
 
 
 if __name__ == "__main__":

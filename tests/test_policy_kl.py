@@ -184,7 +184,9 @@ def test_cli_prints_the_table(tmp_path):
                          cwd=root, check=True, capture_output=True, text=True).stdout
     assert "| agent |" in out and "dqn" in out and "Sensitivity" in out
     res = __import__("json").loads((tmp_path / "kl" / "kl.json").read_text())
-    assert (tmp_path / "kl" / "kl.md").read_text().strip() == out.strip()
+    table, wrote = out.strip().rsplit("\n", 1)
+    assert (tmp_path / "kl" / "kl.md").read_text().strip() == table.strip()
+    assert wrote.startswith(f"wrote {tmp_path / 'kl'}: ") and "kl.json (" in wrote and "kl.md (" in wrote
     assert res["reference_categorical"] and res["definition"] == "heldout" and res["episodes"] == 2
     uniform, dqn, ref = res["rows"]
     assert uniform["run"] is None and uniform["cv_loglik"] == pytest.approx(-math.log(295))

@@ -21,6 +21,7 @@ from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig
 
 from analysis.jsonio import json_safe, write_json
+from cellworld.listing import describe_dir
 
 from . import run_dir as _run_dir  # noqa: F401  (registers the launch_id resolver of the output directory)
 
@@ -140,6 +141,7 @@ def main(cfg: DictConfig) -> None:
         print(f"error: {e}", file=sys.stderr, flush=True)
         sys.exit(2)
     print(json.dumps(json_safe(metrics), indent=2))
+    print(describe_dir(HydraConfig.get().runtime.output_dir))
 
 
 if __name__ == "__main__":

@@ -21,6 +21,7 @@ from tensordict import TensorDict
 from analysis.jsonio import write_json
 from analysis.policy_kl import (SENSITIVITY, _row, cell_distribution, episode_folds, heldout_kl, mix_grid,
                                 to_layout)
+from cellworld.listing import describe_dir
 from cellworld.world import World
 from replay.offline import build_offline_dataset
 
@@ -152,6 +153,7 @@ def main() -> None:
         table = format_table(rows, cfg.reference, meta)
         (out / "kl.md").write_text(table + "\n")
         print(table)
+        print(describe_dir(out))
 
     app()
 
