@@ -1,8 +1,10 @@
-"""Make the README's pictures: docs/img/arena.png (one frame with visibility shading) and docs/img/episode.gif
-(the first 80 steps of a seeded episode under uniform random destinations: the robot finds and chases the mouse).
+"""Make the README's pictures: arena.png (one frame with visibility shading) and episode.gif (the first 80 steps
+of a seeded episode under uniform random destinations: the robot finds and chases the mouse).
 
-    python scripts/make_readme_media.py
+    python scripts/make_readme_media.py                  # into outputs/scripts/ (a clone stays clean)
+    python scripts/make_readme_media.py --out docs/img   # refresh the README's
 """
+import argparse
 import pathlib
 
 import torch
@@ -11,12 +13,13 @@ from PIL import Image
 from cellworld.env import BotEvadeEnv
 from cellworld.render import write_video
 
-OUT = pathlib.Path(__file__).resolve().parents[1] / "docs" / "img"
+OUT = pathlib.Path(__file__).resolve().parents[1] / "outputs" / "scripts"
 
 
-def main(seed: int = 3, steps: int = 80, width: int = 420) -> None:
+def main(out=OUT, seed: int = 3, steps: int = 80, width: int = 420) -> None:
     torch.set_num_threads(1)
-    OUT.mkdir(parents=True, exist_ok=True)
+    out = pathlib.Path(out)
+    out.mkdir(parents=True, exist_ok=True)
     env = BotEvadeEnv(num_envs=1, wait_action=False)
     env.set_seed(seed)
     g = torch.Generator().manual_seed(seed)
@@ -35,10 +38,12 @@ def main(seed: int = 3, steps: int = 80, width: int = 420) -> None:
             best = d
             best_frame = env.render(0, width=800, show_visibility=True, trail=trail)
     Image.fromarray(best_frame if best_frame is not None else env.render(0, show_visibility=True)).save(
-        OUT / "arena.png")
-    write_video(frames, OUT / "episode.gif", fps=6)
-    print(f"wrote {OUT / 'arena.png'} and {OUT / 'episode.gif'} ({len(frames)} frames)")
+        out / "arena.png")
+    write_video(frames, out / "episode.gif", fps=6)
+    print(f"wrote {out / 'arena.png'} and {out / 'episode.gif'} ({len(frames)} frames)")
 
 
 if __name__ == "__main__":
-    main()
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--out", default=str(OUT), help="folder of arena.png and episode.gif (docs/img: the README's)")
+    main(ap.parse_args().out)

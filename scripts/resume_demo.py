@@ -1,6 +1,7 @@
 """A killed-and-resumed run next to an uninterrupted one: the curves join without a gap or a duplicate.
 
-    python scripts/resume_demo.py --out docs/img/resume.png
+    python scripts/resume_demo.py                             # outputs/scripts/resume.png
+    python scripts/resume_demo.py --out docs/img/resume.png   # refresh the README's figure
 
 Runs the same small training twice (``debug=tiny`` sizes, 1200 env steps): once straight through, once stopped
 with SIGTERM after its first checkpoint and resumed with ``hydra.run.dir=<dir>`` alone. Plots both runs'
@@ -32,7 +33,9 @@ def _rows(path):
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--out", default=str(ROOT / "docs" / "img" / "resume.png"))
+    ap.add_argument("--out", default=str(ROOT / "outputs" / "scripts" / "resume.png"),
+                    help="the figure (docs/img/resume.png: the README's; default: under outputs/, so a clone "
+                         "stays clean)")
     ap.add_argument("--stop-after", type=float, default=1.0, help="seconds after the first checkpoint")
     args = ap.parse_args()
     tmp = pathlib.Path(tempfile.mkdtemp(prefix="resume_demo_"))

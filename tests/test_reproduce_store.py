@@ -178,3 +178,23 @@ def test_seeds_per_launch_0_puts_every_seed_of_a_group_in_one_multirun(capsys):
     assert "experiment=tdmpc2,tisb seed=0,1,2,3,4,5,6,7,8,9 " in cmds[0]
     with pytest.raises(SystemExit):
         main(["paper_regime", "--dry-run", "--seeds-per-launch", "-1"])
+
+
+def test_remake_leaves_the_committed_results_as_they_are(tmp_path, monkeypatch, capsys):
+    """``--remake`` re-makes a copy under outputs/remake/ (the clone's results/ untouched); ``--overwrite-results``
+    re-makes results/<study>/ in place."""
+    import analysis.study
+    import training.reproduce as R
+
+    made = []
+    monkeypatch.setattr(analysis.study, "remake_study", lambda study, old, out, *a, **k: made.append(out))
+    monkeypatch.setattr(R, "REMAKE_DIR", tmp_path / "outputs" / "remake")
+    committed = ROOT / "results" / "ablation"
+    before = {p: p.read_bytes() for p in committed.rglob("*") if p.is_file()}
+    assert main(["ablation", "--remake"]) == 0
+    assert made == [tmp_path / "outputs" / "remake" / "ablation"]
+    copy = made[0]
+    assert (copy / "summary.json").read_bytes() == (committed / "summary.json").read_bytes()
+    assert {p: p.read_bytes() for p in committed.rglob("*") if p.is_file()} == before
+    assert main(["ablation", "--remake", "--overwrite-results"]) == 0
+    assert made[1] == committed

@@ -4,6 +4,7 @@
     python -m training.reproduce ablation --preset paper --launcher slurm hydra.launcher.partition=gpu device=cuda
     python -m training.reproduce ablation --analyze-only             # re-make results/ablation from finished runs
     python -m training.reproduce ablation --remake                   # re-make it from its committed summary.json
+                                                                     # into outputs/remake/ablation (results/ kept)
     python -m training.reproduce paper_regime                        # its own preset (regime); continues the study
     python -m training.reproduce paper_regime --launcher slurm --seeds-per-launch 0   # on a cluster: 3 multiruns
 
@@ -43,6 +44,7 @@ import json
 import os
 import pathlib
 import shlex
+import shutil
 import subprocess
 import sys
 import time
@@ -50,6 +52,8 @@ import time
 import yaml
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
+#: where ``--remake`` writes a re-made study (``--overwrite-results``: in results/ itself)
+REMAKE_DIR = ROOT / "outputs" / "remake"
 STUDIES = ROOT / "conf" / "study"
 
 #: per preset: overrides of every run, extra overrides of variance-penalised runs, default launcher
@@ -307,9 +311,11 @@ def main(argv=None) -> int:
                                                         "default: this checkout's)")
     ap.add_argument("--remake", action="store_true", help="no runs needed: re-make results/<study>/ from its "
                                                       "committed summary.json (per-seed values) with today's "
-                                                      "statistics, controls and mouse reference")
+                                                      "statistics, controls and mouse reference, into "
+                                                      "outputs/remake/<study>/ (--overwrite-results: in place)")
     ap.add_argument("--overwrite-results", action="store_true",
-                    help="write results/<study>/ even when its committed summary.json names another preset")
+                    help="write results/<study>/ even when its committed summary.json names another preset; with "
+                         "--remake, re-make results/<study>/ in place")
     ap.add_argument("--mice-paths", nargs="+", default=None,
                     help="mouse Episode JSON files or folders for the reference (as data.paths); default: the "
                          "shipped episodes")
@@ -339,11 +345,15 @@ def main(argv=None) -> int:
         from analysis.study import remake_study
 
         for study in studies:
-            out = pathlib.Path(args.results) / study["name"]
-            old = json.loads((out / "summary.json").read_text())
+            committed = pathlib.Path(args.results) / study["name"]
+            old = json.loads((committed / "summary.json").read_text())
             first = next(iter(old["conditions"].values()))["overrides"]
+            out = committed if args.overwrite_results else REMAKE_DIR / study["name"]
+            if out != committed:     # a copy to re-make (its README and figures are read): results/ stays as it is
+                shutil.copytree(committed, out, ignore=shutil.ignore_patterns("runs"), dirs_exist_ok=True)
             remake_study(study, old, out, eval_setup(first), command=command, mice_paths=args.mice_paths)
-            print(f"{study['name']}: re-made {out} from its committed summary.json", flush=True)
+            print(f"{study['name']}: re-made {out} from {committed / 'summary.json'}"
+                  f"{'' if out == committed else ' (--overwrite-results: in place)'}", flush=True)
         return 0
     from .run_dir import RUNTIME_KEYS, override_key
 
