@@ -46,8 +46,16 @@ def run_id(override_dirname: str) -> str:
     return f"{safe[:100]}-{hashlib.sha1(override_dirname.encode()).hexdigest()[:8]}"
 
 
+def gpus_for(device) -> int:
+    """GPUs a SLURM job asks for (conf/hydra/launcher/slurm.yaml): one for ``device=cuda`` / ``cuda:<i>``, none
+    otherwise (``auto`` picks a GPU only where the job was given one: ask with ``device=cuda``)."""
+    return 1 if str(device).startswith("cuda") else 0
+
+
 if not OmegaConf.has_resolver("run_id"):
     OmegaConf.register_new_resolver("run_id", run_id)
+if not OmegaConf.has_resolver("gpus_for"):
+    OmegaConf.register_new_resolver("gpus_for", gpus_for)
 
 
 def _compose(overrides: list[str]) -> dict:
