@@ -7,7 +7,9 @@ folder search takes one of them per run: ``checkpoint=last``, the default, or ``
 the episodes of a condition's files are pooled, each file's seed being its statistical unit. With no inputs the
 scripted policies of :mod:`cellworld.demo` (random, straight, cautious) are rolled out first (saved under
 ``<out>/rollouts/``). The mouse episodes (the shipped fixture by default) are added as the reference condition.
-Writes ``metrics.json``, ``metrics.csv``, ``figures/`` and ``report.html`` (see :mod:`analysis.report`).
+Writes ``metrics.json``, ``metrics.csv``, ``figures/`` and ``report.html`` (see :mod:`analysis.report`); where the
+inputs hold training run directories (``eval.csv``), also ``figures/learning_curves.png``, their validation passes
+and reported evaluations (:mod:`analysis.learning_curve`), shown in the report.
 """
 from __future__ import annotations
 
@@ -23,6 +25,7 @@ from cellworld.trajectory import SUFFIX, Trajectories
 from cellworld.listing import describe_dir
 from cellworld.mouse import load_mouse
 from . import stored  # registers the launch_id resolver of the output directory; reads stored overrides
+from .learning_curve import learning_curve_figure, run_dirs_under
 from .report import write_report
 
 _SEED_KEYS = ("seed", "env.seed", "eval.seed", "train.seed")
@@ -176,9 +179,15 @@ def run(cfg: DictConfig, out_dir) -> dict:
                                        ", resampled to 0.25 s")
     if not conditions:
         raise ValueError("nothing to analyse: no inputs and mouse.enabled=false")
+    curves = None
+    if inputs:       # the training runs among the inputs: their learning curves, one figure
+        runs = run_dirs_under(inputs)
+        names = [d.name for d in runs]
+        curves = learning_curve_figure({(d.name if names.count(d.name) == 1 else str(d)): d for d in runs},
+                                       out_dir / "figures" / "learning_curves.png")
     return write_report(conditions, out_dir, reference=str(cfg.reference) if cfg.reference else None,
                         seed=int(cfg.seed), inputs=described,
-                        title=str(cfg.title), progress=progress)
+                        title=str(cfg.title), progress=progress, learning_curves=curves)
 
 
 @hydra.main(version_base="1.3", config_path="../conf", config_name="analyze")

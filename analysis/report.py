@@ -239,7 +239,8 @@ _DEFINITIONS = [
 
 
 def write_html(metrics: dict, figures: dict[str, list[pathlib.Path]], path, order: list[str],
-               columns: Mapping[str, str | None], inputs: Mapping[str, str], title: str) -> None:
+               columns: Mapping[str, str | None], inputs: Mapping[str, str], title: str,
+               learning_curves: pathlib.Path | None = None) -> None:
     meta = metrics["_meta"]
     css = ("body{font-family:sans-serif;max-width:1200px;margin:2em auto;color:#111}table{border-collapse:collapse;"
            "font-size:13px}td,th{border:1px solid #999;padding:3px 6px;text-align:right;vertical-align:top}"
@@ -280,6 +281,10 @@ def write_html(metrics: dict, figures: dict[str, list[pathlib.Path]], path, orde
         h.append(f"<h2 id='{key}'>{section}</h2>")
         png = [p for p in figures.get(key, []) if p.suffix == ".png"]
         h.append(_img(png[0], cap) if png else "<p>(no figure)</p>")
+    if learning_curves is not None:
+        h.append("<h2 id='learning_curves'>Learning curves</h2>")
+        h.append(_img(pathlib.Path(learning_curves), "Validation passes of every training run found in the inputs "
+                                                     "(eval.csv) and their reported evaluations (summary.json)"))
     h.append("<h2 id='definitions'>Definitions</h2><dl>" + "".join(
         f"<dt><b>{html.escape(a)}</b></dt><dd>{html.escape(b)}</dd>" for a, b in _DEFINITIONS) + "</dl>")
     h.append("<h2 id='inputs'>Inputs</h2><ul>" + "".join(
@@ -314,7 +319,8 @@ def make_figures(conditions: Mapping[str, Trajectories], order: list[str], fig_d
 def write_report(conditions: Mapping[str, Trajectories], out_dir, reference: str | None = "mice",
                  seed: int = 0, order: list[str] | None = None,
                  paper_columns: Mapping[str, str | None] | None = None, inputs: Mapping[str, str] | None = None,
-                 title: str = "micebench behaviour report", progress: bool = False) -> dict:
+                 title: str = "micebench behaviour report", progress: bool = False,
+                 learning_curves: pathlib.Path | None = None) -> dict:
     """Write ``metrics.json``, ``metrics.csv``, ``figures/*.png|svg`` and ``report.html`` into ``out_dir``.
 
     Args:
@@ -324,6 +330,7 @@ def write_report(conditions: Mapping[str, Trajectories], out_dir, reference: str
         paper_columns: condition → ``"mice"`` | ``"rl"`` | ``"vp"`` | None: which of the paper's values to show
             next to it (default :func:`paper_column` by name/source).
         inputs: condition → a description of where its data came from (shown in the report).
+        learning_curves: a learning-curve figure (:mod:`analysis.learning_curve`) to show, or None.
     Returns: {"metrics": ..., "paths": {...}}.
     """
     if not conditions:
@@ -341,7 +348,7 @@ def write_report(conditions: Mapping[str, Trajectories], out_dir, reference: str
     metrics["_meta"]["inputs"] = dict(inputs or {})
     (out_dir / "metrics.json").write_text(json.dumps(_nan_to_none(metrics), indent=2))
     write_csv(metrics, out_dir / "metrics.csv", order, columns)
-    write_html(metrics, figs, out_dir / "report.html", order, columns, dict(inputs or {}), title)
+    write_html(metrics, figs, out_dir / "report.html", order, columns, dict(inputs or {}), title, learning_curves)
     return {"metrics": metrics, "paths": {"html": out_dir / "report.html", "json": out_dir / "metrics.json",
                                           "csv": out_dir / "metrics.csv", "figures": figs}}
 

@@ -101,11 +101,14 @@ def test_a_sweep_folder_counts_each_episode_once(report, tmp_path):
         tr.save(d / "rollouts.traj.pt")
         tr.meta["notes"] = "best"
         tr.save(d / "rollouts_best.traj.pt")
+        (d / "eval.csv").write_text(f"step,success,goal_rate,puffs,return\n120,0.{seed},1.0,0.5,0.1\n")
     last, best = find_rollouts([sweep]), find_rollouts([sweep], checkpoint="best")
     assert [f.name for f in last] == ["rollouts.traj.pt"] * 2 and [f.name for f in best] == ["rollouts_best.traj.pt"] * 2
     assert len(load_conditions(last)["tdmpc2"]) == 6                      # 2 seeds x 3 episodes, not 12
     res = run(config([f"inputs=[{sweep}]", "progress=false", "mouse.enabled=false"]), tmp_path / "rep")
     assert res["metrics"]["tdmpc2"]["n_episodes"]["value"] == 6 and res["metrics"]["tdmpc2"]["n_units"]["value"] == 2
+    assert (tmp_path / "rep" / "figures" / "learning_curves.png").stat().st_size > 1000    # the runs' curves
+    assert "id='learning_curves'" in (tmp_path / "rep" / "report.html").read_text()
     named = find_rollouts([sweep / "experiment=tdmpc2,seed=0" / "rollouts_best.traj.pt"])
     assert [f.name for f in named] == ["rollouts_best.traj.pt"]           # a file named as input is always kept
     with pytest.raises(ValueError, match="last or best"):

@@ -1,6 +1,6 @@
 """What the main job tells a researcher: a resumed run names its stored experiment and seed (not the command
-line's defaults), the last line says which directory was written and what it holds, and the console is the only
-log (no ``train.log``)."""
+line's defaults), the last line says which directory was written and what it holds (the run's learning curve
+among it), and the console is the only log (no ``train.log``)."""
 from __future__ import annotations
 
 import os
@@ -34,4 +34,5 @@ def test_a_resumed_run_names_its_stored_experiment_and_seed_and_lists_its_direct
     assert lines[-2].startswith("tisb seed 1: 360 env steps, ")
     assert lines[-1].startswith(f"wrote {run}: ") and "checkpoint.pt (" in lines[-1] and "eval.csv (" in lines[-1]
     assert ".hydra" not in lines[-1]
+    assert "learning_curve.png (" in lines[-1]              # drawn by the run itself
     assert not list(run.rglob("*.log"))                       # what the console showed is all there is

@@ -7,8 +7,9 @@ Schedule (env steps = transitions summed over the N envs):
 3. then ``utd_ratio`` updates per env step (fractional ratios accumulate), acting with the agent's policy;
 4. every ``eval.every`` env steps (and at the last step) a **validation pass**: ``eval.validation_episodes``
    episodes on a separate eval env (same options, but ``episode_mode=terminate`` so an episode ends at the goal)
-   from ``eval.validation_seed``, without exploration noise; logged to eval.csv (the learning curve) and used to
-   select the best checkpoint;
+   from ``eval.validation_seed``, without exploration noise; logged to eval.csv (the learning curve, drawn into
+   ``learning_curve.png`` after each pass and with the reported evaluation at the end) and used to select the best
+   checkpoint;
 5. every ``checkpoint.every`` env steps, at the end, and on SIGINT / SIGTERM / SIGHUP (and submitit's preemption
    signal; the save comes before any output, so a closed pipe or terminal cannot lose it):
    ``checkpoint.pt`` in the run directory with everything needed to continue exactly — model, optimisers, replay
@@ -65,8 +66,9 @@ from .setup import base_env, build, check_run, default_device, make_agent, make_
 
 CHECKPOINT = "checkpoint.pt"
 BEST = "best.pt"
+CURVE = "learning_curve.png"
 #: what a fresh start removes
-OUTPUTS = ("train.csv", "eval.csv", "summary.json", "rollouts.traj.pt", "rollouts_best.traj.pt", BEST)
+OUTPUTS = ("train.csv", "eval.csv", "summary.json", "rollouts.traj.pt", "rollouts_best.traj.pt", BEST, CURVE)
 
 
 def resume_command(run_dir) -> str:
@@ -319,12 +321,24 @@ class Trainer:
         c["evals"] += 1
         self.last_eval = stats
         self.logger.log("eval", c["step"], stats)
+        self.draw_learning_curve()
         score = [stats["success"], stats["goal_rate"]]
         if score > c.get("best_score", [-1.0, -1.0]):   # the best checkpoint by validation score
             c.update(best_score=score, best_step=c["step"])
             save_checkpoint(self.dir / BEST, {"agent": self.agent.state_dict(), "config": self.cfg,
                                               "step": c["step"], "score": score})
         return stats
+
+    def draw_learning_curve(self) -> None:
+        """``learning_curve.png``: the run's validation passes so far and, once finished, its reported evaluation
+        (:mod:`analysis.learning_curve`). A figure that cannot be drawn is reported, never fatal to the run."""
+        from analysis.learning_curve import learning_curve_figure
+
+        try:
+            learning_curve_figure({f"{self.cfg.get('experiment_name') or 'run'} seed {self.cfg['seed']}": self.dir},
+                                  self.dir / CURVE)
+        except Exception as e:  # noqa: BLE001  (matplotlib: a missing backend or font must not stop training)
+            say(f"note: {CURVE} was not drawn ({type(e).__name__}: {e})")
 
     def evaluate(self) -> dict:
         """The reported evaluation (``eval.episodes`` from ``eval.seed``) of the last agent and of the best
@@ -463,6 +477,7 @@ class Trainer:
                    **{f"best_{k}": v for k, v in report["best"].items() if k != "step"},
                    **{f"validation_{k}": self.last_eval[k] for k in ("success", "goal_rate", "episodes")}}
         write_json(self._summary_path(), summary)
+        self.draw_learning_curve()          # with the reported evaluation
         self.logger.close()
         return summary
 
