@@ -1,7 +1,7 @@
 """Ctrl-C behind ``| tee``: the main job's stdout and stderr go into a pipe whose reader (``tee``) is in the same
 process group, SIGINT goes to the whole group (as a terminal's Ctrl-C does), ``tee`` dies and every later write
 of the job fails. At every moment (training, a validation pass, a checkpoint being saved) the job still exits 130
-with a checkpoint to resume from, and the resumed run finishes."""
+with a checkpoint to resume from, and the resumed run finishes and says what it trained and wrote."""
 from __future__ import annotations
 
 import os
@@ -17,7 +17,8 @@ from training.checkpoint import load_checkpoint
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 ENV = {**os.environ, "PYTHONPATH": str(ROOT)}
-JOB = ["debug=tiny", "progress=true", "total_steps=360"]     # the progress bar writes to the pipe all along
+JOB = ["debug=tiny", "progress=true", "total_steps=360",      # the progress bar writes to the pipe all along
+       "experiment=tisb", "seed=1"]                            # not the defaults: the resume must name them
 
 # the main job, with a marker file written at the moment to interrupt (and that moment held for a second)
 HOOKED = """
@@ -86,10 +87,19 @@ def _interrupt(tmp_path, moment: str, sig=signal.SIGINT) -> tuple[pathlib.Path, 
 
 
 def _resume(run):
+    """The stopped run resumed with ``hydra.run.dir`` alone: its lines name the stored experiment and seed (not the
+    command line's defaults), the last one lists the directory (the run's learning curve among it), and the console
+    was the only log (no ``train.log``)."""
     res = subprocess.run([sys.executable, "-m", "training.train", f"hydra.run.dir={run}"], cwd=ROOT, env=ENV,
                          capture_output=True, text=True, timeout=300)
     assert res.returncode == 0, res.stderr[-3000:]
-    assert "resuming" in res.stdout and "tdmpc2 seed 0: 360 env steps" in res.stdout
+    lines = res.stdout.strip().splitlines()
+    assert any(line.startswith(f"resuming {run} from step ") and line.endswith("(tisb seed 1, its stored config)")
+               for line in lines), res.stdout
+    assert lines[-2].startswith("tisb seed 1: 360 env steps, ")
+    assert lines[-1].startswith(f"wrote {run}: ") and "checkpoint.pt (" in lines[-1] and "eval.csv (" in lines[-1]
+    assert "learning_curve.png (" in lines[-1] and ".hydra" not in lines[-1]
+    assert not list(run.rglob("*.log"))
     return res
 
 
