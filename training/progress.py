@@ -35,6 +35,7 @@ class TrainingProgress:
         self.start: tuple[int, float] = (int(initial), 0.0)   # (step, training wall-clock s) where the phase was first seen
         self.eval_s: list[float] = []
         self.stats: dict[str, str] = {}
+        self.head: dict[str, str] = {}                          # phase, rate, ETA as last shown
 
     def eta_s(self, step: int, wall_s: float) -> float | None:
         """Seconds to the last step: the remaining steps at the current phase's rate plus the remaining validation
@@ -55,16 +56,18 @@ class TrainingProgress:
             return
         s0, w0 = self.start
         eta = self.eta_s(step, wall_s)
-        head = {"phase": phase}
+        self.head = {"phase": phase}
         if eta is not None:
-            head.update(rate=f"{(step - s0) / (wall_s - w0):.1f}/s", eta=_clock(eta))
-        self.bar.set_postfix({**head, **self.stats}, refresh=False)
+            self.head.update(rate=f"{(step - s0) / (wall_s - w0):.1f}/s", eta=_clock(eta))
+        self.bar.set_postfix({**self.head, **self.stats}, refresh=False)
         self.bar.update(n)
 
     def validated(self, seconds: float, **stats: str) -> None:
         """A validation pass took ``seconds``; ``stats`` are shown beside the bar until the next one."""
         self.eval_s.append(float(seconds))
         self.stats = stats
+        if not self.disable:                  # shown now, not at the next step (the last pass has none)
+            self.bar.set_postfix({**self.head, **stats})
 
     def close(self) -> None:
         self.bar.close()
