@@ -2,8 +2,8 @@
 (``eval.csv``) over env steps, one line per run with a marker per pass, and where a run has finished its reported
 evaluation (``summary.json``: the last agent, the best checkpoint) as separate markers at the step they come from.
 
-Every training run writes its own (``learning_curve.png`` in the run directory, redrawn after each validation
-pass); ``analysis.analyze`` draws one for every run directory found in its inputs (``figures/learning_curves.png``).
+Every training run writes its own (``learning_curve.png`` in the run directory: redrawn after a validation pass
+at most every few minutes, and at the end or on a stop); ``analysis.analyze`` draws one for every run directory found in its inputs (``figures/learning_curves.png``).
 """
 from __future__ import annotations
 
@@ -16,7 +16,9 @@ from collections.abc import Mapping
 #: (eval.csv column, panel title)
 PANELS = (("success", "success (goal, no puff)"), ("goal_rate", "goal rate"), ("puffs", "puffs per episode"),
           ("return", "return"))
-FILE = "learning_curve.png"
+#: one per run, cycled (a colour distinction doubled by line style and marker, as in analysis.figures)
+LINESTYLES = ["-", "--", "-.", ":"]
+MARKERS = ["o", "s", "^", "D", "v", "P"]
 
 
 def read_curve(run_dir) -> dict[str, list[float]]:
@@ -60,8 +62,6 @@ def learning_curve_figure(runs: Mapping[str, str | pathlib.Path], path) -> pathl
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-
-    from .figures import LINESTYLES, MARKERS
 
     fig, axes = plt.subplots(1, len(PANELS), figsize=(3.3 * len(PANELS), 3.0))
     for i, (label, (curve, reported)) in enumerate(curves.items()):

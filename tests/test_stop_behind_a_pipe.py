@@ -106,6 +106,7 @@ def _resume(run):
 def test_ctrl_c_behind_tee_while_training_saves_and_resumes(tmp_path):
     run, step = _interrupt(tmp_path, "training")
     assert step >= 120                                 # the first periodic checkpoint or the one of the stop
+    assert (run / "learning_curve.png").stat().st_size > 1000   # drawn on the stop, after the checkpoint
     _resume(run)
 
 

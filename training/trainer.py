@@ -8,8 +8,8 @@ Schedule (env steps = transitions summed over the N envs):
 4. every ``eval.every`` env steps (and at the last step) a **validation pass**: ``eval.validation_episodes``
    episodes on a separate eval env (same options, but ``episode_mode=terminate`` so an episode ends at the goal)
    from ``eval.validation_seed``, without exploration noise; logged to eval.csv (the learning curve, drawn into
-   ``learning_curve.png`` after each pass and with the reported evaluation at the end) and used to select the best
-   checkpoint;
+   ``learning_curve.png`` after a pass every :attr:`Trainer.curve_every_s` at most, on a stop and, with the reported
+   evaluation, at the end) and used to select the best checkpoint;
 5. every ``checkpoint.every`` env steps, at the end, and on SIGINT / SIGTERM / SIGHUP (and submitit's preemption
    signal; the save comes before any output, so a closed pipe or terminal cannot lose it):
    ``checkpoint.pt`` in the run directory with everything needed to continue exactly — model, optimisers, replay
@@ -180,6 +180,7 @@ class Trainer:
         self._stop: int | None = None  # the signal that asked the loop to stop
         self._deadline: threading.Timer | None = None
         self.saved_step = 0  # the step of the checkpoint on disk (0: none)
+        self._curve_drawn = time.monotonic()  # the run starts: its first drawing after curve_every_s, or at the end
 
     def _plan(self, updates: int) -> None:
         """Tell a sampler with a schedule (PER's β with ``beta_steps: null``) the run's number of updates."""
@@ -321,7 +322,8 @@ class Trainer:
         c["evals"] += 1
         self.last_eval = stats
         self.logger.log("eval", c["step"], stats)
-        self.draw_learning_curve()
+        if time.monotonic() - self._curve_drawn >= self.curve_every_s:
+            self.draw_learning_curve()
         score = [stats["success"], stats["goal_rate"]]
         if score > c.get("best_score", [-1.0, -1.0]):   # the best checkpoint by validation score
             c.update(best_score=score, best_step=c["step"])
@@ -329,11 +331,16 @@ class Trainer:
                                               "step": c["step"], "score": score})
         return stats
 
+    #: after a validation pass the learning curve is redrawn when this many seconds have passed since the last
+    #: drawing (s of wall-clock; a drawing costs about a second): a long run shows its progress, a short one pays once
+    curve_every_s = 300.0
+
     def draw_learning_curve(self) -> None:
         """``learning_curve.png``: the run's validation passes so far and, once finished, its reported evaluation
         (:mod:`analysis.learning_curve`). A figure that cannot be drawn is reported, never fatal to the run."""
         from analysis.learning_curve import learning_curve_figure
 
+        self._curve_drawn = time.monotonic()
         try:
             learning_curve_figure({f"{self.cfg.get('experiment_name') or 'run'} seed {self.cfg['seed']}": self.dir},
                                   self.dir / CURVE)
@@ -453,6 +460,7 @@ class Trainer:
                 raise RunInterrupted(self._stop, self.saved_step, self.dir, during=str(e)) from None
             if self._stop is not None:
                 self.save()                      # first: nothing written to the console before it can stop it
+                self.draw_learning_curve()
                 raise RunInterrupted(self._stop, c["step"], self.dir)
         except RunInterrupted:
             if self._deadline is not None:
