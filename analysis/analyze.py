@@ -1,15 +1,20 @@
 """``python -m analysis.analyze``: the behaviour report from rollout files (and the mouse data).
 
 Inputs are rollout files written by :meth:`cellworld.trajectory.Trajectories.save` (``*.traj.pt``) or folders,
-searched recursively (a Hydra multirun folder works as is); files are grouped into conditions (``group_by``) and
+searched recursively (a Hydra multirun folder works as is; a training run directory holds two evaluations of the
+same episodes, ``rollouts.traj.pt`` of the last agent and ``rollouts_best.traj.pt`` of the best checkpoint, and a
+folder search takes one of them per run: ``checkpoint=last``, the default, or ``best``); files are grouped into conditions (``group_by``) and
 the episodes of a condition's files are pooled, each file's seed being its statistical unit. With no inputs the
 scripted policies of :mod:`cellworld.demo` (random, straight, cautious) are rolled out first (saved under
 ``<out>/rollouts/``). The mouse episodes (the shipped fixture by default) are added as the reference condition.
-Writes ``metrics.json``, ``metrics.csv``, ``figures/`` and ``report.html`` (see :mod:`analysis.report`).
+Writes ``metrics.json``, ``metrics.csv``, ``figures/`` and ``report.html`` (see :mod:`analysis.report`); where the
+inputs hold training run directories (``eval.csv``), also ``figures/learning_curves.png``, their validation passes
+and reported evaluations (:mod:`analysis.learning_curve`), shown in the report.
 """
 from __future__ import annotations
 
 import pathlib
+import sys
 from collections import OrderedDict
 
 import hydra
@@ -18,20 +23,40 @@ from omegaconf import DictConfig, OmegaConf
 
 from cellworld.trajectory import SUFFIX, Trajectories
 
+from cellworld.listing import describe_dir
 from cellworld.mouse import load_mouse
 from . import stored  # registers the launch_id resolver of the output directory; reads stored overrides
+from .learning_curve import learning_curve_figure, run_dirs_under
 from .report import write_report
 
 _SEED_KEYS = ("seed", "env.seed", "eval.seed", "train.seed")
 
 
-def find_rollouts(inputs) -> list[pathlib.Path]:
-    """Rollout files (``*.traj.pt``) named in ``inputs`` or found recursively under its folders, sorted."""
+#: a training run's two reported evaluations (analysis.study reads them the same way)
+LAST, BEST = f"rollouts{SUFFIX}", f"rollouts_best{SUFFIX}"
+
+
+def _one_per_run(found: list[pathlib.Path], checkpoint: str) -> list[pathlib.Path]:
+    """Of a run directory's ``rollouts.traj.pt`` and ``rollouts_best.traj.pt`` (the same evaluation episodes of
+    two checkpoints) keep one, so no episode is counted twice: the last agent's, or the best checkpoint's where
+    the run has one."""
+    if checkpoint not in ("last", "best"):
+        raise ValueError(f"checkpoint must be last or best, got {checkpoint!r}")
+    names = {(f.parent, f.name) for f in found}
+    if checkpoint == "last":
+        return [f for f in found if not (f.name == BEST and (f.parent, LAST) in names)]
+    return [f for f in found if not (f.name == LAST and (f.parent, BEST) in names)]
+
+
+def find_rollouts(inputs, checkpoint: str = "last") -> list[pathlib.Path]:
+    """Rollout files (``*.traj.pt``) named in ``inputs`` or found recursively under its folders, sorted; of a run
+    directory's last and best evaluations only ``checkpoint``'s (see :func:`_one_per_run`; a file named in
+    ``inputs`` is always kept)."""
     files = []
     for p in inputs:
         p = pathlib.Path(p)
         if p.is_dir():
-            files += sorted(p.rglob(f"*{SUFFIX}"))
+            files += _one_per_run(sorted(p.rglob(f"*{SUFFIX}")), checkpoint)
         elif p.is_file():
             files.append(p)
         else:
@@ -129,7 +154,7 @@ def run(cfg: DictConfig, out_dir) -> dict:
     inputs = list(cfg.inputs or [])
     described: dict[str, str] = {}
     if inputs:
-        files = find_rollouts(inputs)
+        files = find_rollouts(inputs, str(cfg.checkpoint))
         conditions = load_conditions(files, str(cfg.group_by), progress)
         for n, tr in conditions.items():
             described[n] = f"{len(tr)} episodes from {len({i.get('unit') for i in tr.meta['episodes']})} unit(s); " \
@@ -155,9 +180,15 @@ def run(cfg: DictConfig, out_dir) -> dict:
                                        ", resampled to 0.25 s")
     if not conditions:
         raise ValueError("nothing to analyse: no inputs and mouse.enabled=false")
+    curves = None
+    if inputs:       # the training runs among the inputs: their learning curves, one figure
+        runs = run_dirs_under(inputs)
+        names = [d.name for d in runs]
+        curves = learning_curve_figure({(d.name if names.count(d.name) == 1 else str(d)): d for d in runs},
+                                       out_dir / "figures" / "learning_curves.png")
     return write_report(conditions, out_dir, reference=str(cfg.reference) if cfg.reference else None,
                         seed=int(cfg.seed), inputs=described,
-                        title=str(cfg.title), progress=progress)
+                        title=str(cfg.title), progress=progress, learning_curves=curves)
 
 
 @hydra.main(version_base="1.3", config_path="../conf", config_name="analyze")
@@ -166,7 +197,11 @@ def main(cfg: DictConfig) -> None:
     res = run(cfg, out_dir)
     meta = res["metrics"]["_meta"]
     print(f"report of {len(meta['order'])} conditions ({', '.join(meta['order'])}): {res['paths']['html']}")
+    print(describe_dir(out_dir))
 
 
 if __name__ == "__main__":
+    from .stored import check_arguments
+
+    check_arguments(sys.argv[1:])   # before Hydra parses them
     main()

@@ -4,6 +4,7 @@
     python -m training.reproduce ablation --preset paper --launcher slurm hydra.launcher.partition=gpu device=cuda
     python -m training.reproduce ablation --analyze-only             # re-make results/ablation from finished runs
     python -m training.reproduce ablation --remake                   # re-make it from its committed summary.json
+                                                                     # into outputs/remake/ablation (results/ kept)
     python -m training.reproduce paper_regime                        # its own preset (regime); continues the study
     python -m training.reproduce paper_regime --launcher slurm --seeds-per-launch 0   # on a cluster: 3 multiruns
     python -m training.reproduce paper_regime --status               # every run: stored, in progress, CPU-h left
@@ -22,6 +23,10 @@ For each study this command
    the mouse reference, the power table), ``report.html`` and ``README.md`` with the same tables, figures, and the
    command, commit, machine, wall-clock and CPU load.
 
+A study marked ``scratch: true`` (the smoke study) and a setting with a ``debug=`` override write their report
+under the sweep directory (``outputs/reproduce/<preset>/results/<study>/``), not ``results/``: a first try leaves
+the clone clean (``--results DIR`` chooses).
+
 A study may name its own ``preset`` (the default of ``--preset``) and set ``store: true``: then every finished run's
 light outputs are committed with the study, in ``results/<study>/runs/<run id>/`` (:mod:`training.run_store`;
 ``--store DIR`` elsewhere, ``--no-store`` off). Before launching, every (condition, seed) whose stored run
@@ -29,6 +34,10 @@ finished is skipped (printed, not launched) and only the rest is trained; each r
 its job ends (a Hydra callback in the job's process), and the report reads a run from the store where the sweep
 directory lacks it. So a fresh clone continues the study where the committed runs stop, and re-makes its report
 from them (``--analyze-only``).
+
+Runs still training when the machine may be lost are packed into the repository with ``--pack-inflight``
+(:mod:`training.inflight`: ``results/<study>/inflight/<run id>/``, exact, 3-5 MB a run at ``preset=regime``); before
+launching, the command restores every packed run that the sweep directory lacks, and the launch continues it.
 
 A committed ``results/<study>/`` is never overwritten by a run of another setting: when its ``summary.json`` names a
 different preset (the preset plus the extra overrides, e.g. ``cpu debug=tiny``), or the study names its own preset
@@ -44,6 +53,7 @@ import json
 import os
 import pathlib
 import shlex
+import shutil
 import subprocess
 import sys
 import time
@@ -51,6 +61,8 @@ import time
 import yaml
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
+#: where ``--remake`` writes a re-made study (``--overwrite-results``: in results/ itself)
+REMAKE_DIR = ROOT / "outputs" / "remake"
 STUDIES = ROOT / "conf" / "study"
 
 #: per preset: overrides of every run, extra overrides of variance-penalised runs, default launcher
@@ -104,8 +116,9 @@ def load_study(name: str) -> dict:
     chunk = study.get("seeds_per_launch")
     if chunk is not None and not (isinstance(chunk, int) and chunk >= 1):
         raise SystemExit(f"{path}: seeds_per_launch must be a positive integer, got {chunk!r}")
-    if not isinstance(study.get("store", False), bool):
-        raise SystemExit(f"{path}: store must be true or false, got {study['store']!r}")
+    for flag in ("store", "scratch"):
+        if not isinstance(study.get(flag, False), bool):
+            raise SystemExit(f"{path}: {flag} must be true or false, got {study[flag]!r}")
     if study.get("preset") is not None and study["preset"] not in PRESETS:
         raise SystemExit(f"{path}: unknown preset {study['preset']!r} (known: {', '.join(sorted(PRESETS))})")
     study["name"] = name
@@ -198,6 +211,20 @@ def launch(cmds: list[list[str]], log_path: pathlib.Path, dry_run: bool = False)
     return codes
 
 
+def results_root(results: str | None, study: dict, extra: list[str], sweep_dir: pathlib.Path) -> pathlib.Path:
+    """The folder that receives ``<study>/``: ``results`` (``--results``) if given; else the sweep directory's
+    ``results/`` for a study marked ``scratch: true`` (the smoke study) or a setting with a ``debug=`` override
+    (seconds-long runs, nothing to commit), so that such a command leaves the clone as it was; else the
+    repository's ``results/``."""
+    if results is not None:
+        return pathlib.Path(results)
+    from .run_dir import override_key
+
+    if study.get("scratch") or any(override_key(o) == "debug" for o in extra):
+        return sweep_dir / "results"
+    return ROOT / "results"
+
+
 def results_dir(results: pathlib.Path, study: dict, label: str, sweep_dir: pathlib.Path,
                 overwrite: bool) -> pathlib.Path:
     """``results/<study>``, unless it holds a summary of another setting than ``label`` or the study names its own
@@ -205,7 +232,7 @@ def results_dir(results: pathlib.Path, study: dict, label: str, sweep_dir: pathl
     ``results/<study>`` always)."""
     out, alt = results / study["name"], sweep_dir / "results" / study["name"]
     own = study.get("preset")
-    if overwrite:
+    if overwrite or out == alt:
         return out
     if own is not None and label != own:
         print(f"{study['name']} is a study of preset {own!r}, not {label!r}: its report (and store) go to {alt} "
@@ -290,12 +317,17 @@ def main(argv=None) -> int:
     ap.add_argument("--launcher", default=None, help="hydra/launcher: local (joblib), slurm (submitit), basic "
                                                      "(one run at a time); default: the preset's")
     ap.add_argument("--sweep-dir", default=None, help="where the runs live (default outputs/reproduce/<preset>)")
-    ap.add_argument("--results", default=str(ROOT / "results"), help="where results/<study>/ is written")
+    ap.add_argument("--results", default=None, help="where <study>/ is written (default: results/, or the sweep "
+                                                     "directory's results/ for a scratch study or a debug= setting)")
     ap.add_argument("--store", default=None, help="the committed-run store: skip runs finished there, copy each run "
                                                   "there as it ends (default: results/<study>/runs for a study "
                                                   "with store: true)")
     ap.add_argument("--no-store", action="store_true", help="no store, even for a study with store: true")
     ap.add_argument("--analyze-only", action="store_true", help="skip training; report on the finished runs")
+    ap.add_argument("--pack-inflight", action="store_true",
+                    help="write every run in progress (a checkpoint, not finished) into results/<study>/inflight/"
+                         "<run id>/, compact and exact (training.inflight), and stop: commit it at the end of a "
+                         "job after which the machine may be lost; the study command continues from it")
     ap.add_argument("--no-analyze", action="store_true", help="train only")
     ap.add_argument("--dry-run", action="store_true", help="print the multirun commands and stop")
     ap.add_argument("--status", action="store_true", help="list every run (stored, in progress, not started) and "
@@ -310,9 +342,11 @@ def main(argv=None) -> int:
                                                         "default: this checkout's)")
     ap.add_argument("--remake", action="store_true", help="no runs needed: re-make results/<study>/ from its "
                                                       "committed summary.json (per-seed values) with today's "
-                                                      "statistics, controls and mouse reference")
+                                                      "statistics, controls and mouse reference, into "
+                                                      "outputs/remake/<study>/ (--overwrite-results: in place)")
     ap.add_argument("--overwrite-results", action="store_true",
-                    help="write results/<study>/ even when its committed summary.json names another preset")
+                    help="write results/<study>/ even when its committed summary.json names another preset; with "
+                         "--remake, re-make results/<study>/ in place")
     ap.add_argument("--mice-paths", nargs="+", default=None,
                     help="mouse Episode JSON files or folders for the reference (as data.paths); default: the "
                          "shipped episodes")
@@ -342,31 +376,52 @@ def main(argv=None) -> int:
         from analysis.study import remake_study
 
         for study in studies:
-            out = pathlib.Path(args.results) / study["name"]
-            old = json.loads((out / "summary.json").read_text())
+            committed = pathlib.Path(args.results or ROOT / "results") / study["name"]
+            old = json.loads((committed / "summary.json").read_text())
             first = next(iter(old["conditions"].values()))["overrides"]
+            out = committed if args.overwrite_results else REMAKE_DIR / study["name"]
+            if out != committed:     # a copy to re-make (its README and figures are read): results/ stays as it is
+                shutil.copytree(committed, out, ignore=shutil.ignore_patterns("runs"), dirs_exist_ok=True)
             remake_study(study, old, out, eval_setup(first), command=command, mice_paths=args.mice_paths)
-            print(f"{study['name']}: re-made {out} from its committed summary.json", flush=True)
+            print(f"{study['name']}: re-made {out} from {committed / 'summary.json'}"
+                  f"{' (in place: --overwrite-results)' if out == committed else ''}", flush=True)
         return 0
     from .run_dir import RUNTIME_KEYS, override_key
 
     # the setting a report describes: the preset and the overrides that change what is trained (not num_threads)
     label = " ".join([preset, *(o for o in extra if override_key(o) not in RUNTIME_KEYS)])
-    outs = {s["name"]: results_dir(pathlib.Path(args.results), s, label, sweep_dir, args.overwrite_results)
+    outs = {s["name"]: results_dir(results_root(args.results, s, extra, sweep_dir), s, label, sweep_dir,
+                                   args.overwrite_results)
             for s in studies}
     stores = {s["name"]: store_dir(s, outs[s["name"]], args.store, args.no_store) for s in studies}
     if args.status:
+        from .inflight import INFLIGHT
         from .study_status import format_status, study_status
 
         for study in studies:
             rows = study_status(condition_overrides(study, preset, extra), condition_seeds(study), sweep_dir,
-                                stores[study["name"]], outs[study["name"]] / "inflight")
+                                stores[study["name"]], outs[study["name"]] / INFLIGHT)
             print(format_status(study["name"], rows), flush=True)
+        return 0
+    if args.pack_inflight:
+        from .inflight import pack_study
+
+        for study in studies:
+            conds, seeds = condition_overrides(study, preset, extra), condition_seeds(study)
+            lines = pack_study(conds, seeds, sweep_dir, outs[study["name"]])
+            print(f"{study['name']}: {len(lines)} run(s) in progress packed", flush=True)
+            for line in lines:
+                print(line, flush=True)
         return 0
     if not args.analyze_only:
         for study in studies:
             conds, seeds = condition_overrides(study, preset, extra), condition_seeds(study)
             store = stores[study["name"]]
+            if not args.dry_run:
+                from .inflight import restore_study
+
+                for line in restore_study(conds, seeds, sweep_dir, outs[study["name"]]):
+                    print(line, flush=True)
             todo, committed, done = to_train(conds, seeds, sweep_dir, store)
             if args.only is not None:
                 todo = only(todo, args.only, conds)
