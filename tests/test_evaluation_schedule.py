@@ -58,9 +58,8 @@ def test_the_best_checkpoint_is_reported_with_its_own_weights_and_the_last_agent
     last = Trajectories.load(tmp_path / "rollouts.traj.pt")
     tr.agent.world_model.load_state_dict(w1)
     again = tr.rollouts(2, mpc=False, seed=int(cfg["eval"]["seed"]))
-    # the stored rollouts keep the prey's path bit for bit and the action rounded to float16 (APPROXIMATE_ROLLOUT)
     assert torch.equal(best["prey_pose"], again["prey_pose"])
-    torch.testing.assert_close(best["action"], again["action"].half().float(), rtol=0, atol=0)
+    torch.testing.assert_close(best["action"], again["action"], rtol=0, atol=0)   # the run's files are lossless
     assert not torch.equal(last["action"], best["action"])
     tr.logger.close()
 
@@ -94,5 +93,5 @@ def test_the_reported_evaluation_is_a_function_of_the_weights_and_its_seed(tmp_p
     evaluate_run(ev, tmp_path / "again")
     reported = Trajectories.load(tmp_path / "run" / "rollouts.traj.pt")
     again = Trajectories.load(tmp_path / "again" / "rollouts.traj.pt")
-    assert torch.equal(reported["prey_pose"], again["prey_pose"])       # the stored path: bit for bit
-    torch.testing.assert_close(reported["action"], again["action"].half().float(), rtol=0, atol=0)   # float16
+    assert torch.equal(reported["prey_pose"], again["prey_pose"])
+    torch.testing.assert_close(reported["action"], again["action"], rtol=0, atol=0)   # the run's files: lossless

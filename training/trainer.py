@@ -21,8 +21,8 @@ Schedule (env steps = transitions summed over the N envs):
 6. at the end, the **reported evaluation**: ``eval.episodes`` episodes from ``eval.seed`` (held out from the
    selection) of the last agent → ``rollouts.traj.pt`` and ``summary.json`` (``eval_*``), and of the best
    checkpoint → ``rollouts_best.traj.pt`` (``best_*``; the same episodes as the last when the best is the last),
-   in the compact trajectory form with the predator pose and the action rounded to float16 (no metric reads them:
-   :data:`cellworld.trajectory_codec.APPROXIMATE_ROLLOUT`).
+   in the compact, lossless trajectory form (the study's store keeps a copy with the predator pose and the action
+   rounded to float16, which no metric reads: :data:`cellworld.trajectory_codec.APPROXIMATE_ROLLOUT`).
 
 Why two kinds of evaluation: a full MPC evaluation of an untrained agent runs every episode to the step limit and
 was half of a run's CPU; the learning curve and the selection need only a few episodes, the reported numbers need
@@ -56,7 +56,6 @@ from tqdm import tqdm
 from analysis import metrics
 from analysis.jsonio import write_json
 from cellworld.trajectory import record_episodes
-from cellworld.trajectory_codec import APPROXIMATE_ROLLOUT
 
 from modules.hardware import hardware, kind
 
@@ -358,7 +357,7 @@ class Trainer:
         traj, last = self._timed_rollouts(episodes, seed, "reported evaluation, last agent")
         last.update(step=c["step"], episodes=episodes)
         traj.meta.update(seed=int(self.cfg["seed"]), notes=f"evaluation of the last agent, {c['step']} env steps")
-        traj.save(self.dir / "rollouts.traj.pt", approximate=APPROXIMATE_ROLLOUT)
+        traj.save(self.dir / "rollouts.traj.pt")
         best_step = int(c.get("best_step", c["step"]))
         if best_step != c["step"] and (self.dir / BEST).exists():
             current = copy.deepcopy(self.agent.state_dict())
@@ -371,7 +370,7 @@ class Trainer:
             best = dict(last)
         traj.meta.update(seed=int(self.cfg["seed"]), notes=f"evaluation of the best checkpoint ({best_step} env "
                                                            "steps, by validation score)")
-        traj.save(self.dir / "rollouts_best.traj.pt", approximate=APPROXIMATE_ROLLOUT)
+        traj.save(self.dir / "rollouts_best.traj.pt")
         return {"last": last, "best": {**best, "step": best_step, "episodes": episodes}}
 
     # ------------------------------------------------------------------ main
