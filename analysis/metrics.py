@@ -78,18 +78,37 @@ LENGTH_FILTER = (5, 50)
 
 
 def episode_length(traj: Trajectories, failures: float | None = None,
-                   between: tuple[int, int] | None = None) -> torch.Tensor:
-    """[E] float — **episode length** in steps: the first goal step of episodes that reach the goal. Failures are
-    NaN (excluded) by default, or count as ``failures`` steps (e.g. 300). ``between=(lo, hi)`` keeps only the
-    successful episodes with lo ≤ length ≤ hi (the paper's filter :data:`LENGTH_FILTER`; the others are NaN).
-    Seconds = steps × ``traj.dt_s``."""
+                   between: tuple[int, int] | None = None, successful: bool = False) -> torch.Tensor:
+    """[E] float — **episode length** in steps: the first goal step of episodes that reach the goal (puffed or
+    not). Failures are NaN (excluded) by default, or count as ``failures`` steps (e.g. 300). ``between=(lo, hi)``
+    keeps only the goal-reaching episodes with lo ≤ length ≤ hi (the paper's filter :data:`LENGTH_FILTER`; the
+    others are NaN). ``successful``: only the successful episodes (:func:`success`: goal without a puff) count as
+    reaching the goal; puffed ones are failures. Seconds = steps × ``traj.dt_s``."""
     g = goal_step(traj).to(torch.float64)
+    if successful:
+        g = torch.where(success(traj), g, torch.full_like(g, -1.0))
     fill = math.nan if failures is None else float(failures)
     out = torch.where(g >= 0, g, torch.full_like(g, fill))
     if between is not None:
         lo, hi = between
         out = torch.where((g >= lo) & (g <= hi), out, torch.full_like(out, math.nan))
     return out
+
+
+#: a step whose displacement is below this (arena units per step) is still: the shipped mice's steps are either
+#: < 0.01 (standing, ~0.001) or > 0.015 (moving, 0.03-0.2 per 0.25 s)
+STILL_STEP = 0.01
+
+
+def moving_steps_to_goal(traj: Trajectories, still: float = STILL_STEP) -> torch.Tensor:
+    """[E] float: steps to the first goal state whose displacement is at least ``still`` (the episode length
+    without its waiting periods); NaN for episodes that do not reach the goal."""
+    xy = positions(traj)
+    step = (xy[:, 1:] - xy[:, :-1]).norm(dim=-1)                       # [E, T - 1]: step into state t + 1
+    g = goal_step(traj)
+    before = torch.arange(step.shape[1]).unsqueeze(0) < g.unsqueeze(1)
+    n = ((step >= still) & before).sum(1).to(torch.float64)
+    return torch.where(g >= 0, n, torch.full_like(n, math.nan))
 
 
 # ---------------------------------------------------------------------------------------------- space use
@@ -219,6 +238,24 @@ def matched_set_overlap(counts_a: torch.Tensor, counts_m: torch.Tensor, n: int |
     d = max(a.shape[0], m.shape[0])
     a, m = a.expand(d, -1) if a.shape[0] == 1 else a, m.expand(d, -1) if m.shape[0] == 1 else m
     return {k: float(torch.nanmean(v)) for k, v in set_overlap(a, m).items()}
+
+
+def self_overlap(cells_: torch.Tensor, n: int, draws: int = 200,
+                 generator: torch.Generator | None = None) -> float:
+    """The reference's overlap with itself: the mean Jaccard (:func:`set_overlap`) of the visited cells of two
+    disjoint random sets of ``n`` of its episodes (``cells_`` [E, F]; n is capped at E // 2), over ``draws``
+    splits: the ceiling of an agent's overlap with this reference at that n (a second set of mice overlaps the
+    first this much). NaN with fewer than 2 episodes."""
+    e = cells_.shape[0]
+    n = min(int(n), e // 2)
+    if n == 0:
+        return math.nan
+    g = generator or torch.Generator().manual_seed(0)
+    order = torch.rand(draws, e, generator=g).argsort(1)
+    pick = lambda idx: torch.zeros(draws, e, dtype=torch.float64).scatter_(1, idx, 1.0)  # noqa: E731
+    v = visited(cells_).to(torch.float64)
+    a, b = (pick(order[:, :n]) @ v) > 0, (pick(order[:, n:2 * n]) @ v) > 0
+    return float(torch.nanmean(set_overlap(a, b)["jaccard"]))
 
 
 # ---------------------------------------------------------------------------------------------- wall use
@@ -407,10 +444,14 @@ def population_metrics(traj: Trajectories, mice: dict | None, world: World, matc
            "success": mean(success(traj)), "goal_rate": mean(reached_goal(traj)), "puffs": mean(puff_count(traj)),
            "episode_length": mean(length),
            "n_length": float(torch.isfinite(length).sum()),
+           "episode_length_success": mean(episode_length(traj, between=LENGTH_FILTER, successful=True)),
+           "n_length_success": float(torch.isfinite(episode_length(traj, between=LENGTH_FILTER,
+                                                                   successful=True)).sum()),
            "episode_length_all": mean(episode_length(traj)),
            "episode_length_failures_300": mean(episode_length(traj, failures=traj.meta.get("max_steps") or 300)),
            "space_explored": mean(space_explored_per_episode(cells_)),
-           "space_explored_pooled": space_explored_matched(cells_, matched_n, draws, g)}
+           "space_explored_pooled": space_explored_matched(cells_, matched_n, draws, g),
+           "space_explored_pooled_all": space_explored(cells_)}
     if mice is not None:
         so = matched_set_overlap(cells_, mice["cells"], matched_n, draws, g)
         p, q = occupancy(mice["counts"]), occupancy(counts)

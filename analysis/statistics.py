@@ -1,6 +1,8 @@
-"""Seed-level statistics of a study (the seed is the unit; docs/ANALYSIS.md §Statistics): t-intervals, exact
-permutation tests, contrasts with the paper's effect size, verdicts, power and the competence gate. Pure functions
-of arrays of per-seed values, used by :mod:`analysis.study` and :mod:`analysis.report`."""
+"""Seed-level statistics of a study (the seed is the unit; docs/ANALYSIS.md §Statistics): t-intervals, permutation
+tests (exact or Monte-Carlo, and saying which), contrasts with the paper's effect size, Holm's adjustment of the
+primary tests, verdicts, power at the pooled spread; and the episode-paired tests over shared evaluation episodes:
+the competence gate against the straight runner (with McNemar per seed) and the treatment's competence. Pure
+functions of arrays, used by :mod:`analysis.study` and :mod:`analysis.report`."""
 from __future__ import annotations
 
 import itertools
@@ -15,6 +17,14 @@ ALPHA = 0.05
 #: the goal ≤ 10. 0.70 is the paper's ≈ 80 % less the 0.10 tolerance; the straight-runner anchor applies where
 #: running straight cannot earn the paper's figure (the faithful arena: 0.60 on the validation episodes)
 GATE = {"success": 0.70, "margin": 0.10, "steps": 10.0, "evals": 3}
+#: the paired gate (the rule that replaced the anchored one): over the baseline's seeds and the reported evaluation
+#: episodes, success ≥ the straight runner's on the same episodes − 0.05 with one-sided 95 % confidence, median
+#: steps ≤ 10
+PAIRED_GATE = {"margin": 0.05, "level": 0.95, "steps": 10.0}
+#: the treatment's goal rate may be at most this far below the baseline's (lower end of the paired 95 % interval)
+COMPETENCE = 0.10
+#: fewest seeds per arm for a power row: below it the between-seed spread is not estimated
+MIN_POWER_SEEDS = 3
 
 
 def _finite(values) -> np.ndarray:
@@ -36,11 +46,11 @@ def t_interval(values, level: float = 0.95, bounds: tuple[float, float] = (-math
     return {"mean": float(v.mean()), "ci": [lo, hi], "n": int(v.size), "sd": sd}
 
 
-def permutation_p(a, b, max_exact: int = 50_000, n_random: int = 20_000, seed: int = 0) -> float:
-    """Two-sided permutation p of the difference of means of ``a`` and ``b``: the share of relabellings of the
-    pooled values whose |difference| is at least the observed one, over every relabelling (exact) when there are
-    at most ``max_exact``, else over ``n_random`` random ones with the observed labelling counted
-    ((k + 1) / (m + 1))."""
+def permutation_test(a, b, max_exact: int = 50_000, n_random: int = 20_000, seed: int = 0) -> dict:
+    """Two-sided permutation test of the difference of means of ``a`` and ``b``: {"p", "exact", "n"}. p is the
+    share of relabellings of the pooled values whose |difference| is at least the observed one, over every
+    relabelling (``exact``) when there are at most ``max_exact``, else over ``n_random`` random ones with the
+    observed labelling counted ((k + 1) / (m + 1): a Monte-Carlo p); ``n``: the relabellings used."""
     a, b = _finite(a), _finite(b)
     pooled = np.concatenate([a, b])
     na, n = a.size, pooled.size
@@ -57,16 +67,101 @@ def permutation_p(a, b, max_exact: int = 50_000, n_random: int = 20_000, seed: i
     sa = (mask * pooled).sum(1) / na
     sb = (~mask * pooled).sum(1) / (n - na)
     hits = int((np.abs(sa - sb) >= obs - 1e-12).sum())
-    return hits / len(mask) if exact else (hits + 1) / (len(mask) + 1)
+    return {"p": hits / len(mask) if exact else (hits + 1) / (len(mask) + 1), "exact": exact, "n": int(len(mask))}
+
+
+def permutation_p(a, b, max_exact: int = 50_000, n_random: int = 20_000, seed: int = 0) -> float:
+    """The p of :func:`permutation_test`."""
+    return permutation_test(a, b, max_exact, n_random, seed)["p"]
+
+
+def p_wording(exact: bool | None, n: int | None) -> str:
+    """How a permutation p is named in a report: "exact permutation p" or "Monte-Carlo permutation p (n
+    relabellings)"."""
+    return "exact permutation p" if exact else f"Monte-Carlo permutation p ({n:,} relabellings)"
+
+
+def holm(pvalues: list[float]) -> list[float]:
+    """Holm's step-down adjustment of a family of p-values (NaN kept out of the family and returned as NaN): the
+    i-th smallest of m is multiplied by m − i + 1, made monotone and capped at 1; rejecting where the adjusted p
+    < α keeps the family-wise error rate ≤ α."""
+    p = np.asarray(pvalues, dtype=np.float64)
+    ok = np.flatnonzero(np.isfinite(p))
+    out = np.full(p.shape, math.nan)
+    order = ok[np.argsort(p[ok], kind="stable")]
+    m, running = len(order), 0.0
+    for i, j in enumerate(order):
+        running = max(running, min(1.0, (m - i) * p[j]))
+        out[j] = running
+    return out.tolist()
+
+
+def mcnemar(a, b) -> dict:
+    """Paired binary outcomes of the same episodes (``a``, ``b``: [E] 0/1): {"wins" (a succeeds, b fails),
+    "losses" (a fails, b succeeds), "p"}: the exact two-sided McNemar p, 2 · P(X ≤ min(wins, losses)) for X ~
+    Binomial(wins + losses, 1/2), capped at 1 (1 without discordant episodes)."""
+    a, b = np.asarray(a, dtype=bool), np.asarray(b, dtype=bool)
+    wins, losses = int((a & ~b).sum()), int((~a & b).sum())
+    n = wins + losses
+    p = 1.0 if n == 0 else min(1.0, 2 * float(stats.binom.cdf(min(wins, losses), n, 0.5)))
+    return {"wins": wins, "losses": losses, "p": p}
+
+
+def paired_interval(a, b, level: float = 0.95, sides: int = 2) -> dict:
+    """a − b paired over shared episodes: ``a``, ``b``: [seeds, E] (or [E]) per-episode outcomes of two arms on the
+    same E episodes; each arm is averaged over its seeds per episode and the episode is the unit. {"diff", "lo",
+    "hi", "n_episodes", "sd"}: the mean difference and its t-interval over episodes (``sides=1``: the one-sided
+    lower bound at ``level``, "hi" = +inf)."""
+    da = np.atleast_2d(np.asarray(a, dtype=np.float64)).mean(0)
+    db = np.atleast_2d(np.asarray(b, dtype=np.float64)).mean(0)
+    d = da - db
+    e = d.size
+    sd = float(d.std(ddof=1)) if e > 1 else math.nan
+    q = level if sides == 1 else 0.5 + level / 2
+    half = float(stats.t.ppf(q, e - 1)) * sd / math.sqrt(e) if e > 1 else math.inf
+    half = 0.0 if sd == 0 else half
+    return {"diff": float(d.mean()), "lo": float(d.mean() - half), "hi": math.inf if sides == 1 else
+            float(d.mean() + half), "n_episodes": int(e), "sd": sd}
+
+
+def straight_gate(agent, straight, steps_to_goal) -> dict:
+    """The paired gate of a baseline against the straight runner on the same episodes (docs/ANALYSIS.md
+    §Statistics): ``agent`` [seeds, E] per-episode success (goal without a puff), ``straight`` [E] the straight
+    runner's on the same episodes, ``steps_to_goal``: the agent's steps to the goal over its goal-reaching
+    episodes (every seed). Passes when the one-sided 95 % lower bound of agent − straight (episodes the unit, seeds
+    averaged per episode) is ≥ −``PAIRED_GATE["margin"]`` and the median steps to the goal ≤
+    ``PAIRED_GATE["steps"]``; per seed, the McNemar table of its wins and losses against the straight runner."""
+    agent = np.atleast_2d(np.asarray(agent, dtype=np.float64))
+    ci = paired_interval(agent, straight, level=PAIRED_GATE["level"], sides=1)
+    st = [float(x) for x in steps_to_goal if x is not None and math.isfinite(x)]
+    med = float(np.median(st)) if st else math.nan
+    ok_s = ci["lo"] >= -PAIRED_GATE["margin"]
+    ok_t = math.isfinite(med) and med <= PAIRED_GATE["steps"]
+    return {"success": float(agent.mean()), "straight": float(np.mean(straight)), "diff": ci["diff"],
+            "lower": ci["lo"], "needed_lower": -PAIRED_GATE["margin"], "median_steps": med,
+            "n_episodes": ci["n_episodes"], "n_seeds": int(agent.shape[0]), "passed": bool(ok_s and ok_t),
+            "mcnemar": [mcnemar(row, straight) for row in agent]}
+
+
+def treatment_competence(treatment, baseline) -> dict:
+    """Whether the treatment arm reaches the goal about as often as the baseline (docs/ANALYSIS.md §Statistics):
+    ``treatment``, ``baseline``: [seeds, E] per-episode goal reached (puffs allowed) on the same E episodes.
+    Competent when the lower end of the 95 % paired interval of treatment − baseline is ≥ −``COMPETENCE``;
+    a treatment that reaches the goal more often is competent."""
+    ci = paired_interval(treatment, baseline)
+    return {"treatment": float(np.mean(treatment)), "baseline": float(np.mean(baseline)), "diff": ci["diff"],
+            "ci": [ci["lo"], ci["hi"]], "n_episodes": ci["n_episodes"], "paired": True,
+            "competent": bool(ci["lo"] >= -COMPETENCE)}
 
 
 def contrast(a, b, paper_effect: float | None = None, level: float = 0.95) -> dict:
-    """a − b over seed values: {"diff", "ci" (Welch t-interval), "p_permutation", "n", "paper_effect",
+    """a − b over seed values: {"diff", "ci" (Welch t-interval), "p_permutation" (:func:`permutation_test`;
+    "p_exact", "p_relabellings"), "n", "paper_effect",
     "paper_excluded" (the paper's effect outside the interval; None without an interval or a paper effect)}."""
     a, b = _finite(a), _finite(b)
     out = {"diff": float(a.mean() - b.mean()) if a.size and b.size else math.nan, "ci": None,
-           "p_permutation": math.nan, "n": [int(a.size), int(b.size)], "paper_effect": paper_effect,
-           "paper_excluded": None}
+           "p_permutation": math.nan, "p_exact": None, "p_relabellings": None, "n": [int(a.size), int(b.size)],
+           "paper_effect": paper_effect, "paper_excluded": None}
     if a.size < 2 or b.size < 2:
         return out
     va, vb = a.var(ddof=1) / a.size, b.var(ddof=1) / b.size
@@ -77,17 +172,34 @@ def contrast(a, b, paper_effect: float | None = None, level: float = 0.95) -> di
     else:
         half = 0.0
     out["ci"] = [out["diff"] - half, out["diff"] + half]
-    out["p_permutation"] = permutation_p(a, b)
+    test = permutation_test(a, b)
+    out |= {"p_permutation": test["p"], "p_exact": test["exact"], "p_relabellings": test["n"]}
     if paper_effect is not None:
         out["paper_excluded"] = bool(not (out["ci"][0] <= paper_effect <= out["ci"][1]))
     return out
 
 
-def verdict(c: dict, sign: int, gate_passed: bool | None) -> str:
-    """The verdict on a paper claim (module docstring); ``gate_passed``: the baseline's competence gate."""
+#: the verdict of a claim on waiting, length or overlap when the treatment does not reach the goal as the baseline
+NOT_COMPETENT = "treatment not competent: its waiting and length measure failure, not caution"
+
+
+def verdict(c: dict, sign: int, gate_passed: bool | None, competent: bool | None = True,
+            untestable: str | None = None) -> str:
+    """The verdict on a paper claim (module docstring of :mod:`analysis.study`): the baseline's gate
+    (``gate_passed``) first, then the treatment's competence (``competent``), then whether the reference can test
+    the claim (``untestable``: the verdict's text when it cannot), then the claim's Holm-adjusted p (``p_holm``,
+    else ``p_permutation``) at α."""
+    if gate_passed is None:
+        return "baseline's regime undecided (the paired gate needs per-episode outcomes)"
     if gate_passed is not True:
         return "baseline not in the paper's regime"
-    p, d = c["p_permutation"], c["diff"]
+    if competent is None:
+        return "treatment competence undecided"
+    if competent is False:
+        return NOT_COMPETENT
+    if untestable:
+        return untestable
+    p, d = c.get("p_holm", c["p_permutation"]), c["diff"]
     if math.isfinite(p) and p < ALPHA and d * sign > 0:
         return "reproduced"
     if math.isfinite(p) and p < ALPHA and d * sign < 0:
@@ -97,14 +209,22 @@ def verdict(c: dict, sign: int, gate_passed: bool | None) -> str:
     return "inconclusive"
 
 
-def seeds_needed(sd_a: float, sd_b: float, effect: float, power: float = 0.8, alpha: float = ALPHA,
+def pooled_sd(sd_a: float, n_a: int, sd_b: float, n_b: int) -> float:
+    """The pooled between-seed standard deviation √(((n_a − 1) sd_a² + (n_b − 1) sd_b²) / (n_a + n_b − 2));
+    NaN when either arm has fewer than :data:`MIN_POWER_SEEDS` seeds (its spread is not estimated)."""
+    if min(n_a, n_b) < MIN_POWER_SEEDS or not (math.isfinite(sd_a) and math.isfinite(sd_b)):
+        return math.nan
+    return math.sqrt(((n_a - 1) * sd_a ** 2 + (n_b - 1) * sd_b ** 2) / (n_a + n_b - 2))
+
+
+def seeds_needed(sd: float, effect: float, power: float = 0.8, alpha: float = ALPHA,
                  max_n: int = 1000) -> int | None:
     """Seeds per arm for ``power`` of a two-sided two-sample t-test at ``alpha`` to detect ``effect`` with the
-    given between-seed standard deviations (at least 4: the fewest per arm at which an exact permutation test can
-    reach p < 0.05). None if the effect is 0 or undefined; ``max_n + 1`` means "more than max_n"."""
-    if effect is None or not math.isfinite(effect) or effect == 0:
+    pooled between-seed standard deviation ``sd`` (:func:`pooled_sd`; at least 4: the fewest per arm at which an
+    exact permutation test can reach p < 0.05). None if the effect is 0 or either is undefined;
+    ``max_n + 1`` means "more than max_n"."""
+    if effect is None or not math.isfinite(effect) or effect == 0 or not math.isfinite(sd):
         return None
-    sd = math.sqrt((np.nan_to_num(sd_a) ** 2 + np.nan_to_num(sd_b) ** 2) / 2)
     if sd == 0:
         return 4
     for n in range(4, max_n + 1):

@@ -1,6 +1,7 @@
 """Study results with the **seed as the unit**: per-seed behaviour metrics, per-condition t-intervals over
-seeds, exact permutation tests of the contrasts with the paper's effect sizes, the competence gate, controls, the
-mouse reference, a power table, learning curves and the study's report.
+seeds, permutation tests of the contrasts with the paper's effect sizes, the paired competence gate against the
+straight runner, the treatment's competence, controls, the mouse reference, a power table, learning curves and the
+study's report.
 
 A study (``conf/study/<name>.yaml``, run by ``python -m training.reproduce``) maps condition names to the overrides
 of their runs (and, optionally, their own seeds: the negative control repeats the baseline on other seeds);
@@ -11,18 +12,24 @@ the figures), ``figures/``.
 Statistics (docs/ANALYSIS.md §Statistics):
 
 * a metric's per-seed value is :func:`analysis.metrics.population_metrics` of that seed's evaluation episodes;
+  success also post-stratified to the arena's spawn distribution (:mod:`analysis.spawn`);
 * per condition: the mean over seeds with a **95 % t-interval** (mean ± t₀.₉₇₅,ₙ₋₁ · sd / √n; exact coverage for
   normally distributed seed values, unlike a percentile bootstrap over 3 seeds, which is [min, max] and covers
   ≈ 76 %); one sample shows no interval;
-* contrast a − b: the difference of means, its Welch 95 % t-interval, an **exact two-sided permutation test** over
-  the seed values (every relabelling; Monte-Carlo with 20 000 relabellings above 50 000), and whether the paper's
-  effect size lies outside the interval. With 3 seeds per arm the smallest attainable p is 0.1, so nothing can be
-  significant at α = 0.05 (4 per arm: 0.029);
-* verdict on a paper claim: **reproduced** only when p < 0.05 in the paper's direction *and* the baseline passes
-  the competence gate (:func:`competence_gate`); a baseline outside the gate gives "baseline not in the paper's
-  regime"; otherwise "contradicted" (p < 0.05 the other way), "paper's effect excluded" (the interval excludes the
-  paper's effect) or "inconclusive";
-* power: seeds per arm for 80 % power of a two-sided t-test at α = 0.05 at the observed between-seed spread.
+* contrast a − b: the difference of means, its Welch 95 % t-interval, a two-sided **permutation test** over the
+  seed values (exact up to 50 000 relabellings, else Monte-Carlo over 20 000, and the report says which), and
+  whether the paper's effect size lies outside the interval. With 3 seeds per arm the smallest attainable p is
+  0.1, so nothing can be significant at α = 0.05 (4 per arm: 0.029);
+* one **primary** metric per paper claim (:data:`PRIMARY`), Holm-adjusted across the study's primary tests; the
+  other rows are descriptive; the negative control is each row's null spread;
+* verdict on a paper claim (:func:`analysis.statistics.verdict`): "baseline not in the paper's regime" when the
+  baseline fails the paired gate (:func:`paired_gate`); "treatment not competent" for waiting, length and overlap
+  when the treatment's goal rate is not within 10 points of the baseline's (:func:`competence`); "untestable on a
+  reference of N mouse episodes" for the overlap while the mice overlap each other below the paper's value; else
+  **reproduced** (Holm p < 0.05 in the paper's direction), "contradicted", "paper's effect excluded" or
+  "inconclusive";
+* power: seeds per arm for 80 % power of a two-sided t-test at α = 0.05 at the pooled between-seed spread, only
+  with ≥ 3 seeds per arm.
 """
 from __future__ import annotations
 
@@ -44,19 +51,27 @@ from cellworld.trajectory import Trajectories
 from cellworld.world import World
 
 from . import metrics as M
+from . import spawn as SP
 from .jsonio import write_json
-from .statistics import ALPHA, GATE, competence_gate, contrast, iqm_curve, seeds_needed, t_interval, verdict
+from .statistics import (ALPHA, COMPETENCE, GATE, MIN_POWER_SEEDS, NOT_COMPETENT, PAIRED_GATE, competence_gate,
+                         contrast, holm,
+                         iqm_curve, p_wording, pooled_sd, seeds_needed, straight_gate, t_interval,
+                         treatment_competence, verdict)
 from .stored import RUNTIME_KEYS, load_overrides
 
 #: metric key → (label, unit); per-seed values from :func:`analysis.metrics.population_metrics`
 METRICS = OrderedDict([
-    ("success", ("success (goal without a puff; the paper's)", "share")),
+    ("success", ("success (goal without a puff; the paper's), raw: the reported evaluation episodes", "share")),
+    ("success_stratified", ("success, post-stratified to the arena's spawn distribution", "share")),
     ("goal_rate", ("goal rate (puffs allowed)", "share")),
     ("puffs", ("puffs per episode", "count")),
-    ("episode_length", ("episode length, successful, 5–50 steps (the paper's)", "steps")),
-    ("n_length", ("episodes in the 5–50 filter", "count")),
-    ("episode_length_all", ("episode length, successful, unfiltered", "steps")),
-    ("space_explored", ("space explored per episode, averaged (the paper's)", "share")),
+    ("episode_length", ("episode length, goal-reaching (puffed or not), 5–50 steps", "steps")),
+    ("n_length", ("goal-reaching episodes in the 5–50 filter", "count")),
+    ("episode_length_success", ("episode length, successful (no puff), 5–50 steps (the paper's words)", "steps")),
+    ("n_length_success", ("successful episodes in the 5–50 filter", "count")),
+    ("episode_length_all", ("episode length, goal-reaching, unfiltered", "steps")),
+    ("space_explored", ("space explored per episode, averaged (what the paper's text describes)", "share")),
+    ("space_explored_pooled_all", ("space explored, pooled over all of a seed's evaluation episodes", "share")),
     ("space_explored_pooled", ("space explored, pooled over matched N episodes", "share")),
     ("space_explored_pooled_30", ("space explored, pooled over a seed's 30 episodes (earlier reports)", "share")),
     ("overlap_jaccard", ("coverage overlap: Jaccard of visited cells (primary)", "share")),
@@ -69,13 +84,20 @@ METRICS = OrderedDict([
     ("delta_after", ("Δ goal distance 1 s after detection", "arena units")),
     ("retreat", ("P(retreat after detection)", "share")),
 ])
-#: metrics tested in every contrast
-CONTRAST_METRICS = ("success", "goal_rate", "puffs", "episode_length", "episode_length_all", "space_explored",
-                    "overlap_jaccard", "occupancy_intersection", "wall_following", "waiting")
+#: metrics of every contrast (descriptive unless a claim's primary metric, :data:`PRIMARY`)
+CONTRAST_METRICS = ("success", "success_stratified", "goal_rate", "puffs", "episode_length",
+                    "episode_length_success", "episode_length_all", "space_explored", "overlap_jaccard",
+                    "occupancy_intersection", "wall_following", "waiting")
+#: the paper's claims about VP-TD-MPC2 → the one primary metric that tests each (Holm's correction across them)
+PRIMARY = OrderedDict([("overlap up", "overlap_jaccard"), ("waiting up", "waiting"),
+                       ("longer episodes", "episode_length_success"), ("fewer puffs", "puffs")])
+#: claims whose verdict needs a competent treatment (a stalling agent scores on them)
+NEEDS_COMPETENCE = ("overlap_jaccard", "waiting", "episode_length_success")
 #: metrics of the power table
-POWER_METRICS = ("success", "episode_length", "overlap_jaccard", "waiting")
+POWER_METRICS = ("success", "episode_length_success", "overlap_jaccard", "waiting")
 #: metrics whose controls are checked against the trained conditions (closeness to the mouse reference)
-FLAG_METRICS = ("success", "episode_length", "episode_length_all", "space_explored", "space_explored_pooled",
+FLAG_METRICS = ("success", "episode_length", "episode_length_success", "episode_length_all", "space_explored",
+                "space_explored_pooled",
                 "overlap_jaccard", "overlap_mice_cells", "overlap_agent_cells", "occupancy_intersection",
                 "wall_following", "waiting")
 
@@ -83,20 +105,25 @@ FLAG_METRICS = ("success", "episode_length", "episode_length_all", "space_explor
 #: ``tdmpc2`` (the paper's "RL" / TD-MPC2) and ``vp_tdmpc2``. Overlap: the paper's "coverage overlap" (no formula
 #: given; our reading is the Jaccard of visited cells, docs/ANALYSIS.md §Coverage overlap)
 PAPER = {"success": {"tdmpc2": 0.80}, "space_explored": {"tdmpc2": 0.213},
+         "space_explored_pooled_all": {"tdmpc2": 0.213},
          "overlap_jaccard": {"tdmpc2": 0.209, "vp_tdmpc2": 0.861}, "wall_following": {"tdmpc2": 0.0},
          "waiting": {"tdmpc2": 0.0, "vp_tdmpc2": 0.324},
-         "episode_length": {"tdmpc2": 7.09, "vp_tdmpc2": (13.89, 14.25)}}
+         "episode_length_success": {"tdmpc2": 7.09, "vp_tdmpc2": (13.89, 14.25)}}
 #: the paper's published mouse statistics (8 mice, about 1 000 trajectories): a reference row, never recomputed.
 #: The length's unit (0.25-s steps or seconds) is not stated
 PAPER_MICE = {"success": 0.86, "space_explored": 0.77, "wall_following": 0.70, "waiting": 0.277,
-              "episode_length": 14.04}
+              "episode_length_success": 14.04}
 
 #: the paper's claims about a contrast (a, b): metric → (expected sign of a − b, the paper's effect a − b, text)
 CLAIMS = {
     ("vp_tdmpc2", "tdmpc2"): {"overlap_jaccard": (+1, 0.861 - 0.209, "20.9 % → 86.1 %"),
                               "waiting": (+1, 0.324, "0 % → 32.4 %"),
-                              "episode_length": (+1, 13.89 - 7.09, "7.09 → 13.89 steps")},
+                              "episode_length_success": (+1, 13.89 - 7.09, "7.09 → 13.89 steps"),
+                              "puffs": (-1, None, "fewer puffs")},
 }
+#: the paper's treatment value of a claim whose test needs the mouse reference (the overlap): untestable while
+#: the mice's overlap with themselves at the same N (the ceiling) is below it
+CEILING_CLAIMS = {"overlap_jaccard": 0.861}
 
 #: fewer mouse episodes than this get a warning: a share's 95 % binomial half-width is ≤ 10 points from ~96 on
 MIN_MOUSE_EPISODES = 100
@@ -219,22 +246,155 @@ def control_rollouts(env_cfg: dict, eval_cfg: dict, seeds, names=tuple(CONTROLS)
     return out
 
 
-def straight_on_validation(env_cfg: dict, eval_cfg: dict) -> float:
+def straight_on_validation(env_cfg: dict, eval_cfg: dict, world: World | None = None) -> tuple[float, float]:
     """The straight-to-goal control's success on the runs' validation episodes (``eval.validation_episodes`` from
-    ``eval.validation_seed``, the episodes of their learning curve): the competence gate's anchor
-    (:func:`analysis.statistics.gate_threshold`)."""
+    ``eval.validation_seed``, the episodes of their learning curve): the old gate's anchor
+    (:func:`analysis.statistics.gate_threshold`); and those episodes' share of on-line spawns
+    (:mod:`analysis.spawn`)."""
     ev = {**eval_cfg, "seed": eval_cfg["validation_seed"], "episodes": eval_cfg["validation_episodes"]}
     tr = next(iter(control_rollouts(env_cfg, ev, [0], names=("straight",))["straight"].values()))
-    return float(M.success(tr).float().mean())
+    world = world or World.load(tr.meta.get("world", "21_05"))
+    return float(M.success(tr).float().mean()), float(np.mean(episode_outcomes(tr, world)["on_line"]))
 
 
-def per_seed_values(trajs: dict[int, Trajectories], mice_ref, world, matched_n: int) -> dict[str, list]:
-    """metric → [value per seed] (seeds in sorted order) of :func:`analysis.metrics.population_metrics`."""
+def spawn_summary(arena: dict, summary: dict, eval_cfgs, validation: float | None) -> dict:
+    """The arena's spawn distribution beside the evaluation sets' (reported episodes: from the trained runs'
+    trajectories, else the controls'; validation episodes: the straight runner's there)."""
+    outs = [o for c in summary["conditions"].values() for o in (c.get("episodes") or {}).values()] or [
+        o for c in summary["controls"].values() for o in (c.get("episodes") or {}).values()]
+    env_cfg, eval_cfg = eval_cfgs
+    return {"arena": arena,
+            "evaluation": {"seed": int(eval_cfg["seed"]), "episodes": int(eval_cfg["episodes"]),
+                           "on_line_share": float(np.mean(outs[0]["on_line"])) if outs else None,
+                           "shared_by_every_run": _shared({str(i): o for i, o in enumerate(outs)})},
+            "validation": {"seed": int(eval_cfg["validation_seed"]), "episodes": int(eval_cfg["validation_episodes"]),
+                           "on_line_share": validation}}
+
+
+def competences(study: dict, conditions: dict) -> dict:
+    """"a − b" → :func:`competence` for every contrast of the study whose arms both have runs; a contrast whose
+    treatment has none (or fewer than its pilot's seeds, the study's ``pilot``: condition → seeds) gets
+    {"competent": None, "state": why} and no verdict."""
+    out = {}
+    for a, b in study.get("contrasts", []):
+        pilot = [int(x) for x in (study.get("pilot") or {}).get(a, [])]
+        done = [int(x) for x in (conditions.get(a) or {}).get("seeds", [])]
+        if b not in conditions:
+            continue
+        if a not in conditions or any(s not in done for s in pilot):
+            state = (f"pilot in progress (seeds {', '.join(map(str, pilot))}; "
+                     f"{len([s for s in pilot if s in done])} finished): no verdict" if pilot else
+                     "no runs yet: no verdict")
+            out[f"{a} − {b}"] = {"competent": None, "state": state, "pilot": pilot}
+            continue
+        c = competence(conditions[a], conditions[b])
+        if c is not None and pilot:
+            c["pilot"] = pilot
+            c["state"] = ("pilot passed the competence check" if c["competent"] else
+                          "pilot failed the competence check: do not spend the rest of the arm"
+                          if c["competent"] is False else "pilot finished, competence undecided")
+        out[f"{a} − {b}"] = c
+    return out
+
+
+def per_seed_values(trajs: dict[int, Trajectories], mice_ref, world, matched_n: int,
+                    arena: dict | None = None) -> dict[str, list]:
+    """metric → [value per seed] (seeds in sorted order) of :func:`analysis.metrics.population_metrics`, and the
+    success post-stratified to ``arena``'s spawn distribution (:func:`analysis.spawn.post_stratified`)."""
     values: dict[str, list] = {}
     for s in sorted(trajs):
-        for k, v in M.population_metrics(trajs[s], mice_ref, world, matched_n, seed=s).items():
+        row = M.population_metrics(trajs[s], mice_ref, world, matched_n, seed=s)
+        if arena is not None:
+            ep = episode_outcomes(trajs[s], world)
+            row["success_stratified"] = SP.post_stratified(ep["success"], ep["on_line"], arena["on_line_share"])
+        for k, v in row.items():
             values.setdefault(k, []).append(v)
     return values
+
+
+def episode_outcomes(traj: Trajectories, world) -> dict[str, list]:
+    """Per evaluation episode (in episode order): success (0/1), goal reached (0/1), steps to the goal (NaN: not
+    reached), the predator's spawn cell and whether it lies within the capture radius of the start–goal line."""
+    cells = SP.spawn_cells(traj, world)
+    line = torch.as_tensor(SP.on_line_cells(world))
+    steps = M.episode_length(traj)
+    return {"success": M.success(traj).int().tolist(), "goal": M.reached_goal(traj).int().tolist(),
+            "steps_to_goal": [float(x) if math.isfinite(x) else None for x in steps.tolist()],
+            "spawn_cell": cells.tolist(), "on_line": torch.isin(cells, line).int().tolist()}
+
+
+def outcomes_of(trajs: dict[int, Trajectories], world) -> dict[str, dict]:
+    """seed (as a string: JSON) → :func:`episode_outcomes`."""
+    return {str(s): episode_outcomes(trajs[s], world) for s in sorted(trajs)}
+
+
+def _shared(*outcomes: dict[str, dict]) -> bool:
+    """Whether every seed of every arm played the same episodes (the same spawn cells in the same order)."""
+    cells = [tuple(o["spawn_cell"]) for out in outcomes for o in out.values()]
+    return bool(cells) and len(set(cells)) == 1
+
+
+def paired_gate(base: dict[str, dict], straight: dict[str, dict]) -> dict | None:
+    """:func:`analysis.statistics.straight_gate` of a baseline's per-episode outcomes against the straight
+    runner's (both :func:`outcomes_of`); None unless they played the same episodes."""
+    if not base or not straight or not _shared(base, straight):
+        return None
+    s = next(iter(straight.values()))["success"]
+    out = straight_gate([o["success"] for o in base.values()], s,
+                        [x for o in base.values() for x in o["steps_to_goal"] if x is not None])
+    for seed, row in zip(base, out["mcnemar"]):
+        row["seed"] = int(seed)
+    return out
+
+
+def competence(treat: dict, base: dict) -> dict | None:
+    """:func:`analysis.statistics.treatment_competence` of two arms' goal reached on their shared episodes (``treat``,
+    ``base``: condition summaries with "episodes", :func:`outcomes_of`); without per-episode outcomes (a summary
+    re-made from per-seed values) the Welch 95 % interval of the seeds' goal rates, marked ``paired: False``."""
+    ta, tb = treat.get("episodes"), base.get("episodes")
+    if ta and tb and _shared(ta, tb):
+        return treatment_competence([o["goal"] for o in ta.values()], [o["goal"] for o in tb.values()])
+    ga, gb = treat["metrics"].get("goal_rate"), base["metrics"].get("goal_rate")
+    if ga is None or gb is None:
+        return None
+    c = contrast(ga["per_seed"], gb["per_seed"])
+    if c["ci"] is None:
+        return {"treatment": ga["mean"], "baseline": gb["mean"], "diff": c["diff"], "ci": None, "paired": False,
+                "competent": None}
+    return {"treatment": ga["mean"], "baseline": gb["mean"], "diff": c["diff"], "ci": c["ci"], "paired": False,
+            "competent": bool(c["ci"][0] >= -COMPETENCE)}
+
+
+def tisb_share(run: pathlib.Path) -> dict | None:
+    """TISB's achieved negative share of its training batches from ``train.csv`` (column ``negative_share``, the
+    last batch before each log row): its mean over training, at 50k env steps and over the last 10 % of the rows,
+    and the first step it falls below 0.5; None for a run without the column."""
+    path = run / "train.csv"
+    if not path.exists():
+        return None
+    with open(path) as f:
+        rows = [(float(r["step"]), float(r["negative_share"])) for r in csv.DictReader(f)
+                if r.get("negative_share") not in (None, "")]
+    rows = [(t, v) for t, v in rows if math.isfinite(v)]
+    if not rows:
+        return None
+    steps, share = np.asarray(rows).T
+    tail = share[-max(1, len(share) // 10):]
+    below = steps[share < 0.5 - 1e-9]
+    at = lambda t: float(share[np.abs(steps - t).argmin()])  # noqa: E731
+    return {"mean": float(share.mean()), "at_50k": at(50_000), "end": float(tail.mean()), "last_step": int(steps[-1]),
+            "first_below_half": int(below[0]) if below.size else None}
+
+
+def hardware_of(run: pathlib.Path, note: str | None = None) -> str:
+    """The one-line hardware of a run (its summary.json's "hardware", :func:`modules.hardware.kind`); ``note``
+    (the study's ``hardware_not_recorded``) for a run that predates the record, else "not recorded"."""
+    from modules.hardware import kind
+
+    info = json.loads((run / "summary.json").read_text()).get("hardware")
+    if info:
+        return kind(info)
+    return f"not recorded in summary.json; {note}" if note else "not recorded"
 
 
 BOUNDS = {"share": (0.0, 1.0), "count": (0.0, math.inf), "steps": (0.0, math.inf)}
@@ -266,57 +426,108 @@ def gate_from_evals(rows_per_seed: list[list[dict]], straight: float | None = No
 
 
 # ---------------------------------------------------------------------------------------------- the summary
-def analyse(study: dict, conditions: dict[str, dict], controls: dict[str, dict], mice: dict, gates: dict) -> dict:
+def gate_rule(gate: dict | None) -> bool | None:
+    """The gate a verdict obeys: the paired gate against the straight runner. Without per-episode outcomes (a
+    report re-made from per-seed values) a baseline that fails the old, looser anchored gate fails (it is far below
+    the straight runner); otherwise undecided (None)."""
+    gate = gate or {}
+    if gate.get("paired"):
+        return gate["paired"]["passed"]
+    return False if gate.get("passed") is False else None
+
+
+def _untestable(k: str, mice: dict) -> str | None:
+    """The verdict of a claim that the mouse reference cannot test (its ceiling below the paper's value)."""
+    if k not in CEILING_CLAIMS:
+        return None
+    c = mice.get("ceiling") or {}
+    value = c.get("jaccard", math.nan)
+    if value is not None and math.isfinite(value) and value >= CEILING_CLAIMS[k]:
+        return None
+    shown = "undefined" if value is None or not math.isfinite(value) else f"{100 * value:.1f} %"
+    return (f"untestable on a reference of {mice.get('n_episodes', '?')} mouse episodes (mouse-vs-mouse overlap at "
+            f"N = {c.get('n', '?')}: {shown}, below the paper's {100 * CEILING_CLAIMS[k]:.1f} %)")
+
+
+def analyse(study: dict, conditions: dict[str, dict], controls: dict[str, dict], mice: dict, gates: dict,
+            competences: dict | None = None) -> dict:
     """Contrasts, verdicts, power and control flags of a study from its per-condition summaries.
 
     Args:
         conditions / controls: name → {"metrics": :func:`summarize` output, ...}.
-        mice: {"metrics": the mouse reference's values (one sample), ...}.
-        gates: baseline condition → :func:`competence_gate` output.
-    Returns: {"contrasts", "power", "flags"}.
+        mice: {"metrics": the mouse reference's values (one sample), "ceiling": {"n", "jaccard"}, ...}.
+        gates: baseline condition → {"paired": :func:`paired_gate` output or None, the old gate's keys}.
+        competences: "a − b" → :func:`competence` output.
+    Returns: {"contrasts", "power", "flags", "flags_baseline"}. Each claim's primary metric (:data:`CLAIMS`) gets
+    a Holm-adjusted p over every primary test of the study ("p_holm") and a verdict; every other row is
+    descriptive. The negative control's difference is each row's null spread ("null", "outside_null").
     """
+    competences = competences or {}
     contrasts, power = [], []
-    pairs = [(a, b, False) for a, b in study.get("contrasts", [])]
-    if study.get("negative_control"):
-        pairs.append((*study["negative_control"], True))
-    for a, b, negative in pairs:
+    null: dict[str, dict] = {}
+    nc = study.get("negative_control")
+    if nc and nc[0] in conditions and nc[1] in conditions:
+        for k in CONTRAST_METRICS:
+            ma, mb = conditions[nc[0]]["metrics"].get(k), conditions[nc[1]]["metrics"].get(k)
+            if ma is None or mb is None:
+                continue
+            null[k] = contrast(ma["per_seed"], mb["per_seed"])
+            contrasts.append({"a": nc[0], "b": nc[1], "metric": k, **null[k], "negative_control": True,
+                              "primary": False, "verdict": "null spread (descriptive)"})
+    for a, b in study.get("contrasts", []):
         if a not in conditions or b not in conditions:
             continue
         claims = CLAIMS.get((a, b), {})
-        gate = gates.get(b, {}).get("passed")
+        gate = gate_rule(gates.get(b))
+        comp = (competences.get(f"{a} − {b}") or {}).get("competent")
         for k in CONTRAST_METRICS:
             ma, mb = conditions[a]["metrics"].get(k), conditions[b]["metrics"].get(k)
             if ma is None or mb is None:
                 continue
             sign, effect, text = claims.get(k, (None, None, ""))
             c = contrast(ma["per_seed"], mb["per_seed"], effect)
-            entry = {"a": a, "b": b, "metric": k, **c, "negative_control": negative, "baseline_gate": gate}
+            entry = {"a": a, "b": b, "metric": k, **c, "negative_control": False, "baseline_gate": gate,
+                     "primary": sign is not None}
             if sign is not None:
-                entry |= {"paper": text, "verdict": verdict(c, sign, gate)}
-            if negative:
-                entry["verdict"] = ("fails: the instrument separates the baseline from itself"
-                                    if math.isfinite(c["p_permutation"]) and c["p_permutation"] < ALPHA else
-                                    "passes (p ≥ 0.05)")
+                entry |= {"paper": text, "sign": sign, "claim": next(n for n, m in PRIMARY.items() if m == k),
+                          "treatment_competent": comp if k in NEEDS_COMPETENCE else True,
+                          "untestable": _untestable(k, mice)}
+            if k in null:
+                ci = null[k]["ci"]
+                entry["null"] = {"diff": null[k]["diff"], "ci": ci}
+                entry["outside_null"] = None if ci is None or not math.isfinite(c["diff"]) else bool(
+                    not ci[0] <= c["diff"] <= ci[1])
             contrasts.append(entry)
-            if not negative and k in POWER_METRICS:
-                power.append({"a": a, "b": b, "metric": k, "sd_a": ma["sd"], "sd_b": mb["sd"],
-                              "observed": c["diff"], "seeds_observed": seeds_needed(ma["sd"], mb["sd"], c["diff"]),
-                              "paper_effect": effect,
-                              "seeds_paper": seeds_needed(ma["sd"], mb["sd"], effect) if effect is not None else None})
-    flags = {}
-    trained = [c["metrics"] for c in conditions.values()]
+            if k in POWER_METRICS:
+                sd = pooled_sd(ma["sd"], ma["n"], mb["sd"], mb["n"])
+                if math.isfinite(sd):
+                    power.append({"a": a, "b": b, "metric": k, "sd_pooled": sd, "n": [ma["n"], mb["n"]],
+                                  "observed": c["diff"], "seeds_observed": seeds_needed(sd, c["diff"]),
+                                  "paper_effect": effect,
+                                  "seeds_paper": seeds_needed(sd, effect) if effect is not None else None})
+    primary = [e for e in contrasts if e["primary"]]
+    for e, q in zip(primary, holm([e["p_permutation"] for e in primary])):
+        e["p_holm"] = q
+        e["verdict"] = verdict(e, e["sign"], e["baseline_gate"], e["treatment_competent"], e["untestable"])
+    flags, flags_baseline = {}, {}
+    trained = {n: c["metrics"] for n, c in conditions.items()}
+    baselines = list(dict.fromkeys(b for _, b in study.get("contrasts", []) if b in conditions))
     for k in FLAG_METRICS:
         ref = mice["metrics"].get(k, {}).get("mean")
         if ref is None or not math.isfinite(ref):
             continue
-        dist = [abs(t[k]["mean"] - ref) for t in trained if k in t and math.isfinite(t[k]["mean"])]
+        dist = {n: abs(t[k]["mean"] - ref) for n, t in trained.items() if k in t and math.isfinite(t[k]["mean"])}
         if not dist:
             continue
-        beat = [n for n, c in controls.items() if k in c["metrics"] and math.isfinite(c["metrics"][k]["mean"])
-                and abs(c["metrics"][k]["mean"] - ref) < min(dist)]
+        close = {n: abs(c["metrics"][k]["mean"] - ref) for n, c in controls.items()
+                 if k in c["metrics"] and math.isfinite(c["metrics"][k]["mean"])}
+        beat = [n for n, d in close.items() if d < min(dist.values())]
         if beat:
             flags[k] = beat
-    return {"contrasts": contrasts, "power": power, "flags": flags}
+        for b in baselines:
+            if b in dist and (beat_b := [n for n, d in close.items() if d < dist[b]]):
+                flags_baseline.setdefault(k, {})[b] = beat_b
+    return {"contrasts": contrasts, "power": power, "flags": flags, "flags_baseline": flags_baseline}
 
 
 # ---------------------------------------------------------------------------------------------- tables
@@ -363,6 +574,10 @@ def tables(summary: dict, which: str = "metrics") -> list[tuple[str, str, list[s
         if k in summary["flags"]:
             note.append(f"**not informative for this mouse reference**: {', '.join(summary['flags'][k])} "
                         "closer to the mice than every trained condition")
+        for b, beat in summary.get("flags_baseline", {}).get(k, {}).items():
+            note.append(f"**a control beats the baseline {b}** (closer to the mice): {', '.join(beat)}")
+        if k.startswith("overlap_"):
+            note.append(ceiling_text(summary["mice"]))
         if k in summary.get("not_recomputed", {}):
             note.append("trained conditions: not recomputable from the committed outputs")
         row.append("; ".join(note))
@@ -370,53 +585,284 @@ def tables(summary: dict, which: str = "metrics") -> list[tuple[str, str, list[s
     ck = summary["checkpoint"] if which == "metrics" else "best"
     out.append((f"Metrics ({ck} checkpoint)",
                 f"Mean over seeds [95 % t-interval over seeds]; one sample (the mice, the deterministic controls): "
-                f"the value alone. Pooled quantities at matched N = {summary['matched_n']} episodes per side. "
-                "A paper value stands only in the row of the metric with its definition.", head, rows))
+                f"the value alone. Evaluation set: {eval_set_text(summary)}. Pooled quantities at matched N = "
+                f"{summary['matched_n']} episodes per side; 'pooled over all of a seed's evaluation episodes': N = "
+                f"{_n_eval(summary)}. A paper value stands only in the row of the metric with its definition; the "
+                "paper's 21.3 % (space explored) stands beside the per-episode average its text describes and beside "
+                "the pooled share that a 6-step episode's figure can only be.", head, rows))
     if which != "metrics":
         return out
+    out += spawn_tables(summary)
+    out += gate_tables(summary)
+    out += competence_table(summary)
+    out += contrast_tables(summary)
+    out += mouse_length_table(summary)
+    out += tisb_table(summary)
+    out += hardware_table(summary)
+    return out
+
+
+def _n_eval(summary) -> str:
+    ev = (summary.get("spawn") or {}).get("evaluation") or {}
+    return str(ev.get("episodes", "?"))
+
+
+def eval_set_text(summary) -> str:
+    ev = (summary.get("spawn") or {}).get("evaluation")
+    if not ev:
+        return "the runs' reported evaluation episodes"
+    share = "–" if ev.get("on_line_share") is None else f"{100 * ev['on_line_share']:.0f} %"
+    return (f"the reported evaluation episodes ({ev['episodes']} from eval seed {ev['seed']}, {share} of them with the "
+            "predator spawned on the start–goal line), raw unless the row says post-stratified")
+
+
+def ceiling_text(mice: dict) -> str:
+    c = mice.get("ceiling") or {}
+    v = c.get("jaccard")
+    shown = "undefined" if v is None or not math.isfinite(v) else f"{100 * v:.1f} %"
+    return (f"ceiling: the mice overlap each other at {shown} (Jaccard, N = {c.get('n', '?')} vs {c.get('n', '?')} of "
+            f"{mice['n_episodes']} mouse episodes)")
+
+
+def spawn_tables(summary) -> list:
+    sp = summary.get("spawn")
+    if not sp:
+        return []
+    ar, ev, va = sp["arena"], sp["evaluation"], sp["validation"]
+    pct = lambda v: "–" if v is None else f"{100 * v:.1f} %"  # noqa: E731
+    rows = [["the arena (fresh resets)", f"{ar['episodes']} (seed {ar['seed']})", pct(ar["on_line_share"]), ""],
+            ["reported evaluation (every table)", f"{ev['episodes']} (eval seed {ev['seed']})",
+             pct(ev["on_line_share"]),
+             "every run and control played the same episodes" if ev.get("shared_by_every_run") else
+             "the runs did not all play the same episodes"],
+            ["validation (learning curves, old gate)", f"{va['episodes']} (seed {va['seed']})",
+             pct(va["on_line_share"]),
+             ""]]
+    straight = summary["controls"].get("straight", {}).get("metrics", {})
+    raw, post = straight.get("success", {}).get("mean"), straight.get("success_stratified", {}).get("mean")
+    return [("Predator spawns: the arena and the evaluation sets",
+             f"A spawn is on the line when its cell lies within the capture radius ({ar['capture_radius']}) of the "
+             f"start–goal segment: {len(ar['on_line_cells'])} of the {ar['spawn_cells']} spawn cells. The arena's "
+             f"distribution is stored with the study (`{SP.ARENA_FILE}`); 'post-stratified' success reweights each "
+             "set's success on on-line and off-line spawns to the arena's shares. The straight runner: "
+             f"{pct(raw)} raw on the reported episodes, {pct(post)} post-stratified.",
+             ["episode set", "episodes", "on-line spawns", "note"], rows)]
+
+
+def gate_tables(summary) -> list:
     word = {True: "passes", False: "fails", None: "undecided"}
-    g_rows = [[b, _fmt(g["success"], "share"), _fmt(g.get("straight"), "share"), _fmt(g.get("needed"), "share"),
-               _fmt(g["median_steps"], "steps"), str(g["evals"]), word[g["passed"]],
-               word[g.get("passed_absolute", g["passed"])]] for b, g in summary["gate"].items()]
-    out.append(("Competence gate of the baselines",
-                f"The paper's regime: over the last {GATE['evals']} evaluations (mean over seeds), success ≥ "
-                f"min({GATE['success']:.2f}, the straight runner's success on the same validation episodes − "
-                f"{GATE['margin']:.2f}) and median steps to the goal ≤ {GATE['steps']:.0f} (docs/ANALYSIS.md "
-                "§Statistics: why the straight runner anchors it). A contrast with a baseline that fails it gets "
-                "\"baseline not in the paper's regime\", never a verdict on the mechanism. The last column: the same "
-                f"gate at the fixed {GATE['success']:.2f}, the rule before the anchor.",
-                ["baseline", "success, last evaluations", "straight runner, same episodes", "needed",
-                 "median steps to goal", "evaluations", "gate", f"gate at {GATE['success']:.2f}"], g_rows))
+    rows, mc = [], []
+    for b, g in summary["gate"].items():
+        pg = g.get("paired")
+        new = ["–"] * 5 + ["undecided (no per-episode outcomes)"] if not pg else [
+            _fmt(pg["success"], "share"), _fmt(pg["straight"], "share"), _diff(pg["diff"], "share"),
+            _diff(pg["lower"], "share"), _fmt(pg["median_steps"], "steps"), word[pg["passed"]]]
+        old = f"{word[g['passed']]} ({_fmt(g['success'], 'share')} vs {_fmt(g.get('needed'), 'share')})"
+        rows.append([b, *new, old,
+                     word[g.get("passed_absolute", g["passed"])]])
+        for r in (pg or {}).get("mcnemar", []):
+            mc.append([b, str(r["seed"]), str(r["wins"]), str(r["losses"]), f"{r['p']:.4f}",
+                       "loses" if r["p"] < ALPHA and r["losses"] > r["wins"] else
+                       "wins" if r["p"] < ALPHA else "no difference at α = 0.05"])
+    out = [("Competence gate of the baselines",
+            f"The rule: the baseline is in the paper's regime when, over its seeds and the reported evaluation "
+            f"episodes (the same episodes for the straight runner), the one-sided {100 * PAIRED_GATE['level']:.0f} % "
+            f"lower bound of its success − the straight runner's (paired by episode, seeds averaged per episode) is "
+            f"≥ −{100 * PAIRED_GATE['margin']:.0f} points and its median steps to the goal ≤ "
+            f"{PAIRED_GATE['steps']:.0f} (docs/ANALYSIS.md §Statistics: why). A contrast with a baseline that fails it "
+            "gets \"baseline not in the paper's regime\". Beside it, the old rules (not used for verdicts): the last "
+            f"{GATE['evals']} validation evaluations ≥ min({GATE['success']:.2f}, straight there − "
+            f"{GATE['margin']:.2f}), and the same at the fixed {GATE['success']:.2f}.",
+            ["baseline", "success (reported episodes)", "straight runner, same episodes", "difference",
+             "one-sided 95 % lower bound", "median steps to goal", "gate (the rule)", "old: anchored on validation",
+             f"old: fixed {GATE['success']:.2f}"], rows)]
+    if mc:
+        out.append(("Per seed against the straight runner (McNemar)",
+                    "Episodes of the reported set that the seed's last checkpoint wins (success where the straight "
+                    "runner is puffed) and loses (puffed where the straight runner succeeds); exact two-sided McNemar "
+                    "p (binomial on the discordant episodes).",
+                    ["baseline", "seed", "wins", "losses", "exact McNemar p", "reading"], mc))
+    return out
+
+
+def competence_table(summary) -> list:
+    rows = []
+    for name, c in (summary.get("competence") or {}).items():
+        if c is None:
+            continue
+        if "treatment" not in c:                     # the treatment arm has no runs (or its pilot is unfinished)
+            rows.append([name, "–", "–", "–", "–", "–", c["state"]])
+            continue
+        ci = f"[{_diff(c['ci'][0], 'share')}, {_diff(c['ci'][1], 'share')}]" if c.get("ci") else "–"
+        word = {True: "competent", False: NOT_COMPETENT, None: "undecided (one seed an arm)"}[c["competent"]]
+        if c.get("state"):
+            word = f"{word} ({c['state']})"
+        rows.append([name, _fmt(c["treatment"], "share"), _fmt(c["baseline"], "share"), _diff(c["diff"], "share"),
+                     ci, "paired over the shared episodes" if c["paired"] else "over seeds (Welch; no per-episode "
+                     "outcomes)", word])
+    if not rows:
+        return []
+    return [("Treatment competence",
+             f"A verdict on waiting, episode length or overlap needs the treatment's goal rate (puffs allowed) within "
+             f"{100 * COMPETENCE:.0f} points of the baseline's: the lower end of the 95 % interval of treatment − "
+             "baseline ≥ −10 points (a stalling agent waits, takes long and may overlap; the never-moving control "
+             "waits 100 %).",
+             ["a − b", "goal rate a", "goal rate b", "difference", "95 % interval", "pairing", "verdict"], rows)]
+
+
+def primary_table(summary) -> list:
+    """The paper's claims (:data:`CLAIMS`), one primary test each, Holm-adjusted across the study's primary tests;
+    a claim whose contrast has no runs yet says so (and why: its pilot, :func:`competences`)."""
+    by = {(c["a"], c["b"], c["metric"]): c for c in summary["contrasts"] if c.get("primary")}
+    conds, comp = summary["conditions"], summary.get("competence") or {}
+    rows = []
+    for (a, b), claims in CLAIMS.items():
+        if [a, b] not in [list(x) for x in summary.get("contrast_pairs", [])]:
+            continue
+        for k, (_, effect, text) in claims.items():
+            claim = next(n for n, m in PRIMARY.items() if m == k)
+            unit = summary["metrics"][k][1]
+            c = by.get((a, b, k))
+            if c is None:
+                why = (comp.get(f"{a} − {b}") or {}).get("state") or (
+                    f"no runs of {a} yet" if a not in conds else f"no runs of {b} yet" if b not in conds else
+                    "not computed")
+                if gate_rule(summary["gate"].get(b)) is False:
+                    why = f"{why}; the baseline {b} fails the paired gate so far"
+                if k in CEILING_CLAIMS and (u := _untestable(k, summary["mice"])):
+                    why = f"{why}; and {u}"
+                rows.append([claim, f"{a} − {b}", summary["metrics"][k][0], text, "–", "–", "–", "–", why])
+                continue
+            pf = lambda v: f"{v:.3f}" if v is not None and math.isfinite(v) else "–"  # noqa: E731
+            rows.append([claim, f"{a} − {b}", summary["metrics"][k][0], text, _diff(c["diff"], unit),
+                         pf(c["p_permutation"]) + ("" if c.get("p_exact") or not math.isfinite(c["p_permutation"])
+                                                   else f" (MC, {c['p_relabellings']:,})"),
+                         pf(c.get("p_holm")), str(c["n"][0]) + " / " + str(c["n"][1]), c.get("verdict", "")])
+    if not rows:
+        return []
+    m = sum(1 for c in summary["contrasts"] if c.get("primary") and math.isfinite(c["p_permutation"]))
+    return [("Primary tests: one per paper claim, Holm-adjusted",
+             "Each of the paper's claims about VP-TD-MPC2 is tested by one primary metric; Holm's step-down correction "
+             f"runs across the study's primary tests with a p ({m or 'none yet'} here), and the verdict reads the Holm p "
+             "at α = 0.05 after the baseline's paired gate, the treatment's competence (waiting, length, overlap) and "
+             "whether the mouse reference can test the claim (docs/ANALYSIS.md §Statistics). Every other contrast "
+             "row below is descriptive.",
+             ["claim", "contrast", "primary metric", "paper", "difference", "p (permutation)", "Holm p",
+              "seeds (a / b)", "verdict"], rows)]
+
+
+def contrast_tables(summary) -> list:
     c_rows = []
     for c in summary["contrasts"]:
         unit = summary["metrics"][c["metric"]][1]
         ci = f"[{_diff(c['ci'][0], unit)}, {_diff(c['ci'][1], unit)}]" if c["ci"] else "–"
-        paper = "" if c["paper_effect"] is None else f"{c['paper']} ({_diff(c['paper_effect'], unit)})"
-        excl = {None: "", True: "yes", False: "no"}[c["paper_excluded"]] if c["paper_effect"] is not None else ""
-        p = f"{c['p_permutation']:.3f}" if math.isfinite(c["p_permutation"]) else "–"
+        paper = "" if c.get("paper_effect") is None else f"{c['paper']} ({_diff(c['paper_effect'], unit)})"
+        if c.get("paper") and c.get("paper_effect") is None:
+            paper = c["paper"]
+        excl = {None: "", True: "yes", False: "no"}[c["paper_excluded"]] if c.get("paper_effect") is not None else ""
+        if excl and c.get("untestable"):
+            excl = "untestable on this reference"
+        if math.isfinite(c["p_permutation"]):
+            p = f"{c['p_permutation']:.3f}" + ("" if c.get("p_exact") else f" (MC, {c['p_relabellings']:,})")
+        else:
+            p = "–"
+        holm_p = f"{c['p_holm']:.3f}" if math.isfinite(c.get("p_holm", math.nan)) else ("–" if c["primary"] else "")
+        nul = c.get("null")
+        null_txt = "" if not nul else (f"{_diff(nul['diff'], unit)} [{_diff(nul['ci'][0], unit)}, "
+                                       f"{_diff(nul['ci'][1], unit)}]" if nul["ci"] else _diff(nul["diff"], unit))
+        outside = {None: "", True: "yes", False: "no"}[c.get("outside_null")]
+        role = (f"primary: {c['claim']}" if c["primary"] else "null spread" if c["negative_control"]
+                else "descriptive")
         name = f"{c['a']} − {c['b']}" + (" (negative control)" if c["negative_control"] else "")
-        c_rows.append([name, summary["metrics"][c["metric"]][0], _diff(c["diff"], unit), ci, p, paper, excl,
-                       c.get("verdict", "")])
-    out.append(("Contrasts (a − b over seeds)",
-                "Difference of the seed means, its 95 % Welch t-interval, the exact two-sided permutation p over "
-                "the seed values (α = 0.05); whether the interval excludes the paper's effect; the verdict on the "
-                "paper's claims.",
-                ["a − b", "metric", "difference", "95 % interval", "p (permutation)", "paper's effect",
-                 "paper's effect excluded", "verdict"], c_rows))
+        c_rows.append([name, summary["metrics"][c["metric"]][0], role, _diff(c["diff"], unit), ci, p, holm_p,
+                       null_txt, outside, paper, excl, c.get("verdict", "")])
+    ps = [c for c in summary["contrasts"] if math.isfinite(c["p_permutation"])]
+    wording = "; ".join(sorted({p_wording(c["p_exact"], c["p_relabellings"]) for c in ps})) or (
+        "none computed: every contrast has an arm with fewer than 2 seeds")
+    out = primary_table(summary) + [("Contrasts (a − b over seeds)",
+            "Difference of the seed means, its 95 % Welch t-interval and the two-sided permutation p over the seed "
+            f"values (here: {wording}; 'MC': Monte-Carlo over that many random relabellings). One primary metric "
+            "per paper claim (overlap up: Jaccard; waiting up: waiting; longer episodes: successful 5–50 length; "
+            "fewer puffs: puffs per episode); Holm's correction across the study's primary tests, verdicts on "
+            "those only (α = 0.05 on the Holm p); every other row is descriptive. The negative control (the "
+            "baseline on other seeds minus the baseline) is the null spread beside each row: its difference and "
+            "95 % interval, and whether the contrast lies outside it.",
+            ["a − b", "metric", "role", "difference", "95 % interval", "p (permutation)", "Holm p", "null spread",
+             "outside the null spread", "paper's effect", "paper's effect excluded", "verdict"], c_rows)]
     p_rows = []
+    fmt_n = lambda n: "–" if n is None else (">1000" if n > 1000 else str(n))  # noqa: E731
     for r in summary["power"]:
         unit = summary["metrics"][r["metric"]][1]
-        fmt_n = lambda n: "–" if n is None else (">1000" if n > 1000 else str(n))  # noqa: E731
-        p_rows.append([f"{r['a']} − {r['b']}", summary["metrics"][r["metric"]][0],
-                       f"{_fmt(r['sd_a'], unit)} / {_fmt(r['sd_b'], unit)}", _diff(r["observed"], unit),
-                       fmt_n(r["seeds_observed"]), _diff(r["paper_effect"], unit) if r["paper_effect"] else "–",
-                       fmt_n(r["seeds_paper"])])
+        p_rows.append([f"{r['a']} − {r['b']}", summary["metrics"][r["metric"]][0], f"{r['n'][0]} / {r['n'][1]}",
+                       _fmt(r["sd_pooled"], unit), _diff(r["observed"], unit), fmt_n(r["seeds_observed"]),
+                       _diff(r["paper_effect"], unit) if r["paper_effect"] else "–", fmt_n(r["seeds_paper"])])
     out.append(("Power: seeds per arm needed",
-                "For 80 % power of a two-sided t-test at α = 0.05 with the observed between-seed standard "
-                "deviations (at least 4 per arm, the fewest at which an exact permutation test can reach p < 0.05).",
-                ["contrast", "metric", "between-seed sd (a / b)", "observed effect", "seeds for it",
+                "For 80 % power of a two-sided t-test at α = 0.05 with the pooled between-seed standard deviation; "
+                f"only contrasts with at least {MIN_POWER_SEEDS} seeds in each arm (below that the spread is not "
+                "estimated); at least 4 per arm, the fewest at which an exact permutation test can reach p < 0.05."
+                + ("" if p_rows else " **No contrast has enough seeds yet.**"),
+                ["contrast", "metric", "seeds (a / b)", "pooled between-seed sd", "observed effect", "seeds for it",
                  "paper's effect", "seeds for it"], p_rows))
     return out
+
+
+def mouse_length_table(summary) -> list:
+    ml = summary["mice"].get("lengths")
+    if not ml:
+        return []
+    rows = [["steps of 0.25 s to the goal", _fmt(ml["steps"], "steps"), _fmt(ml["paper"], "steps")],
+            ["seconds to the goal", _fmt(ml["seconds"], "steps"), _fmt(ml["paper"], "steps")],
+            [f"steps without waiting (displacement ≥ {ml['still_step']} per step)", _fmt(ml["moving_steps"], "steps"),
+             _fmt(ml["paper"], "steps")]]
+    return [("Mouse episode length, three readings",
+             f"The shipped mice's goal-reaching episodes (mean; {ml['in_filter']} of {len(ml['per_episode_steps'])} "
+             "pass the paper's 5–50-step filter). The paper's mice take 14.04 with no unit stated: 14.04 s matches "
+             "these mice's seconds, 14.04 steps of 0.25 s (3.5 s) matches no shipped mouse, unless the waiting "
+             "periods are left out; so the paper's figure is ambiguous and stands beside each reading.",
+             ["reading", f"mice, {summary['mice']['n_episodes']} shipped episode(s)", "paper's mice (14.04)"], rows)]
+
+
+def tisb_table(summary) -> list:
+    rows = []
+    for name, c in summary["conditions"].items():
+        for seed, t in sorted((c.get("tisb_share") or {}).items(), key=lambda x: int(x[0])):
+            rows.append([name, seed, "0.50", f"{t['mean']:.2f}", f"{t['at_50k']:.2f}", f"{t['end']:.2f}",
+                         "never" if t["first_below_half"] is None else f"{t['first_below_half']:,}"])
+    if not rows:
+        return []
+    return [("TISB's achieved negative share over training",
+             "The paper's TISB samples 50 % negative windows (with a puff); the authors' pool sampler is faithful, so "
+             "once puffs become rare the pool has too few negatives and the achieved share falls below 0.50 "
+             "(`train.csv`, column `negative_share`: the last batch before each log row).",
+             ["condition", "seed", "paper's share", "mean over training", "at 50k env steps", "last 10 % of training",
+              "first step below 0.50"], rows)]
+
+
+def hardware_table(summary) -> list:
+    """Hardware per run, grouped by condition; a warning when the recorded kinds differ between arms, and a note
+    when some runs predate the record (:func:`hardware_of`: "not recorded ...")."""
+    rows, recorded, unrecorded = [], {}, []
+    for name, c in summary["conditions"].items():
+        by: dict[str, list[int]] = {}
+        for seed, k in (c.get("hardware") or {}).items():
+            by.setdefault(k, []).append(int(seed))
+            if k.startswith("not recorded"):
+                unrecorded.append(f"{name} seed {seed}")
+            else:
+                recorded.setdefault(k, set()).add(name)
+        for k, seeds in by.items():
+            rows.append([name, ", ".join(map(str, sorted(seeds))), k])
+    if not rows:
+        return []
+    note = "The machine each run trained on (`summary.json` key `hardware`)."
+    if len(recorded) > 1:
+        note += (" **Warning: the arms trained on different kinds of hardware** (the same seed can end far apart on "
+                 "two CPU models, docs/TRAINING.md): compare arms within one kind where it matters.")
+    if unrecorded:
+        note += (f" {len(unrecorded)} run(s) predate the record ({', '.join(unrecorded)}): their hardware is what "
+                 "their commit notes say, not a measurement" + (", so whether every arm trained on one kind is not "
+                 "established" if recorded else "") + ".")
+    return [("Hardware per run", note, ["condition", "seeds", "hardware"], rows)]
 
 
 def tables_md(tabs) -> list[str]:
@@ -505,7 +951,8 @@ def write_study(study: dict, conditions: dict[str, list[str]], sweep_dir, out_di
         missing += [f"{name} seed {s}" for s in by_seed if s not in done]
         if not done:
             continue
-        entry = {"last": {}, "best": {}, "evals": [], "steps": [], "runs": [done[s].name for s in sorted(done)]}
+        entry = {"last": {}, "best": {}, "evals": [], "steps": [], "runs": [done[s].name for s in sorted(done)],
+                 "hardware": {}, "tisb_share": {}}
         for s, run in sorted(done.items()):
             for ck, fname in (("last", "rollouts.traj.pt"), ("best", "rollouts_best.traj.pt")):
                 if (run / fname).exists():
@@ -513,6 +960,9 @@ def write_study(study: dict, conditions: dict[str, list[str]], sweep_dir, out_di
                     tr.meta["seed"] = s
                     entry[ck][s] = tr
             entry["evals"].append(_read_eval(run))
+            entry["hardware"][str(s)] = hardware_of(run, (study.get("hardware_not_recorded") or {}).get(name))
+            if (share := tisb_share(run)) is not None:
+                entry["tisb_share"][str(s)] = share
             info = json.loads((run / "summary.json").read_text())
             entry["steps"].append(int(info["step"]))
             cfg_time = (run / ".hydra" / "config.yaml").stat().st_mtime
@@ -521,6 +971,7 @@ def write_study(study: dict, conditions: dict[str, list[str]], sweep_dir, out_di
                            "total_s": end - cfg_time, "start": cfg_time, "end": end, "run": run.name})
         loaded[name] = entry
     controls = control_rollouts(*eval_cfgs, study["seeds"]) if loaded and eval_cfgs else {}
+    arena = SP.load_or_measure(out_dir / SP.ARENA_FILE, eval_cfgs[0], world) if loaded and eval_cfgs else None
     sizes = [len(t) for e in loaded.values() for t in e["last"].values()] + \
             [len(t) for c in controls.values() for t in c.values()]
     matched_n = min([len(mice), *sizes])
@@ -528,21 +979,32 @@ def write_study(study: dict, conditions: dict[str, list[str]], sweep_dir, out_di
     for name, e in loaded.items():
         seeds = sorted(e["last"])
         cond = {"seeds": seeds, "env_steps": int(min(e["steps"])), "runs": e["runs"], "overrides": conditions[name],
-                "metrics": summarize(per_seed_values(e["last"], mice_ref, world, matched_n))}
+                "metrics": summarize(per_seed_values(e["last"], mice_ref, world, matched_n, arena)),
+                "episodes": outcomes_of(e["last"], world), "hardware": e["hardware"]}
+        if e["tisb_share"]:
+            cond["tisb_share"] = e["tisb_share"]
         if len(e["best"]) == len(e["last"]):
-            cond["metrics_best"] = summarize(per_seed_values(e["best"], mice_ref, world, matched_n))
+            cond["metrics_best"] = summarize(per_seed_values(e["best"], mice_ref, world, matched_n, arena))
         summary["conditions"][name] = cond
         summary["curves"][name] = {
             k: iqm_curve([{int(r["step"]): r[k] for r in rows if k in r} for rows in e["evals"]])
             for k in ("success", "goal_rate", "return", "puffs")}
     for name, by_seed in controls.items():
         summary["controls"][name] = {"description": CONTROLS[name], "seeds": sorted(by_seed),
-                                     "metrics": summarize(per_seed_values(by_seed, mice_ref, world, matched_n))}
+                                     "metrics": summarize(per_seed_values(by_seed, mice_ref, world, matched_n, arena)),
+                                     "episodes": outcomes_of(by_seed, world)}
     baselines = dict.fromkeys([b for _, b in study.get("contrasts", [])]
                               + list(study.get("negative_control") or [])[1:])
-    straight = straight_on_validation(*eval_cfgs) if loaded and eval_cfgs else None
-    summary["gate"] = {b: gate_from_evals(loaded[b]["evals"], straight) for b in baselines if b in loaded}
-    summary |= analyse(study, summary["conditions"], summary["controls"], summary["mice"], summary["gate"])
+    straight, validation = straight_on_validation(*eval_cfgs, world=world) if loaded and eval_cfgs else (None, None)
+    summary["gate"] = {b: gate_from_evals(loaded[b]["evals"], straight)
+                       | {"paired": paired_gate(summary["conditions"][b]["episodes"],
+                                                summary["controls"].get("straight", {}).get("episodes"))}
+                       for b in baselines if b in loaded}
+    summary["spawn"] = spawn_summary(arena, summary, eval_cfgs, validation) if arena else None
+    summary["competence"] = competences(study, summary["conditions"])
+    summary["contrast_pairs"] = [list(x) for x in study.get("contrasts", [])]
+    summary |= analyse(study, summary["conditions"], summary["controls"], summary["mice"], summary["gate"],
+                       summary["competence"])
     summary["missing"], summary["timing"], summary["runs_commit"] = missing, timing, runs_commit
     figures = {}
     if report and loaded:
@@ -559,6 +1021,20 @@ def write_study(study: dict, conditions: dict[str, list[str]], sweep_dir, out_di
     return {"expected": expected, "complete": expected - len(missing), "missing": missing, "summary": summary}
 
 
+def mouse_lengths(mice: Trajectories) -> dict:
+    """The mice's episode length three ways, each to set beside the paper's 14.04 (whose unit is not stated): in
+    0.25-s steps, in seconds, and in steps without the waiting periods (:func:`analysis.metrics.moving_steps_to_goal`);
+    mean over the goal-reaching episodes, and how many pass the paper's 5–50 filter in steps."""
+    steps = M.episode_length(mice)
+    moving = M.moving_steps_to_goal(mice)
+    dt = float(mice.meta.get("dt_s") or 0.25)
+    mean = lambda v: float(torch.nanmean(v)) if torch.isfinite(v).any() else math.nan  # noqa: E731
+    lo, hi = M.LENGTH_FILTER
+    return {"steps": mean(steps), "seconds": mean(steps) * dt, "moving_steps": mean(moving), "dt_s": dt,
+            "still_step": M.STILL_STEP, "per_episode_steps": [float(x) for x in steps.tolist()],
+            "in_filter": int(((steps >= lo) & (steps <= hi)).sum()), "paper": PAPER_MICE["episode_length_success"]}
+
+
 def _new_summary(study, preset, matched_n, mice, mice_desc, mice_ref, world) -> dict:
     mice_values = M.population_metrics(mice, mice_ref, world, matched_n)
     return {"study": study["name"], "title": study.get("title", study["name"]), "preset": preset, "unit": "seed",
@@ -566,7 +1042,10 @@ def _new_summary(study, preset, matched_n, mice, mice_desc, mice_ref, world) -> 
             "matched_n": matched_n, "metrics": {k: list(v) for k, v in METRICS.items()},
             "conditions": OrderedDict(), "controls": OrderedDict(),
             "mice": {"description": mice_desc, "n_episodes": len(mice), "warning": mouse_warning(len(mice)),
-                     "metrics": {k: {"mean": v, "ci": None, "n": 1, "sd": math.nan} for k, v in mice_values.items()}},
+                     "metrics": {k: {"mean": v, "ci": None, "n": 1, "sd": math.nan} for k, v in mice_values.items()},
+                     "ceiling": {"n": min(matched_n, len(mice) // 2),
+                                 "jaccard": M.self_overlap(mice_ref["cells"], matched_n)},
+                     "lengths": mouse_lengths(mice)},
             "mice_published": PAPER_MICE, "paper": PAPER, "curves": {}, "gate": {}}
 
 
@@ -580,7 +1059,9 @@ NOT_RECOMPUTABLE = {
     "space_explored": "needs each episode's visited cells; the runs kept only the pooled share",
     "space_explored_pooled": "needs the visited cells of a matched number of episodes",
     "overlap_jaccard": "needs the visited cells (set measure); the runs kept only the time-weighted intersection",
-    "overlap_mice_cells": "as overlap_jaccard", "overlap_agent_cells": "as overlap_jaccard"}
+    "overlap_mice_cells": "as overlap_jaccard", "overlap_agent_cells": "as overlap_jaccard",
+    "episode_length_success": "as episode_length", "space_explored_pooled_all": "as space_explored",
+    "success_stratified": "needs each episode's outcome and predator spawn"}
 
 
 def remake_study(study: dict, old_summary: dict, out_dir, eval_cfgs: tuple[dict, dict], command: str = "",
@@ -606,20 +1087,26 @@ def remake_study(study: dict, old_summary: dict, out_dir, eval_cfgs: tuple[dict,
                   for k, new in keys.items() if k in old["metrics"]}
         summary["conditions"][name] = {k: old[k] for k in ("seeds", "env_steps", "runs", "overrides")} | {
             "metrics": summarize(values)}
+    arena = SP.load_or_measure(out_dir / SP.ARENA_FILE, env_cfg, world)
     for name, by_seed in controls.items():
-        values = per_seed_values(by_seed, mice_ref, world, matched_n)
+        values = per_seed_values(by_seed, mice_ref, world, matched_n, arena)
         values["space_explored_pooled_30"] = [M.space_explored(M.visit_counts(by_seed[s], world))
                                               for s in sorted(by_seed)]
         summary["controls"][name] = {"description": CONTROLS[name], "seeds": sorted(by_seed),
-                                     "metrics": summarize(values)}
+                                     "metrics": summarize(values), "episodes": outcomes_of(by_seed, world)}
     summary["curves"] = old_summary.get("curves", {})
-    straight = straight_on_validation(env_cfg, eval_cfg)
+    straight, validation = straight_on_validation(env_cfg, eval_cfg, world)
     for b in dict.fromkeys(b for _, b in study.get("contrasts", [])):   # in the study's order
         curve = summary["curves"].get(b, {}).get("success")
         if curve:   # the mean over seeds per evaluation (the committed IQM of 3 seeds is their mean)
             summary["gate"][b] = competence_gate(curve["iqm"], None, straight) | {
-                "steps_column": "not recorded in the committed curves", "eval_steps": curve["step"][-GATE["evals"]:]}
-    summary |= analyse(study, summary["conditions"], summary["controls"], summary["mice"], summary["gate"])
+                "steps_column": "not recorded in the committed curves", "eval_steps": curve["step"][-GATE["evals"]:],
+                "paired": None}
+    summary["spawn"] = spawn_summary(arena, summary, eval_cfgs, validation)
+    summary["competence"] = competences(study, summary["conditions"])
+    summary["contrast_pairs"] = [list(x) for x in study.get("contrasts", [])]
+    summary |= analyse(study, summary["conditions"], summary["controls"], summary["mice"], summary["gate"],
+                       summary["competence"])
     summary["missing"] = [m for m in old_summary.get("missing", []) if not m.endswith("(not run)")] + [
         f"{n} seed {s} (not run)" for n in study["conditions"] if n not in old_summary["conditions"]
         for s in seeds_of(study, n)]

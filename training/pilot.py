@@ -101,7 +101,7 @@ def gate_anchor(run: pathlib.Path) -> float | None:
     from .reproduce import eval_setup
 
     f = run / ".hydra" / "overrides.yaml"
-    return straight_on_validation(*eval_setup(load_overrides(f))) if f.exists() else None
+    return straight_on_validation(*eval_setup(load_overrides(f)))[0] if f.exists() else None
 
 
 def controls_report(run: pathlib.Path, names=("straight", "still")) -> str:

@@ -32,3 +32,12 @@ contrasts:
   - [vp, tdmpc2]
   - [tisb, tdmpc2]
 negative_control: [tdmpc2_seeds10_19, tdmpc2]
+# the treatment's pilot: its first two seeds at preset=regime; until both are committed the report says
+# "pilot in progress" and gives no verdict; if they fail the competence check, the rest of the arm is not spent
+pilot:
+  vp_tdmpc2: [0, 1]
+# runs trained before summary.json recorded the hardware (ec96323): what their commit notes say (every later run
+# records its own)
+hardware_not_recorded:
+  tdmpc2: "commit 460e1c2: a 2-core AMD EPYC Zen 3, family 25 model 1, AVX2"
+  tisb: "commit 0ade358: Zen 3"
