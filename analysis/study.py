@@ -54,7 +54,7 @@ from . import metrics as M
 from . import spawn as SP
 from .jsonio import write_json
 from .statistics import (ALPHA, COMPETENCE, GATE, MIN_POWER_SEEDS, NOT_COMPETENT, PAIRED_GATE, competence_gate,
-                         contrast, holm,
+                         contrast, holm, mcnemar,
                          iqm_curve, p_wording, pooled_sd, seeds_needed, straight_gate, t_interval,
                          treatment_competence, verdict)
 from .stored import RUNTIME_KEYS, load_overrides
@@ -344,6 +344,20 @@ def paired_gate(base: dict[str, dict], straight: dict[str, dict]) -> dict | None
                         [x for o in base.values() for x in o["steps_to_goal"] if x is not None])
     for seed, row in zip(base, out["mcnemar"]):
         row["seed"] = int(seed)
+    return out
+
+
+def vs_straight(conditions: dict, straight: dict[str, dict] | None) -> dict[str, list[dict]]:
+    """condition → per seed the McNemar table (:func:`analysis.statistics.mcnemar`) of its last checkpoint's success
+    against the straight runner's on the same episodes; conditions that did not play them are left out."""
+    out = {}
+    if not straight:
+        return out
+    s = next(iter(straight.values()))["success"]
+    for name, c in conditions.items():
+        eps = c.get("episodes")
+        if eps and _shared(eps, straight):
+            out[name] = [{"seed": int(seed), **mcnemar(o["success"], s)} for seed, o in eps.items()]
     return out
 
 
@@ -676,12 +690,20 @@ def gate_tables(summary) -> list:
             ["baseline", "success (reported episodes)", "straight runner, same episodes", "difference",
              "one-sided 95 % lower bound", "median steps to goal", "gate (the rule)", "old: anchored on validation",
              f"old: fixed {GATE['success']:.2f}"], rows)]
+    for name, rows_ in (summary.get("vs_straight") or {}).items():
+        if name in summary["gate"]:
+            continue                                              # a baseline's rows are its gate's, above
+        for r in rows_:
+            mc.append([f"{name} (not a baseline)", str(r["seed"]), str(r["wins"]), str(r["losses"]), f"{r['p']:.4f}",
+                       "loses" if r["p"] < ALPHA and r["losses"] > r["wins"] else
+                       "wins" if r["p"] < ALPHA else "no difference at α = 0.05"])
     if mc:
         out.append(("Per seed against the straight runner (McNemar)",
                     "Episodes of the reported set that the seed's last checkpoint wins (success where the straight "
                     "runner is puffed) and loses (puffed where the straight runner succeeds); exact two-sided McNemar "
-                    "p (binomial on the discordant episodes).",
-                    ["baseline", "seed", "wins", "losses", "exact McNemar p", "reading"], mc))
+                    "p (binomial on the discordant episodes). The baselines' rows, then every other trained arm's "
+                    "(whether dodging the predator is possible in this arena).",
+                    ["condition", "seed", "wins", "losses", "exact McNemar p", "reading"], mc))
     return out
 
 
@@ -1001,6 +1023,7 @@ def write_study(study: dict, conditions: dict[str, list[str]], sweep_dir, out_di
                                                 summary["controls"].get("straight", {}).get("episodes"))}
                        for b in baselines if b in loaded}
     summary["spawn"] = spawn_summary(arena, summary, eval_cfgs, validation) if arena else None
+    summary["vs_straight"] = vs_straight(summary["conditions"], summary["controls"].get("straight", {}).get("episodes"))
     summary["competence"] = competences(study, summary["conditions"])
     summary["contrast_pairs"] = [list(x) for x in study.get("contrasts", [])]
     summary |= analyse(study, summary["conditions"], summary["controls"], summary["mice"], summary["gate"],

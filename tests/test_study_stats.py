@@ -13,7 +13,7 @@ from analysis.spawn import post_stratified
 from analysis.statistics import (NOT_COMPETENT, competence_gate, contrast, gate_threshold, holm, mcnemar,
                                  paired_interval, permutation_p, permutation_test, p_wording, pooled_sd,
                                  seeds_needed, straight_gate, t_interval, treatment_competence, verdict)
-from analysis.study import analyse, gate_rule, summarize
+from analysis.study import analyse, gate_rule, summarize, vs_straight
 
 
 @pytest.mark.parametrize("n", [3, 10])
@@ -269,3 +269,12 @@ def test_analyse_primaries_holm_null_spread_power_and_flags():
     # fewer than 3 seeds in an arm: no power row
     few = {k: {"metrics": summarize({m: v["per_seed"][:2] for m, v in c["metrics"].items()})} for k, c in conds.items()}
     assert analyse(study, few, controls, mice, {"tdmpc2": {"paired": {"passed": True}}}, competent)["power"] == []
+
+
+def test_every_arm_against_the_straight_runner_on_shared_episodes():
+    cells = [124, 135, 140, 145]
+    straight = {"12345": {"success": [1, 1, 0, 0], "spawn_cell": cells}}
+    conds = {"tisb": {"episodes": {"0": {"success": [1, 1, 1, 1], "spawn_cell": cells}}},
+             "other_set": {"episodes": {"0": {"success": [1, 1, 1, 1], "spawn_cell": cells[::-1]}}}}
+    out = vs_straight(conds, straight)
+    assert out == {"tisb": [{"seed": 0, "wins": 2, "losses": 0, "p": pytest.approx(0.5)}]}   # 2 · (1/2)²
