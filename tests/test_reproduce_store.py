@@ -178,3 +178,18 @@ def test_seeds_per_launch_0_puts_every_seed_of_a_group_in_one_multirun(capsys):
     assert "experiment=tdmpc2,tisb seed=0,1,2,3,4,5,6,7,8,9 " in cmds[0]
     with pytest.raises(SystemExit):
         main(["paper_regime", "--dry-run", "--seeds-per-launch", "-1"])
+
+
+def test_a_study_names_its_pilot_among_its_seeds(tmp_path):
+    """paper_regime's pilot is vp_tdmpc2's first two seeds; a pilot or a hardware note naming what the study does
+    not have stops with a message."""
+    from training.reproduce import load_study
+
+    study = load_study("paper_regime")
+    assert study["pilot"] == {"vp_tdmpc2": [0, 1]} and set(study["hardware_not_recorded"]) == {"tdmpc2", "tisb"}
+    for bad, match in (("pilot: {vp: [42]}", "pilot must map"), ("pilot: {nope: [0]}", "pilot must map"),
+                       ("hardware_not_recorded: {nope: x}", "unknown condition")):
+        path = tmp_path / "bad.yaml"
+        path.write_text(f"seeds: [0, 1]\nconditions:\n  vp: [experiment=vp]\n{bad}\n")
+        with pytest.raises(SystemExit, match=match):
+            load_study(str(path))

@@ -100,6 +100,13 @@ def load_study(name: str) -> dict:
     pair = study.get("negative_control")
     if pair and (len(pair) != 2 or not set(pair) <= set(study["conditions"])):
         raise SystemExit(f"{path}: negative_control must name two of its conditions, got {pair!r}")
+    for cond, seeds in (study.get("pilot") or {}).items():   # a treatment's first seeds, judged before the rest
+        own = study["seeds_of"].get(cond, [int(x) for x in study["seeds"]])
+        if cond not in study["conditions"] or not set(int(x) for x in seeds) <= set(own):
+            raise SystemExit(f"{path}: pilot must map a condition to some of its seeds, got {cond!r}: {seeds!r}")
+    for cond in (study.get("hardware_not_recorded") or {}):
+        if cond not in study["conditions"]:
+            raise SystemExit(f"{path}: hardware_not_recorded names an unknown condition {cond!r}")
     chunk = study.get("seeds_per_launch")
     if chunk is not None and not (isinstance(chunk, int) and chunk >= 1):
         raise SystemExit(f"{path}: seeds_per_launch must be a positive integer, got {chunk!r}")

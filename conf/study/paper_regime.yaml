@@ -10,11 +10,11 @@
 # (7,142-7,178 s at load 2.3: the study's seeds 0 and 1);
 # VP arms cost ~2.5x a plain run (their 4 x 4 grid: updates 2.86x plain at model=cpu, benchmarks/vp_update_cost.py,
 # docs/TRAINING.md): ~5 h two at once on that Zen 3, more than one 3-hour sitting; run them on a cluster.
-# The competence gate is anchored on the straight runner (docs/ANALYSIS.md §Statistics): success >= min(0.70,
-# the straight control's success on the same validation episodes - 0.10), median steps <= 10. In this arena
-# running straight earns 0.60 on the validation episodes, so the gate asks 0.50; the model=cpu pilot (0.57, 0.53)
-# passes it and fails the fixed 0.70 of the first pilots (under the authors' fixed-length training episodes a
-# puff costs about one step of delay, so nothing pushes a plain agent above the straight runner). Reports print both.
+# The competence gate (docs/ANALYSIS.md §Statistics) is paired against the straight runner on the same reported
+# episodes: the baseline's success >= straight's - 0.05 with one-sided 95 % confidence, median steps <= 10 (the old
+# rule, anchored on the validation episodes, is printed beside it). Success is also reported post-stratified to the
+# arena's spawn distribution (arena_spawns.json, 1,000 fresh resets). A verdict on waiting, length or overlap needs
+# the treatment's goal rate within 10 points of the baseline's; vp_tdmpc2's first two seeds are its pilot (below).
 title: "The paper's regime: TD-MPC2, VP, TISB and VP-TD-MPC2 at 100k env steps, 10 seeds"
 preset: regime
 store: true
