@@ -748,9 +748,10 @@ def primary_table(summary) -> list:
             if c is None:
                 why = (comp.get(f"{a} − {b}") or {}).get("state") or (
                     f"no runs of {a} yet" if a not in conds else f"no runs of {b} yet" if b not in conds else
+                    "not recomputable from the committed outputs" if k in summary.get("not_recomputed", {}) else
                     "not computed")
                 if gate_rule(summary["gate"].get(b)) is False:
-                    why = f"{why}; the baseline {b} fails the paired gate so far"
+                    why = f"{why}; the baseline {b} fails the gate"
                 if k in CEILING_CLAIMS and (u := _untestable(k, summary["mice"])):
                     why = f"{why}; and {u}"
                 rows.append([claim, f"{a} − {b}", summary["metrics"][k][0], text, "–", "–", "–", "–", why])

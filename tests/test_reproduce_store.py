@@ -193,3 +193,14 @@ def test_a_study_names_its_pilot_among_its_seeds(tmp_path):
         path.write_text(f"seeds: [0, 1]\nconditions:\n  vp: [experiment=vp]\n{bad}\n")
         with pytest.raises(SystemExit, match=match):
             load_study(str(path))
+
+
+def test_a_remake_composes_the_evaluation_of_runs_whose_overrides_were_renamed_since():
+    """results/amplification's runs stored buffer.options.amplification=..., a key renamed since: the re-make
+    composes the study's current overrides at the summary's preset, the same episodes (eval seed and count)."""
+    from training.reproduce import ROOT, eval_setup, load_study, remake_eval_setup
+
+    old = json.loads((ROOT / "results" / "amplification" / "summary.json").read_text())
+    env, ev = remake_eval_setup(load_study("amplification"), old)
+    ref_env, ref_ev = eval_setup(["preset=cpu", "experiment=tisb"])
+    assert (ev["seed"], ev["episodes"]) == (ref_ev["seed"], ref_ev["episodes"]) and env == ref_env

@@ -78,6 +78,23 @@ def eval_setup(overrides: list[str]) -> tuple[dict, dict]:
     return cfg["env"], cfg["eval"]
 
 
+def remake_eval_setup(study: dict, old: dict) -> tuple[dict, dict]:
+    """The evaluation set-up of a committed summary's runs: :func:`eval_setup` of its first condition's stored
+    overrides; where those no longer compose (a key renamed since, e.g. ``buffer.options.amplification``), of the
+    study's current overrides of that condition at the summary's preset (the env and eval nodes depend on the preset
+    only)."""
+    from hydra.errors import ConfigCompositionException
+
+    name, cond = next(iter(old["conditions"].items()))
+    try:
+        return eval_setup(cond["overrides"])
+    except ConfigCompositionException as err:
+        words = str(old.get("preset") or "cpu").split()
+        print(f"{study['name']}: stored overrides of {name} no longer compose ({err}); using the study's current "
+              f"ones at preset {words[0]}", flush=True)
+        return eval_setup(condition_overrides(study, words[0], words[1:])[name])
+
+
 def load_study(name: str) -> dict:
     """``conf/study/<name>.yaml``, or a study file given by its path (``path/to/<name>.yaml``: study ``<name>``)."""
     path = pathlib.Path(name) if name.endswith((".yaml", ".yml")) else STUDIES / f"{name}.yaml"
@@ -348,8 +365,7 @@ def main(argv=None) -> int:
         for study in studies:
             out = pathlib.Path(args.results) / study["name"]
             old = json.loads((out / "summary.json").read_text())
-            first = next(iter(old["conditions"].values()))["overrides"]
-            remake_study(study, old, out, eval_setup(first), command=command, mice_paths=args.mice_paths)
+            remake_study(study, old, out, remake_eval_setup(study, old), command=command, mice_paths=args.mice_paths)
             print(f"{study['name']}: re-made {out} from its committed summary.json", flush=True)
         return 0
     from .run_dir import RUNTIME_KEYS, override_key
