@@ -40,6 +40,7 @@ import math
 import os
 import pathlib
 import platform
+import re
 import subprocess
 from collections import OrderedDict
 
@@ -864,13 +865,15 @@ def tisb_table(summary) -> list:
 def hardware_table(summary) -> list:
     """Hardware per run, grouped by condition; a warning when the recorded kinds differ between arms, and a note
     when some runs predate the record (:func:`hardware_of`: "not recorded ...")."""
-    rows, recorded, unrecorded = [], {}, []
+    rows, recorded, unrecorded, noted = [], {}, [], set()
     for name, c in summary["conditions"].items():
         by: dict[str, list[int]] = {}
         for seed, k in (c.get("hardware") or {}).items():
             by.setdefault(k, []).append(int(seed))
             if k.startswith("not recorded"):
                 unrecorded.append(f"{name} seed {seed}")
+                if k != "not recorded":    # the machine a note names: without its source and its details
+                    noted.add(re.sub(r"\s*\(.*?\)", "", k.split(": ", 2)[-1]))
             else:
                 recorded.setdefault(k, set()).add(name)
         for k, seeds in by.items():
@@ -882,9 +885,13 @@ def hardware_table(summary) -> list:
         note += (" **Warning: the arms trained on different kinds of hardware** (the same seed can end far apart on "
                  "two CPU models, docs/TRAINING.md): compare arms within one kind where it matters.")
     if unrecorded:
-        note += (f" {len(unrecorded)} run(s) predate the record ({', '.join(unrecorded)}): their hardware is what "
-                 "their commit notes say, not a measurement" + (", so whether every arm trained on one kind is not "
-                 "established" if recorded else "") + ".")
+        note += (f" {len(unrecorded)} run(s) predate the record ({', '.join(unrecorded)}): their hardware is not "
+                 "in summary.json" + ("; where a note stands, it is what the commit notes say, not a measurement"
+                                      if noted else "") + (", so whether every arm trained on one kind is not "
+                                                           "established" if recorded else "") + ".")
+    if len(noted) > 1:
+        note += (" **Warning: by their commit notes these runs trained on different machines** (the same seed can "
+                 "end far apart on two CPU models, docs/TRAINING.md).")
     return [("Hardware per run", note, ["condition", "seeds", "hardware"], rows)]
 
 
@@ -983,7 +990,8 @@ def write_study(study: dict, conditions: dict[str, list[str]], sweep_dir, out_di
                     tr.meta["seed"] = s
                     entry[ck][s] = tr
             entry["evals"].append(_read_eval(run))
-            entry["hardware"][str(s)] = hardware_of(run, (study.get("hardware_not_recorded") or {}).get(name))
+            note = (study.get("hardware_not_recorded") or {}).get(name)
+            entry["hardware"][str(s)] = hardware_of(run, note.get(s) if isinstance(note, dict) else note)
             if (share := tisb_share(run)) is not None:
                 entry["tisb_share"][str(s)] = share
             info = json.loads((run / "summary.json").read_text())

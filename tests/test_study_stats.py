@@ -278,3 +278,18 @@ def test_every_arm_against_the_straight_runner_on_shared_episodes():
              "other_set": {"episodes": {"0": {"success": [1, 1, 1, 1], "spawn_cell": cells[::-1]}}}}
     out = vs_straight(conds, straight)
     assert out == {"tisb": [{"seed": 0, "wins": 2, "losses": 0, "p": pytest.approx(0.5)}]}   # 2 · (1/2)²
+
+
+def test_hardware_per_run_warns_when_arms_trained_on_different_kinds():
+    from analysis.study import hardware_table
+
+    def note(tab):
+        return hardware_table({"conditions": tab})[0][1]
+
+    zen3 = "not recorded in summary.json; commit a: a 2-core AMD EPYC Zen 3"
+    same = {"tdmpc2": {"hardware": {"0": zen3 + " (family 25 model 1, AVX2)"}}, "tisb": {"hardware": {"0": zen3}}}
+    assert "predate the record" in note(same) and "Warning" not in note(same)      # one machine by the notes
+    mixed = same | {"vp": {"hardware": {"0": "not recorded in summary.json; commit b: a 2-core AMD EPYC Zen 1"}}}
+    assert "by their commit notes these runs trained on different machines" in note(mixed)
+    rec = {"tdmpc2": {"hardware": {"0": "AMD EPYC 7B13 (avx2, fma)"}}, "vp": {"hardware": {"0": "Intel Xeon (avx2)"}}}
+    assert "the arms trained on different kinds of hardware" in note(rec) and "predate" not in note(rec)

@@ -121,9 +121,11 @@ def load_study(name: str) -> dict:
         own = study["seeds_of"].get(cond, [int(x) for x in study["seeds"]])
         if cond not in study["conditions"] or not set(int(x) for x in seeds) <= set(own):
             raise SystemExit(f"{path}: pilot must map a condition to some of its seeds, got {cond!r}: {seeds!r}")
-    for cond in (study.get("hardware_not_recorded") or {}):
+    for cond, note in (study.get("hardware_not_recorded") or {}).items():   # a note, or seed -> note
         if cond not in study["conditions"]:
             raise SystemExit(f"{path}: hardware_not_recorded names an unknown condition {cond!r}")
+        if isinstance(note, dict) and not set(note) <= set(study["seeds_of"].get(cond, study["seeds"])):
+            raise SystemExit(f"{path}: hardware_not_recorded of {cond!r} names seeds it does not have: {note!r}")
     chunk = study.get("seeds_per_launch")
     if chunk is not None and not (isinstance(chunk, int) and chunk >= 1):
         raise SystemExit(f"{path}: seeds_per_launch must be a positive integer, got {chunk!r}")

@@ -39,5 +39,5 @@ pilot:
 # runs trained before summary.json recorded the hardware (ec96323): what their commit notes say (every later run
 # records its own)
 hardware_not_recorded:
-  tdmpc2: "commit 460e1c2: a 2-core AMD EPYC Zen 3, family 25 model 1, AVX2"
-  tisb: "commit 0ade358: Zen 3"
+  tdmpc2: "commit 460e1c2: a 2-core AMD EPYC Zen 3 (family 25 model 1, AVX2)"
+  tisb: "commit 0ade358: a 2-core AMD EPYC Zen 3"
