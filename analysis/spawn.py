@@ -1,4 +1,5 @@
-"""Where the predator spawns, and success read on the arena's own spawn distribution (docs/ANALYSIS.md §Spawns).
+"""Where the predator spawns, and success read on the arena's own spawn distribution (docs/ANALYSIS.md
+§Statistics, "Spawns and post-stratification").
 
 A straight run to the goal is puffed mostly when the predator spawns near the start–goal line, so an evaluation
 set's share of such spawns moves every success figure. Each episode's spawn cell is read from its trajectory (the
