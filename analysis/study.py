@@ -669,7 +669,9 @@ def gate_tables(summary) -> list:
     rows, mc = [], []
     for b, g in summary["gate"].items():
         pg = g.get("paired")
-        new = ["–"] * 5 + ["undecided (no per-episode outcomes)"] if not pg else [
+        undecided = ("fails: the old, looser gate fails (no per-episode outcomes for the paired one)"
+                     if gate_rule(g) is False else "undecided (no per-episode outcomes)")
+        new = ["–"] * 5 + [undecided] if not pg else [
             _fmt(pg["success"], "share"), _fmt(pg["straight"], "share"), _diff(pg["diff"], "share"),
             _diff(pg["lower"], "share"), _fmt(pg["median_steps"], "steps"), word[pg["passed"]]]
         old = f"{word[g['passed']]} ({_fmt(g['success'], 'share')} vs {_fmt(g.get('needed'), 'share')})"
