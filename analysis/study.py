@@ -1218,10 +1218,12 @@ def _write_readme(study, summary, out_dir, command, wall_s, load_log, tabs) -> N
     if timing:
         tr = [t["train_s"] for t in timing]
         tot = [t["total_s"] for t in timing]
+        # with evaluations: from the run files' times, which a git checkout resets (then shorter than training)
+        total = (f"{np.mean(tot) / 60:.1f} min with evaluations (max {np.max(tot) / 60:.1f})"
+                 if all(a >= b for a, b in zip(tot, tr)) else
+                 "with evaluations not known (the run files' times are those of a checkout)")
         lines.append(f"* wall-clock per run: training {np.mean(tr) / 60:.1f} min on average (max "
-                     f"{np.max(tr) / 60:.1f}), {np.mean(tot) / 60:.1f} min with evaluations "
-                     f"(max {np.max(tot) / 60:.1f}); "
-                     f"{len(timing)} runs")
+                     f"{np.max(tr) / 60:.1f}), {total}; {len(timing)} runs")
     if wall_s is not None:
         lines.append(f"* wall-clock of the launch that wrote this report: {wall_s / 60:.1f} min")
     lines += summary.get("training_lines", [])
