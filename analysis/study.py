@@ -1000,8 +1000,12 @@ def write_study(study: dict, conditions: dict[str, list[str]], sweep_dir, out_di
             entry["steps"].append(int(info["step"]))
             cfg_time = (run / ".hydra" / "config.yaml").stat().st_mtime
             end = (run / "summary.json").stat().st_mtime
-            timing.append({"condition": name, "seed": s, "train_s": float(info.get("wall_s", 0.0)),
-                           "total_s": end - cfg_time, "start": cfg_time, "end": end, "run": run.name})
+            train_s = float(info.get("wall_s", 0.0))
+            total_s = end - cfg_time
+            if total_s < train_s:   # the files' times are a checkout's: training + each logged evaluation's time
+                total_s = train_s + sum(r.get("eval_s", 0.0) for r in entry["evals"][-1])   # (start-up not in it)
+            timing.append({"condition": name, "seed": s, "train_s": train_s,
+                           "total_s": total_s, "start": cfg_time, "end": end, "run": run.name})
         loaded[name] = entry
     controls = control_rollouts(*eval_cfgs, study["seeds"]) if loaded and eval_cfgs else {}
     arena = SP.load_or_measure(out_dir / SP.ARENA_FILE, eval_cfgs[0], world) if loaded and eval_cfgs else None
@@ -1218,12 +1222,10 @@ def _write_readme(study, summary, out_dir, command, wall_s, load_log, tabs) -> N
     if timing:
         tr = [t["train_s"] for t in timing]
         tot = [t["total_s"] for t in timing]
-        # with evaluations: from the run files' times, which a git checkout resets (then shorter than training)
-        total = (f"{np.mean(tot) / 60:.1f} min with evaluations (max {np.max(tot) / 60:.1f})"
-                 if all(a >= b for a, b in zip(tot, tr)) else
-                 "with evaluations not known (the run files' times are those of a checkout)")
         lines.append(f"* wall-clock per run: training {np.mean(tr) / 60:.1f} min on average (max "
-                     f"{np.max(tr) / 60:.1f}), {total}; {len(timing)} runs")
+                     f"{np.max(tr) / 60:.1f}), {np.mean(tot) / 60:.1f} min with evaluations "
+                     f"(max {np.max(tot) / 60:.1f}); "
+                     f"{len(timing)} runs")
     if wall_s is not None:
         lines.append(f"* wall-clock of the launch that wrote this report: {wall_s / 60:.1f} min")
     lines += summary.get("training_lines", [])
