@@ -1282,8 +1282,11 @@ def _load_stats(load_log, t0: float, t1: float) -> str:
     paths = [pathlib.Path(p) for p in paths if pathlib.Path(p).exists()]
     if not paths:
         return f"1-min load average when this report was written: {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores"
-    samples = sorted((float(parts[0]), float(parts[1])) for path in paths for line in path.read_text().splitlines()
-                     if len(parts := line.split()) >= 2 and t0 <= float(parts[0]) <= t1)
+    every_sample = sorted((float(parts[0]), float(parts[1])) for path in paths for line in
+                          path.read_text().splitlines() if len(parts := line.split()) >= 2)
+    samples = [(t, v) for t, v in every_sample if t0 <= t <= t1]
+    if not samples and every_sample:   # the runs' window comes from file times, which a git checkout resets
+        samples = every_sample
     if not samples:
         return "no load samples in the runs' time window"
     times, vals = [t for t, _ in samples], [v for _, v in samples]
