@@ -198,3 +198,29 @@ def test_remake_leaves_the_committed_results_as_they_are(tmp_path, monkeypatch, 
     assert {p: p.read_bytes() for p in committed.rglob("*") if p.is_file()} == before
     assert main(["ablation", "--remake", "--overwrite-results"]) == 0
     assert made[1] == committed
+
+
+def test_a_study_names_its_pilot_among_its_seeds(tmp_path):
+    """paper_regime's pilot is vp_tdmpc2's first two seeds; a pilot or a hardware note naming what the study does
+    not have stops with a message."""
+    from training.reproduce import load_study
+
+    study = load_study("paper_regime")
+    assert study["pilot"] == {"vp_tdmpc2": [0, 1]} and set(study["hardware_not_recorded"]) == {"tdmpc2", "tisb"}
+    for bad, match in (("pilot: {vp: [42]}", "pilot must map"), ("pilot: {nope: [0]}", "pilot must map"),
+                       ("hardware_not_recorded: {nope: x}", "unknown condition")):
+        path = tmp_path / "bad.yaml"
+        path.write_text(f"seeds: [0, 1]\nconditions:\n  vp: [experiment=vp]\n{bad}\n")
+        with pytest.raises(SystemExit, match=match):
+            load_study(str(path))
+
+
+def test_a_remake_composes_the_evaluation_of_runs_whose_overrides_were_renamed_since():
+    """results/amplification's runs stored buffer.options.amplification=..., a key renamed since: the re-make
+    composes the study's current overrides at the summary's preset, the same episodes (eval seed and count)."""
+    from training.reproduce import ROOT, eval_setup, load_study, remake_eval_setup
+
+    old = json.loads((ROOT / "results" / "amplification" / "summary.json").read_text())
+    env, ev = remake_eval_setup(load_study("amplification"), old)
+    ref_env, ref_ev = eval_setup(["preset=cpu", "experiment=tisb"])
+    assert (ev["seed"], ev["episodes"]) == (ref_ev["seed"], ref_ev["episodes"]) and env == ref_env

@@ -91,6 +91,23 @@ def eval_setup(overrides: list[str]) -> tuple[dict, dict]:
     return cfg["env"], cfg["eval"]
 
 
+def remake_eval_setup(study: dict, old: dict) -> tuple[dict, dict]:
+    """The evaluation set-up of a committed summary's runs: :func:`eval_setup` of its first condition's stored
+    overrides; where those no longer compose (a key renamed since, e.g. ``buffer.options.amplification``), of the
+    study's current overrides of that condition at the summary's preset (the env and eval nodes depend on the preset
+    only)."""
+    from hydra.errors import ConfigCompositionException
+
+    name, cond = next(iter(old["conditions"].items()))
+    try:
+        return eval_setup(cond["overrides"])
+    except ConfigCompositionException as err:
+        words = str(old.get("preset") or "cpu").split()
+        print(f"{study['name']}: stored overrides of {name} no longer compose ({err}); using the study's current "
+              f"ones at preset {words[0]}", flush=True)
+        return eval_setup(condition_overrides(study, words[0], words[1:])[name])
+
+
 def load_study(name: str) -> dict:
     """``conf/study/<name>.yaml``, or a study file given by its path (``path/to/<name>.yaml``: study ``<name>``)."""
     path = pathlib.Path(name) if name.endswith((".yaml", ".yml")) else STUDIES / f"{name}.yaml"
@@ -113,6 +130,15 @@ def load_study(name: str) -> dict:
     pair = study.get("negative_control")
     if pair and (len(pair) != 2 or not set(pair) <= set(study["conditions"])):
         raise SystemExit(f"{path}: negative_control must name two of its conditions, got {pair!r}")
+    for cond, seeds in (study.get("pilot") or {}).items():   # a treatment's first seeds, judged before the rest
+        own = study["seeds_of"].get(cond, [int(x) for x in study["seeds"]])
+        if cond not in study["conditions"] or not set(int(x) for x in seeds) <= set(own):
+            raise SystemExit(f"{path}: pilot must map a condition to some of its seeds, got {cond!r}: {seeds!r}")
+    for cond, note in (study.get("hardware_not_recorded") or {}).items():   # a note, or seed -> note
+        if cond not in study["conditions"]:
+            raise SystemExit(f"{path}: hardware_not_recorded names an unknown condition {cond!r}")
+        if isinstance(note, dict) and not set(note) <= set(study["seeds_of"].get(cond, study["seeds"])):
+            raise SystemExit(f"{path}: hardware_not_recorded of {cond!r} names seeds it does not have: {note!r}")
     chunk = study.get("seeds_per_launch")
     if chunk is not None and not (isinstance(chunk, int) and chunk >= 1):
         raise SystemExit(f"{path}: seeds_per_launch must be a positive integer, got {chunk!r}")
@@ -378,11 +404,10 @@ def main(argv=None) -> int:
         for study in studies:
             committed = pathlib.Path(args.results or ROOT / "results") / study["name"]
             old = json.loads((committed / "summary.json").read_text())
-            first = next(iter(old["conditions"].values()))["overrides"]
             out = committed if args.overwrite_results else REMAKE_DIR / study["name"]
             if out != committed:     # a copy to re-make (its README and figures are read): results/ stays as it is
                 shutil.copytree(committed, out, ignore=shutil.ignore_patterns("runs"), dirs_exist_ok=True)
-            remake_study(study, old, out, eval_setup(first), command=command, mice_paths=args.mice_paths)
+            remake_study(study, old, out, remake_eval_setup(study, old), command=command, mice_paths=args.mice_paths)
             print(f"{study['name']}: re-made {out} from {committed / 'summary.json'}"
                   f"{' (in place: --overwrite-results)' if out == committed else ''}", flush=True)
         return 0
