@@ -1285,11 +1285,12 @@ def _load_stats(load_log, t0: float, t1: float) -> str:
     every_sample = sorted((float(parts[0]), float(parts[1])) for path in paths for line in
                           path.read_text().splitlines() if len(parts := line.split()) >= 2)
     samples = [(t, v) for t, v in every_sample if t0 <= t <= t1]
+    when = "while the runs trained"
     if not samples and every_sample:   # the runs' window comes from file times, which a git checkout resets
-        samples = every_sample
+        samples, when = every_sample, "over the whole log (none in the runs' time window, taken from file times)"
     if not samples:
         return "no load samples in the runs' time window"
     times, vals = [t for t, _ in samples], [v for _, v in samples]
     every = f" every {np.median(np.diff(times)):.0f} s" if len(times) > 1 else ""
-    return (f"1-min load average sampled{every} while the runs trained: mean {np.mean(vals):.2f}, "
+    return (f"1-min load average sampled{every} {when}: mean {np.mean(vals):.2f}, "
             f"max {np.max(vals):.2f} on {os.cpu_count()} cores ({len(vals)} samples)")

@@ -77,7 +77,7 @@ class ModelConfig:
 
     #: option → (least, greatest): sizes beyond these are typos or crafted (1e12 would be a raw allocation error)
     RANGES = {"latent_dim": (1, 65536), "enc_dim": (1, 65536), "mlp_dim": (1, 65536), "num_enc_layers": (1, 64),
-              "num_q": (1, 64), "simnorm_dim": (1, 65536), "num_bins": (1, 100_000)}
+              "num_q": (1, 64), "simnorm_dim": (1, 65536), "num_bins": (0, 100_000)}   # 0: scalar regression (TwoHot)
 
     def __post_init__(self):
         for name, (lo, hi) in self.RANGES.items():

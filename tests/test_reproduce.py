@@ -113,7 +113,11 @@ def test_load_stats_reads_the_window_and_the_sampling_interval(tmp_path):
     log.write_text("".join(f"{1000 + 30 * i} {load} 1.0 1.0\n" for i, load in enumerate([9.0, 2.0, 3.0, 9.0])))
     line = _load_stats(log, 1030, 1060)   # the middle two samples only
     assert "sampled every 30 s" in line and "mean 2.50" in line and "max 3.00" in line and "(2 samples)" in line
-    assert _load_stats(log, 0, 10) == "no load samples in the runs' time window"
+    outside = _load_stats(log, 0, 10)   # a checkout resets the file times the window comes from: the whole log
+    assert "over the whole log" in outside and "(4 samples)" in outside and "max 9.00" in outside
+    empty = tmp_path / "empty.log"
+    empty.write_text("")
+    assert _load_stats(empty, 0, 10) == "no load samples in the runs' time window"
     later = tmp_path / "later.log"                                   # a second sitting's log, read with the first
     later.write_text("1150 4.0 1.0 1.0\n1120 6.0 1.0 1.0\n")
     line = _load_stats([later, log], 1030, 1200)

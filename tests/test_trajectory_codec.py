@@ -168,7 +168,9 @@ def test_committed_metrics_unchanged():
     for name in (by_size[0], by_size[-1]):
         tr = Trajectories.load(ROOT / name)
         got = population_metrics(tr, None, World.load(tr.meta.get("world", "21_05")), matched_n=len(tr))
-        assert _metrics_equal(got, records[name]["metrics"]), name
+        recorded = records[name]["metrics"]      # metrics added since the recording are new, not changed
+        assert recorded.keys() <= got.keys(), name
+        assert _metrics_equal({k: got[k] for k in recorded}, recorded), name
 
 
 def test_the_store_keeps_a_version_1_file_compact(rollouts, tmp_path):
