@@ -144,7 +144,8 @@ def test_vp_update_cost_smoke():   # the late batch rolls out the CPU preset's 3
     assert len(rows) == 2 and "| early (100%) |" in rows[0] and "| late (" in rows[1]
 
 
-def test_mkl_path_speed_smoke():
+@pytest.mark.slow
+def test_mkl_path_speed_smoke():   # four interpreters' worth of work: ~45 s
     from modules.mkl_path import build_shim
 
     if build_shim() is None:
@@ -154,7 +155,8 @@ def test_mkl_path_speed_smoke():
     assert "| update (ms) |" in proc.stdout and "flags:" in proc.stdout.splitlines()[0]
 
 
-def test_run_anatomy_smoke():
+@pytest.mark.slow
+def test_run_anatomy_smoke():   # ~25 s
     proc = subprocess.run([sys.executable, "benchmarks/run_anatomy.py", "--preset", "cpu"], cwd=ROOT, check=True,
                           capture_output=True, text=True, timeout=600)
     assert "| one update |" in proc.stdout and "| one env step (0.5 updates + 1/8 plan) |" in proc.stdout
