@@ -925,13 +925,9 @@ def _git_commit(root: pathlib.Path) -> str:
 
 
 def _cpu_name() -> str:
-    try:
-        for line in pathlib.Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown CPU"
+    from modules.hardware import cpu
+
+    return cpu()[0]
 
 
 def learning_curves_figure(curves: dict, path: pathlib.Path) -> None:
