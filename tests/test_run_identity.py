@@ -62,8 +62,11 @@ def test_signal_checkpoints_and_resume_joins_the_curves(tmp_path, sig):
     proc.send_signal(sig)
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == 128 + sig, err
-    assert "Traceback" not in err and "checkpoint saved" in err
+    assert "Traceback" not in err, err
     step = load_checkpoint(cut / "checkpoint.pt")["counters"]["step"]
+    # a signal that lands inside a validation pass keeps the last periodic checkpoint instead (the pass is not
+    # cut short to save a step that the resumed run would re-evaluate); either way the curves must join
+    assert "checkpoint saved" in err or f"no new checkpoint (the last one, at step {step}, is kept)" in err, err
     assert 0 < step < 600
     assert max(_steps(cut / "train.csv")) <= step
     out = _train(cut).stdout                                  # hydra.run.dir alone: the stored config
