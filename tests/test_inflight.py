@@ -74,11 +74,23 @@ def test_pack_then_unpack_gives_the_checkpoint_bit_for_bit(tiny_run, tmp_path):
     assert best["step"] == 120 and a["counters"]["step"] == 240          # the best is not the checkpoint
     optimisers = {k for k in best["agent"] if k.endswith("optim")}
     assert optimisers == {"optim", "pi_optim"}
-    assert inflight.same({**best, "agent": {k: v for k, v in best["agent"].items() if k not in optimisers}},
-                         {**restored, "agent": {k: v for k, v in restored["agent"].items() if k not in optimisers}})
-    assert all(inflight.same(restored["agent"][k], a["agent"][k]) for k in optimisers)   # never read: evaluation
+    targets = {k for k in best["agent"]["world_model"] if k.startswith("target_qs.")}
+    assert targets and not any(k.startswith("target_qs.") for k in _packed_best(tmp_path / "packed")["world_model"])
+
+    def read(agent):   # what evaluating the best reads: all but the optimisers' moments and the target critics
+        return {k: ({e: t for e, t in v.items() if e not in targets} if k == "world_model" else v)
+                for k, v in agent.items() if k not in optimisers}
+    assert inflight.same({**best, "agent": read(best["agent"])}, {**restored, "agent": read(restored["agent"])})
+    assert all(inflight.same(restored["agent"][k], a["agent"][k]) for k in optimisers)   # taken from the checkpoint
+    assert all(inflight.same(restored["agent"]["world_model"][k], a["agent"]["world_model"][k]) for k in targets)
+    assert set(restored["agent"]["world_model"]) == set(best["agent"]["world_model"])
     for name in ("train.csv", "eval.csv", ".hydra/config.yaml", ".hydra/overrides.yaml"):
         assert (tmp_path / "fresh" / name).read_text() == (tiny_run / name).read_text(), name
+
+
+def _packed_best(packed_dir) -> dict:
+    """The agent entries a pack stores for its ``best.pt``."""
+    return inflight.decode((packed_dir / inflight.PACK).read_bytes(), packed_dir)["best"]["file"]["agent"]
 
 
 def test_a_best_checkpoint_at_the_checkpoints_step_is_not_packed_twice(tiny_run, tmp_path):

@@ -10,7 +10,7 @@ runs are committed (:mod:`training.run_store`); a run still training lives only 
   partial segments) replaced by what regenerates it exactly — the training env's actions in time order, [N envs,
   T steps, action dims] — and a SHA-256 of the buffer (:func:`replay_digest`); the run's ``best.pt`` less what the
   checkpoint holds (:func:`_pack_best`: nothing of it when the best is the checkpoint, else all but the
-  optimisers' moments, which evaluating the best never reads); and its
+  optimisers' moments and the target critics, which evaluating the best never reads); and its
   ``train.csv`` / ``eval.csv`` up to the checkpoint's step. Float tensors are stored byte-plane shuffled (the
   exponent bytes of a float32 array compress well once they sit together), the whole LZMA-compressed; every byte
   of every tensor is kept, so the state is exact. Written through a temporary file and renamed into place.
@@ -266,23 +266,43 @@ def _csv_upto(text: str, step: int) -> str:
     return "".join(lines[:1] + keep)
 
 
+#: what evaluating a best checkpoint never reads, so a packed ``best.pt`` takes it from the checkpoint: the
+#: optimisers' moments (top-level agent keys ending in ``optim``) and the target critics (``world_model`` entries
+#: under ``target_qs.``: the planner and the rollouts use the online critics, only the TD target reads these)
+UNREAD_BY_EVALUATION = ("optim", "target_qs.")
+
+
 def _pack_best(best: dict, state: dict) -> dict:
     """``best.pt`` less what the checkpoint already holds: its whole agent when the best is the checkpoint's (a
-    validation pass and a checkpoint at one step), else its optimisers' moments (1.6 of its 3.0 MB compressed at
-    ``preset=regime``), which the evaluation of the best never reads (it loads the best agent for rollouts and
-    restores the current one after): the restored ``best.pt`` carries the checkpoint's instead."""
+    validation pass and a checkpoint at one step), else what the evaluation of the best never reads
+    (:data:`UNREAD_BY_EVALUATION`; at ``preset=regime`` the moments are 1.6 of best.pt's 3.0 MB compressed and the
+    target critics 0.5 MB): the restored ``best.pt`` carries the checkpoint's instead. ``from_checkpoint`` lists
+    agent keys (a whole entry) and [agent key, entry key] pairs (one tensor of a state dict)."""
     agent = state["agent"]
     if same(best["agent"], agent):
-        taken = list(agent)
-    else:
-        taken = [k for k in best["agent"] if k.endswith("optim") and k in agent]
-    return {"file": {**best, "agent": {k: v for k, v in best["agent"].items() if k not in taken}},
-            "from_checkpoint": taken}
+        return {"file": {**best, "agent": {}}, "from_checkpoint": list(agent)}
+    optim, target = UNREAD_BY_EVALUATION
+    taken = [k for k in best["agent"] if k.endswith(optim) and k in agent]
+    wm, kept_wm = best["agent"].get("world_model"), agent.get("world_model")
+    if isinstance(wm, dict) and isinstance(kept_wm, dict):
+        taken += [["world_model", k] for k in wm if k.startswith(target) and k in kept_wm
+                  and kept_wm[k].shape == wm[k].shape]
+    whole = {k for k in taken if isinstance(k, str)}
+    pairs = {tuple(k) for k in taken if not isinstance(k, str)}
+    file_agent = {k: (v if k != "world_model" else {e: t for e, t in v.items() if ("world_model", e) not in pairs})
+                  for k, v in best["agent"].items() if k not in whole}
+    return {"file": {**best, "agent": file_agent}, "from_checkpoint": taken}
 
 
 def _unpack_best(packed: dict, state: dict) -> dict:
-    best = packed["file"]
-    return {**best, "agent": {**best["agent"], **{k: state["agent"][k] for k in packed["from_checkpoint"]}}}
+    agent = {k: (dict(v) if isinstance(v, dict) else v) for k, v in packed["file"]["agent"].items()}
+    for k in packed["from_checkpoint"]:
+        if isinstance(k, str):
+            agent[k] = state["agent"][k]
+        else:
+            key, entry = k
+            agent[key][entry] = state["agent"][key][entry]
+    return {**packed["file"], "agent": agent}
 
 
 def pack_run(run_dir, dest) -> dict:
