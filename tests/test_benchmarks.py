@@ -160,3 +160,25 @@ def test_run_anatomy_smoke():   # ~25 s
     proc = subprocess.run([sys.executable, "benchmarks/run_anatomy.py", "--preset", "cpu"], cwd=ROOT, check=True,
                           capture_output=True, text=True, timeout=600)
     assert "| one update |" in proc.stdout and "| one env step (0.5 updates + 1/8 plan) |" in proc.stdout
+
+
+def test_gpu_check_without_cuda_says_so_and_stops():
+    """On a CPU build of torch the GPU script names what is missing and exits 2, starting no run."""
+    if __import__("torch").cuda.is_available():
+        pytest.skip("a CUDA device is present")
+    proc = subprocess.run([sys.executable, "benchmarks/gpu_check.py", "--no-tests"], cwd=ROOT, capture_output=True,
+                          text=True, timeout=120)
+    assert proc.returncode == 2 and "no CUDA device" in proc.stdout and "timing" not in proc.stdout
+
+
+@pytest.mark.slow   # ≈ 30 s idle, 3 min beside two training runs: a subprocess training run cut by the script
+def test_gpu_check_cpu_smoke(tmp_path):
+    """The GPU script's machinery on a CPU: one debug=tiny row with a rate read from the run's train.csv."""
+    out = tmp_path / "gpu.json"
+    proc = subprocess.run([sys.executable, "benchmarks/gpu_check.py", "--device", "cpu", "--smoke", "--only",
+                           "regime / TD-MPC2", "--seconds", "240", "--out", str(out)], cwd=ROOT, capture_output=True,
+                          text=True, timeout=300)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    (row,) = json.loads(out.read_text())["rows"]
+    assert row["status"] == "ran" and row["last_step"] == 400 and row["env_steps_per_s"] > 0, row
+    assert row["peak_memory_mib"] > 50 and "| regime / TD-MPC2 |" in proc.stdout
