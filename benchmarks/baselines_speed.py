@@ -45,7 +45,7 @@ def _make(name: str):
     from omegaconf import OmegaConf
     from torchrl.data import Bounded, Categorical, Composite, Unbounded
 
-    from training.setup import make_agent
+    from training.setup import make_agent, make_intrinsic
 
     obs_dim, discrete, batch, hidden = SIZES[name]
     with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
@@ -54,7 +54,7 @@ def _make(name: str):
     action = Categorical(NUM_CELLS) if discrete else Bounded(torch.zeros(3), torch.ones(3), (3,))
     env = SimpleNamespace(observation_spec=Composite(observation=Unbounded((obs_dim,))), action_spec=action)
     torch.manual_seed(0)
-    return make_agent(cfg, env, "cpu"), obs_dim, discrete, batch
+    return make_agent(cfg, env, "cpu", make_intrinsic(cfg)), obs_dim, discrete, batch
 
 
 def _data(obs_dim: int, discrete: bool, n: int) -> TensorDict:

@@ -47,14 +47,15 @@ def build_agents(preset: str, members: int, overrides: tuple = ()):
     from hydra import compose, initialize_config_dir
     from omegaconf import OmegaConf
 
-    from training.setup import make_agent, make_env
+    from training.setup import make_agent, make_env, make_intrinsic
     agents = []
     for seed in range(members):
         with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
             cfg = compose(config_name="train", overrides=[f"preset={preset}", f"seed={seed}", *overrides])
         cfg = OmegaConf.to_container(cfg, resolve=True, enum_to_str=True)
-        env = make_env(cfg["env"], 8, "cpu", cfg["intrinsic"])
-        agents.append(make_agent(cfg, env, "cpu"))
+        intrinsic = make_intrinsic(cfg)   # one reward for the env and the agent
+        env = make_env(cfg["env"], 8, "cpu", intrinsic)
+        agents.append(make_agent(cfg, env, "cpu", intrinsic))
     return agents, env, int(cfg["batch_size"])
 
 

@@ -92,13 +92,14 @@ def networks(preset: str, repeats: int, dynamic: bool | None = None) -> dict:
     from tensordict import TensorDict
 
     from benchmarks.batched_seeds import as_td, make_batch
-    from training.setup import make_agent, make_env
+    from training.setup import make_agent, make_env, make_intrinsic
     torch.set_num_threads(1)
     with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
         cfg = OmegaConf.to_container(compose(config_name="train", overrides=[f"preset={preset}"]),
                                      resolve=True, enum_to_str=True)
-    env = make_env(cfg["env"], 8, "cpu", cfg["intrinsic"])
-    eager, comp = make_agent(cfg, env, "cpu"), make_agent(cfg, env, "cpu")
+    intrinsic = make_intrinsic(cfg)   # one reward for the env and the agent
+    env = make_env(cfg["env"], 8, "cpu", intrinsic)
+    eager, comp = make_agent(cfg, env, "cpu", intrinsic), make_agent(cfg, env, "cpu", intrinsic)
     compile_networks(comp.world_model, dynamic)
     b, h = int(cfg["batch_size"]), eager.slice_len
     batch = as_td(make_batch(b, h, 0))

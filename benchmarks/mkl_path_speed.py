@@ -54,9 +54,9 @@ def measure(preset: str, calls: int) -> dict:
     cfg, env, agent = make(preset, None)
     batch = window_batch(int(cfg["batch_size"]), agent.slice_len, env.observation_spec["observation"].shape[-1], 3)
     out["update (ms)"] = _cpu_ms(lambda: agent.update(batch.clone()), calls)
-    from training.setup import make_env
+    from training.setup import make_env, make_intrinsic
 
-    envs = make_env(cfg["env"], int(cfg["num_envs"]), "cpu", cfg["intrinsic"])
+    envs = make_env(cfg["env"], int(cfg["num_envs"]), "cpu", make_intrinsic(cfg))
     envs.set_seed(0)
     td = envs.reset()
     out[f"plan, {cfg['num_envs']} envs (ms)"] = _cpu_ms(lambda: agent.act(td.clone()), calls)

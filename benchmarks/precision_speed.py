@@ -64,7 +64,7 @@ def agent_rows(model: str, repeats: int) -> list[str]:
     from omegaconf import OmegaConf
     from tensordict import TensorDict
 
-    from training.setup import make_agent, make_env
+    from training.setup import make_agent, make_env, make_intrinsic
 
     conf = str(pathlib.Path(__file__).resolve().parents[1] / "conf")
     agents = {}
@@ -72,8 +72,9 @@ def agent_rows(model: str, repeats: int) -> list[str]:
         with initialize_config_dir(config_dir=conf, version_base="1.3"):
             cfg = OmegaConf.to_container(compose(config_name="train", overrides=[
                 f"model={model}", f"agent.precision={precision}"]), resolve=True, enum_to_str=True)
-        env = make_env(cfg["env"], 8, "cpu", cfg["intrinsic"])
-        agents[precision] = make_agent(cfg, env, "cpu")
+        intrinsic = make_intrinsic(cfg)   # one reward for the env and the agent
+        env = make_env(cfg["env"], 8, "cpu", intrinsic)
+        agents[precision] = make_agent(cfg, env, "cpu", intrinsic)
     b, h = cfg["batch_size"], agents["fp32"].slice_len
     g = torch.Generator().manual_seed(0)
     batch = TensorDict({"observation": torch.rand(b, h, 10, generator=g), "action": torch.rand(b, h, 3, generator=g),

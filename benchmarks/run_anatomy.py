@@ -73,14 +73,15 @@ def main(argv=None) -> None:
 
     from benchmarks.precision_speed import cpu_line
     from benchmarks.vp_update_cost import window_batch
-    from training.setup import make_agent, make_env
+    from training.setup import make_agent, make_env, make_intrinsic
 
     with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
         cfg = OmegaConf.to_container(compose(config_name="train", overrides=[f"preset={args.preset}", *overrides]),
                                      resolve=True, enum_to_str=True)
     n = int(cfg["num_envs"])
-    env = make_env(cfg["env"], n, "cpu", cfg["intrinsic"])
-    agent = make_agent(cfg, env, "cpu")
+    intrinsic = make_intrinsic(cfg)   # one reward for the env and the agent
+    env = make_env(cfg["env"], n, "cpu", intrinsic)
+    agent = make_agent(cfg, env, "cpu", intrinsic)
     batch = window_batch(int(cfg["batch_size"]), agent.slice_len, env.observation_spec["observation"].shape[-1], 3)
     env.set_seed(0)
     td = env.reset()

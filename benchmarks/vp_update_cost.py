@@ -44,15 +44,16 @@ def make(preset: str, value: list[str] | None):
     from hydra import compose, initialize_config_dir
     from omegaconf import OmegaConf
 
-    from training.setup import make_agent, make_env
+    from training.setup import make_agent, make_env, make_intrinsic
 
     overrides = [f"preset={preset}", "experiment=tdmpc2" if value is None else "experiment=vp_tdmpc2",
                  *(value or [])]
     with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
         cfg = OmegaConf.to_container(compose(config_name="train", overrides=overrides), resolve=True,
                                      enum_to_str=True)
-    env = make_env(cfg["env"], 2, "cpu", cfg["intrinsic"])
-    return cfg, env, make_agent(cfg, env, "cpu")
+    intrinsic = make_intrinsic(cfg)   # one reward for the env and the agent
+    env = make_env(cfg["env"], 2, "cpu", intrinsic)
+    return cfg, env, make_agent(cfg, env, "cpu", intrinsic)
 
 
 def window_batch(b: int, h: int, obs_dim: int, act_dim: int, seed: int = 0):
@@ -73,10 +74,10 @@ def late_batch(cfg: dict, b: int, h: int, seed: int = 0):
     run's training env (fixed-length: frozen after the goal; ``buffer_capacity`` rows), and the share of distinct
     next observations."""
     from cellworld.policies import straight_policy
-    from training.setup import make_env
+    from training.setup import make_env, make_intrinsic
 
     episodes = max(1, int(cfg["buffer_capacity"]) // int(cfg["env"]["max_steps"]))
-    env = make_env(cfg["env"], episodes, "cpu", cfg["intrinsic"])
+    env = make_env(cfg["env"], episodes, "cpu", make_intrinsic(cfg))
     env.set_seed(seed)
     g = torch.Generator().manual_seed(seed)
     policy = straight_policy(episodes, g)

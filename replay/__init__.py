@@ -20,7 +20,7 @@ A batch is B windows of H consecutive transitions (H+1 observations) of one epis
 window by window, with ``"index"`` (storage rows) and, for PER, ``"priority_weight"``
 (IS weight, constant per window: the key torchrl's losses read).
 """
-from .buffers import WindowReplayBuffer, keeps_priorities, window_buffer
+from .buffers import WindowReplayBuffer, keeps_priorities, sampled_reward_keys, window_buffer
 from .per import PrioritizedWindowSampler
 from .slice_sampler import WindowIndex, WindowSampler
 from .smirl import AddIntrinsicReward, SMiRLTransform
@@ -36,5 +36,6 @@ __all__ = [
     "WindowSampler",
     "WindowReplayBuffer",
     "keeps_priorities",
+    "sampled_reward_keys",
     "window_buffer",
 ]

@@ -17,12 +17,24 @@ from torchrl.envs.transforms import Transform
 from .per import PrioritizedWindowSampler
 from .slice_sampler import WindowSampler
 
-__all__ = ["WindowReplayBuffer", "keeps_priorities", "window_buffer"]
+__all__ = ["WindowReplayBuffer", "keeps_priorities", "sampled_reward_keys", "window_buffer"]
 
 
 def keeps_priorities(sampler) -> bool:
     """Whether ``sampler`` draws by priorities that the learner must update (PER)."""
     return isinstance(sampler, (PrioritizedWindowSampler, PrioritizedSampler))
+
+
+def sampled_reward_keys(rb, reward_key=("next", "reward")) -> list:
+    """The reward entries a sample of ``rb`` carries: ``reward_key`` and every key a sample-time transform of
+    ``rb.transform`` writes from one of them, in order (TISB's amplifier with an ``out_key`` beside the raw
+    reward). A transform appended after these (SMiRL's :class:`~replay.AddIntrinsicReward`) reads them all."""
+    keys = [reward_key]
+    for t in rb.transform:
+        for src, dst in zip(t.in_keys, t.out_keys):
+            if src in keys and dst not in keys:
+                keys.append(dst)
+    return keys
 
 
 class WindowReplayBuffer(TensorDictReplayBuffer):

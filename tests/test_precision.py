@@ -84,14 +84,15 @@ def test_agent_precision_option_reaches_planner_and_update():
     from hydra import compose, initialize_config_dir
     from omegaconf import OmegaConf
 
-    from training.setup import make_agent, make_env
+    from training.setup import make_agent, make_env, make_intrinsic
 
     conf = str(pathlib.Path(__file__).resolve().parents[1] / "conf")
     with initialize_config_dir(config_dir=conf, version_base="1.3"):
         cfg = OmegaConf.to_container(compose(config_name="train", overrides=["debug=tiny", "agent.precision=bf16"]),
                                      resolve=True, enum_to_str=True)
-    env = make_env(cfg["env"], 2, "cpu", cfg["intrinsic"])
-    agent = make_agent(cfg, env, "cpu")
+    intrinsic = make_intrinsic(cfg)   # one reward for the env and the agent
+    env = make_env(cfg["env"], 2, "cpu", intrinsic)
+    agent = make_agent(cfg, env, "cpu", intrinsic)
     assert agent.planner.precision == "bf16"
     td = env.reset().set("is_init", torch.ones(2, 1, dtype=torch.bool))
     action = agent.act(td, explore=True)["action"]

@@ -91,7 +91,7 @@ def _with_targets(cfg: dict, run_dir, path) -> dict:
 def load_agent(run_dir, device="cpu", checkpoint: str = "last"):
     """(training config, agent with the weights of its ``last`` or ``best`` checkpoint) of a training run directory."""
     from .checkpoint import CheckpointError, check_fits, load_checkpoint, mismatch
-    from .setup import check_run, make_agent, make_env
+    from .setup import check_run, make_agent, make_env, make_intrinsic
     from .targets import check_targets, walk
 
     path = _checkpoint_of(run_dir, checkpoint)
@@ -109,8 +109,9 @@ def load_agent(run_dir, device="cpu", checkpoint: str = "last"):
     check_targets(cfg, source=f"{path} (its stored config)")   # it names no code but the project's own classes
     try:
         check_run(cfg)
-        env = make_env(cfg["env"], 1, device, cfg["intrinsic"])
-        agent = make_agent(cfg, env, device)
+        intrinsic = make_intrinsic(cfg)
+        env = make_env(cfg["env"], 1, device, intrinsic)
+        agent = make_agent(cfg, env, device, intrinsic)
     except ValueError as e:   # a size out of its range, a component's own check
         raise CheckpointError(f"{path} (its stored config): {e}") from None
     except (KeyError, TypeError) as e:
@@ -128,14 +129,14 @@ def run(cfg: DictConfig, out_dir) -> dict:
     from cellworld.render import write_video
     from cellworld.trajectory import record_episodes
 
-    from .setup import base_env, make_env
+    from .setup import base_env, make_env, make_intrinsic
     from .trainer import episode_stats
 
     torch.set_num_threads(int(cfg.num_threads))
     out = pathlib.Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     train_cfg, agent = load_agent(cfg.run_dir, cfg.device, str(cfg.checkpoint))
-    env = make_env(train_cfg["env"], int(cfg.num_envs), cfg.device, train_cfg["intrinsic"],
+    env = make_env(train_cfg["env"], int(cfg.num_envs), cfg.device, make_intrinsic(train_cfg),
                    episode_mode=cfg.episode_mode)
     plans = hasattr(agent, "planner")              # TD-MPC2 plans; the model-free agents act directly
     how = ("MPC" if cfg.mpc else "policy prior") if plans else "deterministic"

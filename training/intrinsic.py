@@ -7,6 +7,9 @@ An intrinsic reward is an object with
 * ``replay_transform(reward_keys)``: a sample-time replay transform over the sampled reward entries, or ``None``;
 * ``surprise_coef`` / ``surprise_target``: TD-MPC2's latent-surprise term (0: none).
 
+A run builds its reward once (:func:`training.setup.make_intrinsic`) and hands that one object to the envs, the
+agent, the replay buffer and the segment writer.
+
 ``conf/intrinsic/<name>.yaml`` names its class in ``_target_``; its fields are the options (and the schema,
 :func:`training.configs.schema_of`). An agent checks what it is given: offline agents refuse an env transform,
 agents without a latent model a surprise term.

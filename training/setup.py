@@ -14,7 +14,10 @@ from hydra.errors import InstantiationException
 from hydra.utils import instantiate
 from torchrl.envs import TransformedEnv
 
+from replay import sampled_reward_keys
+
 from .agents.base import RunContext
+from .intrinsic import NoIntrinsic
 from .targets import check_targets
 
 
@@ -111,13 +114,35 @@ def check_run(cfg: dict) -> None:
          "out from the best-checkpoint selection")
 
 
-def make_env(env_cfg: dict, num_envs: int, device, intrinsic: dict | None = None, **overrides):
+def make_intrinsic(cfg: dict):
+    """The run's intrinsic reward (:mod:`training.intrinsic`), built once from ``intrinsic`` and handed to
+    :func:`make_env` (its env transform), :func:`make_agent` (its latent surprise), :func:`make_buffer` (its
+    replay transform) and the segment writer (its ``replay_keys``), so every part reads the same options."""
+    return build(cfg.get("intrinsic"), "intrinsic") or NoIntrinsic()
+
+
+#: what every intrinsic reward has (:mod:`training.intrinsic`)
+INTRINSIC_PARTS = ("env_transform", "replay_keys", "replay_transform", "surprise_coef", "surprise_target")
+
+
+def _built(intrinsic, who: str):
+    """``intrinsic`` if it is a built reward; a config node (or anything else) is refused with what to pass."""
+    missing = [a for a in INTRINSIC_PARTS if not hasattr(intrinsic, a)]
+    if missing:
+        raise TypeError(f"{who}: intrinsic must be the run's built reward (training.setup.make_intrinsic(cfg)), "
+                        f"got a {type(intrinsic).__name__} without {', '.join(missing)}")
+    return intrinsic
+
+
+def make_env(env_cfg: dict, num_envs: int, device, intrinsic, **overrides):
     """The batched BotEvade env of ``env`` (its ``_target_``), with the intrinsic reward's env transform if it has
     one (SMiRL: the reward stays the task reward; the bonus travels under ``("next", "smirl_bonus")`` and is added
-    to the sampled rewards by the replay buffer, :func:`make_buffer`, so TISB never reads a bonus as a puff)."""
+    to the sampled rewards by the replay buffer, :func:`make_buffer`, so TISB never reads a bonus as a puff).
+    ``intrinsic``: the run's reward of :func:`make_intrinsic` (each env gets a transform of its own: the density is
+    per env)."""
+    intrinsic = _built(intrinsic, "make_env")
     env = build(env_cfg, "env", num_envs=num_envs, device=device, **overrides)
-    part = build(intrinsic, "intrinsic")
-    transform = part.env_transform() if part is not None else None
+    transform = intrinsic.env_transform()
     return env if transform is None else TransformedEnv(env, transform)
 
 
@@ -125,24 +150,25 @@ def base_env(env):
     return env.base_env if isinstance(env, TransformedEnv) else env
 
 
-def make_agent(cfg: dict, env, device):
-    """The agent of ``agent._target_``, sized from ``env``'s specs, with the run's :class:`RunContext`."""
+def make_agent(cfg: dict, env, device, intrinsic):
+    """The agent of ``agent._target_``, sized from ``env``'s specs, with the run's :class:`RunContext`
+    (``intrinsic``: the run's reward of :func:`make_intrinsic`, the one its env and buffer were given)."""
     run = RunContext(discount=resolve_discount(cfg), seed=int(cfg["seed"]), device=torch.device(device),
                      total_steps=int(cfg["total_steps"]), value=build(cfg.get("value"), "value"),
-                     intrinsic=build(cfg["intrinsic"], "intrinsic"), model=build(cfg.get("model"), "model", _partial_=True),
+                     intrinsic=_built(intrinsic, "make_agent"), model=build(cfg.get("model"), "model", _partial_=True),
                      offline_data=cfg.get("data") is not None)
     return build(cfg["agent"], "agent", env=env, run=run)
 
 
-def make_buffer(cfg: dict, device, capacity: int | None = None):
-    """The replay buffer of ``buffer`` (its storage, sampler and transform nodes), then the intrinsic reward's
-    replay transform over every reward the sample carries (after TISB's amplifier: puffs are amplified, the
-    bonus is not). ``capacity`` replaces ``buffer.storage.max_size`` (offline: the dataset's size)."""
+def make_buffer(cfg: dict, device, intrinsic, capacity: int | None = None):
+    """The replay buffer of ``buffer`` (its storage, sampler and transform nodes), then ``intrinsic``'s (the run's
+    reward of :func:`make_intrinsic`) replay transform over every reward a sample carries
+    (:func:`replay.sampled_reward_keys`: after TISB's amplifier, so puffs are amplified and the bonus is not).
+    ``capacity`` replaces ``buffer.storage.max_size`` (offline: the dataset's size)."""
+    intrinsic = _built(intrinsic, "make_buffer")
     storage = {"device": str(device)} | ({"max_size": int(capacity)} if capacity is not None else {})
     rb = build(cfg["buffer"], "buffer", storage=storage, seed=int(cfg["seed"]) + 3)
-    amp = rb._transform[0] if len(rb._transform) else None
-    keys = [("next", "reward")] + ([amp.out_keys[0]] if amp is not None and amp.out_keys[0] != amp.in_keys[0] else [])
-    transform = build(cfg["intrinsic"], "intrinsic").replay_transform(keys)
+    transform = intrinsic.replay_transform(sampled_reward_keys(rb))
     if transform is not None:
         rb.append_transform(transform)
     return rb

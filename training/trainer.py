@@ -64,7 +64,8 @@ from .console import STOP_SIGNALS, say
 from .logger import RunLogger
 from .progress import EvaluationProgress, TrainingProgress
 from .segment_writer import SegmentWriter
-from .setup import base_env, build, check_run, default_device, make_agent, make_buffer, make_dataset, make_env
+from .setup import (base_env, build, check_run, default_device, make_agent, make_buffer, make_dataset, make_env,
+                    make_intrinsic)
 
 CHECKPOINT = "checkpoint.pt"
 BEST = "best.pt"
@@ -143,9 +144,10 @@ class Trainer:
         self.device = default_device(cfg["device"])
         seed = int(cfg["seed"])
         torch.manual_seed(seed)
-        self.eval_env = make_env(cfg["env"], eval_num_envs(cfg["eval"]), self.device, cfg["intrinsic"],
+        self.intrinsic = make_intrinsic(cfg)   # one reward for the envs, the agent, the buffer and the writer
+        self.eval_env = make_env(cfg["env"], eval_num_envs(cfg["eval"]), self.device, self.intrinsic,
                                  episode_mode="terminate")
-        self.agent = make_agent(cfg, self.eval_env, self.device)
+        self.agent = make_agent(cfg, self.eval_env, self.device, self.intrinsic)
         self.offline = bool(self.agent.offline)
         ep_len = int(cfg["env"]["max_steps"])
         self.seed_steps = int(cfg["seed_steps"]) if cfg.get("seed_steps") is not None else max(1000, 5 * ep_len)
@@ -155,22 +157,22 @@ class Trainer:
         if self.offline:  # no collection: pretraining and random steps do not apply
             self.seed_steps, self.pretrain_updates, self.td = 0, 0, None
             data = make_dataset(cfg, self.device)
-            self.rb = make_buffer(cfg, self.device, capacity=data.shape[0])
+            self.rb = make_buffer(cfg, self.device, self.intrinsic, capacity=data.shape[0])
             self.agent.check_buffer(self.rb)
             self._plan(int(cfg["total_steps"]))
             self.rb.extend(data)
             self.env, self.n, self.writer = None, 1, None
         else:
-            self.env = make_env(cfg["env"], int(cfg["num_envs"]), self.device, cfg["intrinsic"])
+            self.env = make_env(cfg["env"], int(cfg["num_envs"]), self.device, self.intrinsic)
             self.n = base_env(self.env).num_envs
-            self.rb = make_buffer(cfg, self.device)
+            self.rb = make_buffer(cfg, self.device, self.intrinsic)
             self.agent.check_buffer(self.rb)
             if not self.agent.slice_len <= int(cfg["segment_len"]) <= int(cfg["buffer_capacity"]):
                 raise ValueError(f"bad config: need window ({self.agent.slice_len}) <= segment_len "
                                  f"({cfg['segment_len']}) <= buffer_capacity ({cfg['buffer_capacity']})")
             self._plan(planned_updates(cfg, self.n, self.seed_steps, self.pretrain_updates))
-            extra = list(build(cfg["intrinsic"], "intrinsic").replay_keys)   # e.g. SMiRL's bonus, stored with each transition
-            self.writer = SegmentWriter(self.n, int(cfg["segment_len"]), self.rb, self.device, extra_keys=extra)
+            self.writer = SegmentWriter(self.n, int(cfg["segment_len"]), self.rb, self.device,
+                                        extra_keys=self.intrinsic.replay_keys)   # e.g. SMiRL's bonus, per transition
             self.env.set_seed(seed)
             self.td = self.env.reset()
         self.is_init = torch.ones(self.n, 1, dtype=torch.bool, device=self.device)

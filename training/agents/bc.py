@@ -41,7 +41,7 @@ class BCAgent(OfflineAgent):
     def check_buffer(self, rb) -> None:
         """BC has no TD error for PER and no reward for TISB to balance or amplify."""
         super().check_buffer(rb)
-        if isinstance(rb.sampler, TISBSampler) or len(rb._transform):
+        if isinstance(rb.sampler, TISBSampler) or len(rb.transform):
             raise ValueError("behaviour cloning reads no reward: TISB's rebalancing and amplification would change "
                              "nothing it learns (use buffer=uniform)")
 
