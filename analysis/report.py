@@ -25,17 +25,15 @@ from cellworld.world import World
 
 from . import figures as F
 from . import metrics as M
+from .metric_table import METRIC_TABLE, with_role
 
-#: the paper's reported values (docs/PAPER.md §Reported numbers), each under the metric of the same definition;
-#: columns: mice (the paper's published mice), RL / TD-MPC2, VP-TD-MPC2
-PAPER_VALUES = {
-    "success": {"mice": 0.86, "rl": 0.80},
-    "space_explored": {"mice": 0.77, "rl": 0.213},
-    "overlap_jaccard": {"rl": 0.209, "vp": 0.861},
-    "wall_following": {"mice": 0.70, "rl": 0.0},
-    "waiting": {"mice": 0.277, "rl": 0.0, "vp": 0.324},
-    "episode_length": {"mice": 14.04, "rl": 7.09, "vp": "13.89–14.25"},
-}
+#: the report's paper columns → the metric table's (:data:`analysis.metric_table.PAPER_COLUMNS`)
+_TABLE_COLUMN = {"mice": "mice", "rl": "tdmpc2", "vp": "vp_tdmpc2"}
+#: the paper's reported values (docs/PAPER.md §Reported numbers), each under the metric of the same definition
+#: (:data:`analysis.metric_table.METRIC_TABLE`); columns: mice (the paper's published mice), RL / TD-MPC2,
+#: VP-TD-MPC2
+PAPER_VALUES = {k: {c: m.paper[t] for c, t in _TABLE_COLUMN.items() if t in m.paper}
+                for k, m in METRIC_TABLE.items() if m.paper}
 PAPER_COLUMNS = {"mice": "mice (published)", "rl": "TD-MPC2 / RL", "vp": "VP-TD-MPC2"}
 PAPER_NOTES = ("Paper values: Han et al., “Of Mice and Machines”, ICML 2025 (docs/PAPER.md §Reported numbers in the "
                "micebench repository), each only beside the metric of its definition; the mice column's paper values "
@@ -48,37 +46,22 @@ _ORDER = [(r"mouse|mice", 0), (r"vp", 2), (r"tisb|ptsd", 3), (r"smirl", 4), (r"(
           (r"sac", 6), (r"dqn", 7), (r"ppo", 8), (r"dreamer", 9), (r"llm|gpt", 10), (r"iql", 11), (r"(^|_)bc($|_)", 12),
           (r"cql", 13), (r"still", 19), (r"random", 20), (r"straight", 21), (r"cautious", 22)]
 
-#: metric rows of the table: key, label, unit, format ("pct" share shown in %, "f2" / "f3" decimals)
-ROWS = [
-    ("n_episodes", "episodes (N)", "", "int"),
-    ("n_units", "units (seeds / mice)", "", "int"),
-    ("success", "success (goal without a puff; the paper's)", "%", "pct"),
-    ("goal_rate", "goal rate (puffs allowed)", "%", "pct"),
-    ("puffs", "puffs per episode", "", "f2"),
-    ("episode_length", "episode length, successful, 5–50 steps (the paper's)", "steps", "f2"),
-    ("n_length", "episodes in the 5–50 filter", "", "f1"),
-    ("episode_length_all", "episode length, successful, unfiltered", "steps", "f2"),
-    ("episode_length_failures_300", "episode length, failures = 300", "steps", "f1"),
-    ("space_explored", "space explored per episode, averaged (the paper's)", "%", "pct"),
-    ("space_explored_pooled", "space explored, pooled over matched N", "%", "pct"),
-    ("overlap_jaccard", "coverage overlap: Jaccard of visited cells (primary)", "%", "pct"),
-    ("overlap_mice_cells", "share of the reference's cells visited", "%", "pct"),
-    ("overlap_agent_cells", "share of the visited cells the reference visits", "%", "pct"),
-    ("occupancy_intersection", "time-weighted occupancy intersection Σ min (secondary)", "%", "pct"),
-    ("js_divergence", "Jensen–Shannon divergence of occupancies (bits)", "bits", "f3"),
-    ("wall_following", "wall-following trajectories (> 70 % within 0.1)", "%", "pct"),
-    ("wall_fraction", "share of states within 0.1 of the wall", "%", "pct"),
-    ("occlusion_mean_distance", "mean distance to the nearest obstacle", "units", "f3"),
-    ("waiting", "waiting (within 0.1 of the start for steps 1–6)", "%", "pct"),
-    ("slow_steps", "steps with displacement < 0.1 among steps 1–6", "steps", "f2"),
-    ("leave_latency", "latency to leave the 0.1 disc around the start", "steps", "f2"),
-    ("detected", "episodes with a predator detection", "%", "pct"),
-    ("delta_before", "Δ goal distance, 1 s before detection", "units", "f3"),
-    ("delta_after", "Δ goal distance, 1 s after detection", "units", "f3"),
-    ("retreat", "P(retreat: Δ after > 0)", "%", "pct"),
-    ("first_steps_mean", "mean position of steps 1, 2, 3 (x, y)", "units", "xy"),
-]
-SHARES = {k for k, _, _, kind in ROWS if kind == "pct"}
+#: how a unit is shown after a row's label (shares are shown in %, counts bare)
+_SHOWN_UNIT = {"share": "%", "count": ""}
+
+
+def rows() -> list[tuple[str, str, str, str]]:
+    """The metric rows of the table, read from the one table when called (:mod:`analysis.metric_table`, role
+    "report"): key, label, unit shown, format ("pct" share in %, "f1" / "f2" / "f3" decimals, "int", "xy")."""
+    return [(k, METRIC_TABLE[k].label, _SHOWN_UNIT.get(METRIC_TABLE[k].unit, METRIC_TABLE[k].unit), METRIC_TABLE[k].fmt)
+            for k in with_role("report")]
+
+
+def shares() -> set[str]:
+    """The report's rows of shares: their intervals are bounded to [0, 1]."""
+    return {k for k, _, _, kind in rows() if kind == "pct"}
+
+
 SECTIONS = ["Summary", "Metrics", "Visitation density", "Trajectories", "Episode length", "Before and after detection",
             "First three steps", "Definitions", "Inputs"]
 
@@ -142,6 +125,7 @@ def compute_metrics(conditions: Mapping[str, Trajectories], reference: str | Non
     if progress:
         from tqdm import tqdm
         it = tqdm(names, desc="metrics", unit="condition")
+    bounded = shares()
     for ci, n in enumerate(it):
         per_unit: dict[str, list] = {}
         for j, tr in enumerate(pops[n].values()):
@@ -151,7 +135,7 @@ def compute_metrics(conditions: Mapping[str, Trajectories], reference: str | Non
         for k, v in per_unit.items():
             if k == "n_episodes":
                 continue
-            t = t_interval(v, bounds=(0.0, 1.0) if k in SHARES else (-math.inf, math.inf))
+            t = t_interval(v, bounds=(0.0, 1.0) if k in bounded else (-math.inf, math.inf))
             r[k] = {"value": t["mean"], "low": t["ci"][0] if t["ci"] else None, "high": t["ci"][1] if t["ci"] else None,
                     "ci_level": "unit" if t["ci"] else None, "per_unit": v}
         fs = torch.nanmean(M.first_steps(conditions[n]), 0)
@@ -191,8 +175,9 @@ def _cell(entry: dict | None, kind: str) -> str:
 
 
 def _paper_fmt(v, kind) -> str:
-    if isinstance(v, str):
-        return v
+    """A paper value as shown: a pair is the paper's range (13.89–14.25)."""
+    if isinstance(v, (tuple, list)):
+        return "–".join(_fmt(x, kind) for x in v)
     return _fmt(v, kind)
 
 
@@ -204,6 +189,7 @@ def write_csv(metrics: dict, path, order: list[str], columns: Mapping[str, str |
         for n in order:
             for key, e in metrics[n].items():
                 pv = PAPER_VALUES.get(key, {}).get(columns.get(n) or "", "")
+                pv = "–".join(map(str, pv)) if isinstance(pv, (tuple, list)) else pv
                 val = json.dumps(e["value"]) if isinstance(e["value"], list) else e["value"]
                 w.writerow([n, key, val, e["low"], e["high"], len(e.get("per_unit") or [1]), pv])
 
@@ -214,28 +200,19 @@ def _img(path: pathlib.Path, alt: str) -> str:
            f" (<code>{html.escape(path.name)}</code>, SVG alongside)</figcaption></figure>"
 
 
-_DEFINITIONS = [
-    ("Common", ("Prey centre at each step, t = 0 up to and including the first goal step (frozen tails dropped); "
-               "cell = nearest free cell centre (295 in 21_05); a path's cells: those of its states and of 16 points "
-               "on each step's segment. One step = 0.25 s for mice, the env's step for rollouts.")),
-    ("Success / goal rate", "Success (the paper's): the goal reached with no puff. Goal rate: puffs allowed."),
-    ("Episode length", ("Steps to the first goal state of successful episodes of 5 to 50 steps (the paper's filter); "
-                       "also unfiltered, and with failures counted as 300.")),
-    ("Space explored", ("Per episode: the share of the 295 cells its path passes through, averaged (the paper's); "
-                       "pooled: the union over matched N episodes (mean over 200 random subsets).")),
-    ("Coverage overlap", ("Set measures of the cells visited by N agent and N reference episodes (matched N, 200 "
-                         "random subsets): Jaccard |A∩M|/|A∪M| (primary), |A∩M|/|M|, |A∩M|/|A|. Secondary, not "
-                         "the paper's: Σ_c min(p_c, q_c) of time-weighted occupancies; JS divergence in bits.")),
-    ("Wall-following", ("Share of trajectories with more than 70 % of states within 0.1 of the outer hexagon wall "
-                       "(occlusions excluded); per-trajectory share; mean distance to the nearest obstacle.")),
-    ("Waiting", ("max over t = 1…6 of ‖p_t − p_0‖ < 0.1 (episodes shorter than 6 steps do not wait); count of steps "
-                "1–6 with per-step displacement < 0.1; first step outside the 0.1 disc.")),
-    ("Detection", ("t_d = first step with the predator visible; Δ_after = d_goal(t_d+4) − d_goal(t_d), Δ_before = "
-                  "d_goal(t_d) − d_goal(t_d−4), clipped to the episode; retreat = Δ_after > 0; episodes without "
-                  "detection excluded.")),
-    ("Intervals", ("Each unit (seed) is one population; the value is the mean over units with a 95 % t-interval "
-                  "over them; one unit (and the pooled reference) shows no interval.")),
-]
+#: the Definitions section: the common rules, each row's definition (the metric table's), the intervals
+_COMMON = ("Prey centre at each step, t = 0 up to and including the first goal step (frozen tails dropped); cell = "
+           "nearest free cell centre (295 in 21_05); a path's cells: those of its states and of 16 points on each "
+           "step's segment. One step = 0.25 s for mice, the env's step for rollouts. Detection: t_d = first step with "
+           "the predator visible, windows of 4 steps clipped to the episode, episodes without detection excluded.")
+_INTERVALS = ("Each unit (seed) is one population; the value is the mean over units with a 95 % t-interval over them; "
+              "one unit (and the pooled reference) shows no interval.")
+
+
+def definitions() -> list[tuple[str, str]]:
+    """(term, definition) of the report's Definitions section, each row's from the metric table."""
+    return [("Common", _COMMON), *((label, METRIC_TABLE[key].definition) for key, label, _, _ in rows()),
+            ("Intervals", _INTERVALS)]
 
 
 def write_html(metrics: dict, figures: dict[str, list[pathlib.Path]], path, order: list[str],
@@ -258,7 +235,7 @@ def write_html(metrics: dict, figures: dict[str, list[pathlib.Path]], path, orde
     h.append("<h2 id='metrics'>Metrics</h2><table><tr><th>metric</th>" + "".join(
         f"<th>{html.escape(n)}" + (f"<br><span class='ci'>paper: {PAPER_COLUMNS[columns[n]]}</span>"
                                    if columns.get(n) else "") + "</th>" for n in order) + "</tr>")
-    for key, label, unit, kind in ROWS:
+    for key, label, unit, kind in rows():
         if not any(key in metrics[n] for n in order):
             continue
         u = f" ({unit})" if unit else ""
@@ -274,7 +251,7 @@ def write_html(metrics: dict, figures: dict[str, list[pathlib.Path]], path, orde
     h.append("</table><p class='ci'>" + html.escape(PAPER_NOTES + " Shares in %. " + meta["ci_note"]) + "</p>")
     captions = {"density": ("Visitation density", "Per-cell visitation density on the hex grid (obstacles hatched)"),
                 "trajectories": ("Trajectories", "Prey paths: wall-following solid blue, others dashed red"),
-                "episode_length": ("Episode length", "Episode-length histograms (successful episodes)"),
+                "episode_length": ("Episode length", "Episode-length histograms (goal-reaching episodes)"),
                 "detection": ("Before and after detection", "Goal-distance change around the first detection"),
                 "first_steps": ("First three steps", "Positions of steps 1–3 with their means (stars)")}
     for key, (section, cap) in captions.items():
@@ -286,7 +263,7 @@ def write_html(metrics: dict, figures: dict[str, list[pathlib.Path]], path, orde
         h.append(_img(pathlib.Path(learning_curves), "Validation passes of every training run found in the inputs "
                                                      "(eval.csv) and their reported evaluations (summary.json)"))
     h.append("<h2 id='definitions'>Definitions</h2><dl>" + "".join(
-        f"<dt><b>{html.escape(a)}</b></dt><dd>{html.escape(b)}</dd>" for a, b in _DEFINITIONS) + "</dl>")
+        f"<dt><b>{html.escape(a)}</b></dt><dd>{html.escape(b)}</dd>" for a, b in definitions()) + "</dl>")
     h.append("<h2 id='inputs'>Inputs</h2><ul>" + "".join(
         f"<li><b>{html.escape(n)}</b>: {html.escape(inputs.get(n, ''))}</li>" for n in order) + "</ul>")
     h.append("</body></html>")

@@ -51,6 +51,7 @@ from cellworld.mouse import load_mouse
 from cellworld.trajectory import Trajectories
 from cellworld.world import World
 
+from . import metric_table as MT
 from . import metrics as M
 from . import spawn as SP
 from .jsonio import write_json
@@ -60,71 +61,39 @@ from .statistics import (ALPHA, COMPETENCE, GATE, MIN_POWER_SEEDS, NOT_COMPETENT
                          treatment_competence, verdict)
 from .stored import RUNTIME_KEYS, load_overrides
 
-#: metric key → (label, unit); per-seed values from :func:`analysis.metrics.population_metrics`
-METRICS = OrderedDict([
-    ("success", ("success (goal without a puff; the paper's), raw: the reported evaluation episodes", "share")),
-    ("success_stratified", ("success, post-stratified to the arena's spawn distribution", "share")),
-    ("goal_rate", ("goal rate (puffs allowed)", "share")),
-    ("puffs", ("puffs per episode", "count")),
-    ("episode_length", ("episode length, goal-reaching (puffed or not), 5–50 steps", "steps")),
-    ("n_length", ("goal-reaching episodes in the 5–50 filter", "count")),
-    ("episode_length_success", ("episode length, successful (no puff), 5–50 steps (the paper's words)", "steps")),
-    ("n_length_success", ("successful episodes in the 5–50 filter", "count")),
-    ("episode_length_all", ("episode length, goal-reaching, unfiltered", "steps")),
-    ("space_explored", ("space explored per episode, averaged (what the paper's text describes)", "share")),
-    ("space_explored_pooled_all", ("space explored, pooled over all of a seed's evaluation episodes", "share")),
-    ("space_explored_pooled", ("space explored, pooled over matched N episodes", "share")),
-    ("space_explored_pooled_30", ("space explored, pooled over a seed's 30 episodes (earlier reports)", "share")),
-    ("overlap_jaccard", ("coverage overlap: Jaccard of visited cells (primary)", "share")),
-    ("overlap_mice_cells", ("share of the mice's cells the agent visits", "share")),
-    ("overlap_agent_cells", ("share of the agent's cells the mice visit", "share")),
-    ("occupancy_intersection", ("time-weighted occupancy intersection Σ min (secondary)", "share")),
-    ("wall_following", ("wall-following trajectories", "share")),
-    ("waiting", ("waiting at the entrance", "share")),
-    ("detected", ("episodes with a predator detection", "share")),
-    ("delta_after", ("Δ goal distance 1 s after detection", "arena units")),
-    ("retreat", ("P(retreat after detection)", "share")),
-])
+
+def study_metrics() -> OrderedDict:
+    """metric key → [label, unit] of the study's rows, read from the one table when called
+    (:mod:`analysis.metric_table`, role "study"); per-seed values from :func:`analysis.metrics.population_metrics`."""
+    return OrderedDict((k, [MT.METRIC_TABLE[k].label, MT.METRIC_TABLE[k].unit]) for k in MT.with_role("study"))
+
+
 #: metrics of every contrast (descriptive unless a claim's primary metric, :data:`PRIMARY`)
-CONTRAST_METRICS = ("success", "success_stratified", "goal_rate", "puffs", "episode_length",
-                    "episode_length_success", "episode_length_all", "space_explored", "overlap_jaccard",
-                    "occupancy_intersection", "wall_following", "waiting")
+CONTRAST_METRICS = tuple(MT.with_role("contrast"))
 #: the paper's claims about VP-TD-MPC2 → the one primary metric that tests each (Holm's correction across them)
-PRIMARY = OrderedDict([("overlap up", "overlap_jaccard"), ("waiting up", "waiting"),
-                       ("longer episodes", "episode_length_success"), ("fewer puffs", "puffs")])
+PRIMARY = MT.claims()
 #: claims whose verdict needs a competent treatment (a stalling agent scores on them)
-NEEDS_COMPETENCE = ("overlap_jaccard", "waiting", "episode_length_success")
+NEEDS_COMPETENCE = tuple(MT.with_role("competence"))
 #: metrics of the power table
-POWER_METRICS = ("success", "episode_length_success", "overlap_jaccard", "waiting")
+POWER_METRICS = tuple(MT.with_role("power"))
 #: metrics whose controls are checked against the trained conditions (closeness to the mouse reference)
-FLAG_METRICS = ("success", "episode_length", "episode_length_success", "episode_length_all", "space_explored",
-                "space_explored_pooled",
-                "overlap_jaccard", "overlap_mice_cells", "overlap_agent_cells", "occupancy_intersection",
-                "wall_following", "waiting")
+FLAG_METRICS = tuple(MT.with_role("flag"))
 
 #: the paper's reported values (Han et al., ICML 2025), each under the metric of the same definition; columns
 #: ``tdmpc2`` (the paper's "RL" / TD-MPC2) and ``vp_tdmpc2``. Overlap: the paper's "coverage overlap" (no formula
 #: given; our reading is the Jaccard of visited cells, docs/ANALYSIS.md §Coverage overlap)
-PAPER = {"success": {"tdmpc2": 0.80}, "space_explored": {"tdmpc2": 0.213},
-         "space_explored_pooled_all": {"tdmpc2": 0.213},
-         "overlap_jaccard": {"tdmpc2": 0.209, "vp_tdmpc2": 0.861}, "wall_following": {"tdmpc2": 0.0},
-         "waiting": {"tdmpc2": 0.0, "vp_tdmpc2": 0.324},
-         "episode_length_success": {"tdmpc2": 7.09, "vp_tdmpc2": (13.89, 14.25)}}
+PAPER = {k: {c: v for c, v in m.paper.items() if c != "mice"} for k, m in MT.METRIC_TABLE.items()
+         if set(m.paper) - {"mice"}}
 #: the paper's published mouse statistics (8 mice, about 1 000 trajectories): a reference row, never recomputed.
 #: The length's unit (0.25-s steps or seconds) is not stated
-PAPER_MICE = {"success": 0.86, "space_explored": 0.77, "wall_following": 0.70, "waiting": 0.277,
-              "episode_length_success": 14.04}
+PAPER_MICE = MT.paper_values("mice")
 
 #: the paper's claims about a contrast (a, b): metric → (expected sign of a − b, the paper's effect a − b, text)
-CLAIMS = {
-    ("vp_tdmpc2", "tdmpc2"): {"overlap_jaccard": (+1, 0.861 - 0.209, "20.9 % → 86.1 %"),
-                              "waiting": (+1, 0.324, "0 % → 32.4 %"),
-                              "episode_length_success": (+1, 13.89 - 7.09, "7.09 → 13.89 steps"),
-                              "puffs": (-1, None, "fewer puffs")},
-}
+CLAIMS = {MT.CLAIM_CONTRAST: {k: (c.sign, c.effect, c.text) for k in PRIMARY.values()
+                              if (c := MT.METRIC_TABLE[k].claim)}}
 #: the paper's treatment value of a claim whose test needs the mouse reference (the overlap): untestable while
 #: the mice's overlap with themselves at the same N (the ceiling) is below it
-CEILING_CLAIMS = {"overlap_jaccard": 0.861}
+CEILING_CLAIMS = {k: MT.METRIC_TABLE[k].paper[MT.CLAIM_CONTRAST[0]] for k in MT.with_role("ceiling")}
 
 #: fewer mouse episodes than this get a warning: a share's 95 % binomial half-width is ≤ 10 points from ~96 on
 MIN_MOUSE_EPISODES = 100
@@ -417,7 +386,8 @@ BOUNDS = {"share": (0.0, 1.0), "count": (0.0, math.inf), "steps": (0.0, math.inf
 
 def summarize(values: dict[str, list]) -> dict[str, dict]:
     """metric → {"mean", "ci", "n", "sd", "per_seed"} (:func:`t_interval` over seeds, within the unit's bounds)."""
-    bounds = lambda k: BOUNDS.get(METRICS.get(k, ("", ""))[1], (-math.inf, math.inf))  # noqa: E731
+    units = {k: unit for k, (_, unit) in study_metrics().items()}    # the study's rows; the rest unbounded
+    bounds = lambda k: BOUNDS.get(units.get(k, ""), (-math.inf, math.inf))  # noqa: E731
     return {k: {**t_interval(v, bounds=bounds(k)), "per_seed": [None if x is None or not math.isfinite(x) else x
                                                                 for x in v]}
             for k, v in values.items()}
@@ -570,6 +540,13 @@ def _diff(v, unit: str) -> str:
     return f"{100 * v:+.1f} pts" if unit == "share" else f"{v:+.2f}"
 
 
+def label_unit(summary: dict, k: str) -> tuple[str, str]:
+    """(label, unit) of metric ``k``: the one table's (:mod:`analysis.metric_table`), so a re-made report shows
+    today's labels; the summary's stored pair only for a key the table no longer has."""
+    m = MT.METRIC_TABLE.get(k)
+    return (m.label, m.unit) if m is not None else tuple(summary["metrics"][k])
+
+
 def tables(summary: dict, which: str = "metrics") -> list[tuple[str, str, list[str], list[list[str]]]]:
     """The study's tables as (title, note, header, rows): one source for README.md and report.html."""
     conds, ctrls, mice = summary["conditions"], summary["controls"], summary["mice"]
@@ -580,7 +557,7 @@ def tables(summary: dict, which: str = "metrics") -> list[tuple[str, str, list[s
     rows = []
     keys = [k for k in summary["metrics"] if any(k in c.get(which, {}) for c in conds.values())]
     for k in keys:
-        label, unit = summary["metrics"][k]
+        label, unit = label_unit(summary, k)
         row = [label, _fmt(PAPER_MICE.get(k), unit), _cell(mice["metrics"].get(k), unit),
                _fmt(PAPER.get(k, {}).get("tdmpc2"), unit), _fmt(PAPER.get(k, {}).get("vp_tdmpc2"), unit)]
         row += [_cell(c.get(which, {}).get(k), unit) for c in conds.values()]
@@ -746,7 +723,7 @@ def primary_table(summary) -> list:
             continue
         for k, (_, effect, text) in claims.items():
             claim = next(n for n, m in PRIMARY.items() if m == k)
-            unit = summary["metrics"][k][1]
+            unit = label_unit(summary, k)[1]
             c = by.get((a, b, k))
             if c is None:
                 why = (comp.get(f"{a} − {b}") or {}).get("state") or (
@@ -757,10 +734,10 @@ def primary_table(summary) -> list:
                     why = f"{why}; the baseline {b} fails the gate"
                 if k in CEILING_CLAIMS and (u := _untestable(k, summary["mice"])):
                     why = f"{why}; and {u}"
-                rows.append([claim, f"{a} − {b}", summary["metrics"][k][0], text, "–", "–", "–", "–", why])
+                rows.append([claim, f"{a} − {b}", label_unit(summary, k)[0], text, "–", "–", "–", "–", why])
                 continue
             pf = lambda v: f"{v:.3f}" if v is not None and math.isfinite(v) else "–"  # noqa: E731
-            rows.append([claim, f"{a} − {b}", summary["metrics"][k][0], text, _diff(c["diff"], unit),
+            rows.append([claim, f"{a} − {b}", label_unit(summary, k)[0], text, _diff(c["diff"], unit),
                          pf(c["p_permutation"]) + ("" if c.get("p_exact") or not math.isfinite(c["p_permutation"])
                                                    else f" (MC, {c['p_relabellings']:,})"),
                          pf(c.get("p_holm")), str(c["n"][0]) + " / " + str(c["n"][1]), c.get("verdict", "")])
@@ -780,7 +757,7 @@ def primary_table(summary) -> list:
 def contrast_tables(summary) -> list:
     c_rows = []
     for c in summary["contrasts"]:
-        unit = summary["metrics"][c["metric"]][1]
+        unit = label_unit(summary, c["metric"])[1]
         ci = f"[{_diff(c['ci'][0], unit)}, {_diff(c['ci'][1], unit)}]" if c["ci"] else "–"
         paper = "" if c.get("paper_effect") is None else f"{c['paper']} ({_diff(c['paper_effect'], unit)})"
         if c.get("paper") and c.get("paper_effect") is None:
@@ -800,7 +777,7 @@ def contrast_tables(summary) -> list:
         role = (f"primary: {c['claim']}" if c["primary"] else "null spread" if c["negative_control"]
                 else "descriptive")
         name = f"{c['a']} − {c['b']}" + (" (negative control)" if c["negative_control"] else "")
-        c_rows.append([name, summary["metrics"][c["metric"]][0], role, _diff(c["diff"], unit), ci, p, holm_p,
+        c_rows.append([name, label_unit(summary, c["metric"])[0], role, _diff(c["diff"], unit), ci, p, holm_p,
                        null_txt, outside, paper, excl, c.get("verdict", "")])
     ps = [c for c in summary["contrasts"] if math.isfinite(c["p_permutation"])]
     wording = "; ".join(sorted({p_wording(c["p_exact"], c["p_relabellings"]) for c in ps})) or (
@@ -818,8 +795,8 @@ def contrast_tables(summary) -> list:
     p_rows = []
     fmt_n = lambda n: "–" if n is None else (">1000" if n > 1000 else str(n))  # noqa: E731
     for r in summary["power"]:
-        unit = summary["metrics"][r["metric"]][1]
-        p_rows.append([f"{r['a']} − {r['b']}", summary["metrics"][r["metric"]][0], f"{r['n'][0]} / {r['n'][1]}",
+        unit = label_unit(summary, r["metric"])[1]
+        p_rows.append([f"{r['a']} − {r['b']}", label_unit(summary, r["metric"])[0], f"{r['n'][0]} / {r['n'][1]}",
                        _fmt(r["sd_pooled"], unit), _diff(r["observed"], unit), fmt_n(r["seeds_observed"]),
                        _diff(r["paper_effect"], unit) if r["paper_effect"] else "–", fmt_n(r["seeds_paper"])])
     out.append(("Power: seeds per arm needed",
@@ -1073,7 +1050,7 @@ def _new_summary(study, preset, matched_n, mice, mice_desc, mice_ref, world) -> 
     mice_values = M.population_metrics(mice, mice_ref, world, matched_n)
     return {"study": study["name"], "title": study.get("title", study["name"]), "preset": preset, "unit": "seed",
             "interval": "95 % t-interval over seeds (none for one sample)", "checkpoint": "last",
-            "matched_n": matched_n, "metrics": {k: list(v) for k, v in METRICS.items()},
+            "matched_n": matched_n, "metrics": study_metrics(),
             "conditions": OrderedDict(), "controls": OrderedDict(),
             "mice": {"description": mice_desc, "n_episodes": len(mice), "warning": mouse_warning(len(mice)),
                      "metrics": {k: {"mean": v, "ci": None, "n": 1, "sd": math.nan} for k, v in mice_values.items()},
