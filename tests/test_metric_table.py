@@ -93,3 +93,16 @@ def test_a_label_changed_in_the_table_shows_in_the_report_output(relabelled, tmp
     page = (tmp_path / "report.html").read_text()
     assert f"<td>{relabelled} (%)</td>" in page                      # the metric row
     assert f"<dt><b>{relabelled}</b></dt>" in page                   # its definition
+
+
+def test_the_readme_result_table_uses_the_table_labels():
+    """The README's hand-kept metric table (the ablation's numbers) names each row by its label in the table."""
+    lines = (ROOT / "README.md").read_text().splitlines()
+    start = next(i for i, x in enumerate(lines) if x.startswith("| metric | paper: TD-MPC2 |"))
+    rows = []
+    for x in lines[start + 2:]:
+        if not x.startswith("|"):
+            break
+        rows.append(x.split("|")[1].strip())
+    labels = {m.label for m in MT.METRIC_TABLE.values()}
+    assert rows and all(r in labels for r in rows), [r for r in rows if r not in labels]
