@@ -28,9 +28,10 @@ def _commands() -> list[str]:
 
 
 def test_the_page_holds_the_plugin_and_its_commands():
-    assert set(_files()) == {"myplugins/mypkg.py", "myplugins/conf/buffer/thinned.yaml",
-                             "myplugins/conf/value/clipped_td.yaml"}
-    assert len(_commands()) == 2 and all(c.startswith("python -m training.train plugins=") for c in _commands())
+    assert set(_files()) == {"myplugins/mypkg.py", "myplugins/conf/buffer/sampler/thinned.yaml",
+                             "myplugins/conf/value/clipped_td.yaml", "myplugins/conf/agent/loss/decayed.yaml",
+                             "myplugins/conf/agent/planner/damped.yaml"}
+    assert len(_commands()) == 4 and all(c.startswith("python -m training.train plugins=") for c in _commands())
 
 
 @pytest.fixture(scope="module")
@@ -54,7 +55,7 @@ def test_the_documented_commands_train_with_the_plugin(plugin_runs):
     work, results = plugin_runs
     for res in results:
         assert res.returncode == 0, res.stderr[-2000:]
-    for run in ("runs/thinned", "runs/clipped"):
+    for run in ("runs/thinned", "runs/clipped", "runs/decayed", "runs/damped"):
         summary = json.loads((work / run / "summary.json").read_text())
         assert summary["finished"] and summary["updates"] > 0
     import yaml
@@ -65,11 +66,19 @@ def test_the_documented_commands_train_with_the_plugin(plugin_runs):
     assert thinned["plugins"] == ["myplugins.mypkg"]
     clipped = yaml.safe_load((work / "runs/clipped/.hydra/config.yaml").read_text())
     assert clipped["value"]["_target_"] == "myplugins.mypkg.ClippedTDTarget" and clipped["value"]["high"] == 0.5
+    loss = yaml.safe_load((work / "runs/decayed/.hydra/config.yaml").read_text())["agent"]["loss"]
+    assert loss["_target_"] == "myplugins.mypkg.DecayedHorizonLoss" and loss["decay"] == 0.0 and loss["rho"] == 0.7
+    planner = yaml.safe_load((work / "runs/damped/.hydra/config.yaml").read_text())["agent"]["planner"]
+    assert planner["_target_"] == "myplugins.mypkg.DampedPlanner" and planner["damping"] == 0.25
+    assert planner["iterations"] == 2          # debug=tiny's planner reaches the plugin's (its base class's options)
 
 
-def test_the_plugin_schema_checks_its_options_at_compose_time(plugin_runs):
+@pytest.mark.parametrize("index,good,bad", [(0, "buffer.sampler.stride=3", "buffer.sampler.stride=abc"),
+                                            (2, "agent.loss.rho=0.7", "agent.loss.decay=abc"),
+                                            (3, "agent.planner.damping=0.25", "agent.planner.dampin=0.25")])
+def test_the_plugin_schema_checks_its_options_at_compose_time(plugin_runs, index, good, bad):
     work, _ = plugin_runs
-    cmd = shlex.split(_commands()[0].replace("buffer.sampler.stride=3", "buffer.sampler.stride=abc"))
+    cmd = shlex.split(_commands()[index].replace(good, bad))
     res = subprocess.run([sys.executable, *cmd[1:]], cwd=work, env={**os.environ, "PYTHONPATH": str(ROOT)},
                          capture_output=True, text=True, timeout=300)
-    assert res.returncode != 0 and "buffer.sampler.stride" in res.stderr
+    assert res.returncode != 0 and bad.split("=")[0].split(".")[-1] in res.stderr

@@ -71,23 +71,31 @@ def field_type(hint) -> Any:
     return Any
 
 
-def schema_of(component, target: str | None = None, *, exclude=(), partial: bool = False,
-              nested: dict | None = None) -> type:
-    """A schema dataclass of ``component``'s keyword parameters (annotations → types, defaults → defaults,
-    none → ``???``), with ``_target_`` (default: the component's import path) and ``_partial_`` when
-    ``partial`` (the run binds ``exclude``, e.g. the world model and γ). ``nested`` gives the schemas of
-    parameters that are config nodes themselves."""
-    nested = nested or {}
+def _parameters(component, inherit: bool) -> list[tuple[str, inspect.Parameter, dict]]:
+    """(name, parameter, type hints) of ``component``'s signature (no ``self``); with ``inherit``, a class whose
+    ``__init__`` takes ``**options`` gets the parameters of its base class's ``__init__`` after its own (a subclass
+    that passes its options on: a plugin's loss or planner)."""
     fn = component.__init__ if inspect.isclass(component) else component
     hints = typing.get_type_hints(fn)
+    params = list(inspect.signature(fn).parameters.items())[1 if inspect.isclass(component) else 0:]
+    out = [(n, p, hints) for n, p in params]
+    if inherit and inspect.isclass(component) and any(p.kind == p.VAR_KEYWORD for _, p in params):
+        base = next(c for c in component.__mro__[1:] if "__init__" in vars(c))
+        own = {n for n, _ in params}
+        out += [(n, p, h) for n, p, h in _parameters(base, inherit) if n not in own]
+    return out
+
+
+def schema_of(component, target: str | None = None, *, exclude=(), partial: bool = False,
+              inherit: bool = False) -> type:
+    """A schema dataclass of ``component``'s keyword parameters (annotations → types, defaults → defaults,
+    none → ``???``), with ``_target_`` (default: the component's import path) and ``_partial_`` when
+    ``partial`` (the run binds ``exclude``, e.g. the world model and γ). ``inherit``: a subclass taking
+    ``**options`` has its base class's options too (:func:`_parameters`)."""
     target = target or f"{component.__module__}.{component.__qualname__}"
     fields = [("_target_", str, target)] + ([("_partial_", bool, True)] if partial else [])
-    params = list(inspect.signature(fn).parameters.items())[1 if inspect.isclass(component) else 0:]  # no self
-    for name, p in params:
+    for name, p, hints in _parameters(component, inherit):
         if name in exclude or p.kind in (p.VAR_POSITIONAL, p.VAR_KEYWORD):
-            continue
-        if name in nested:
-            fields.append((name, nested[name], dataclasses.field(default_factory=nested[name])))
             continue
         kind = field_type(hints.get(name, Any))
         default = MISSING if p.default is p.empty else p.default
@@ -103,41 +111,48 @@ def schema_of(component, target: str | None = None, *, exclude=(), partial: bool
     return schema
 
 
-def buffer_schema(sampler: type, transform: bool = False) -> type:
-    """``WindowReplayBuffer(storage=, sampler=, transform=)`` with the sampler's schema (and the amplifier's)."""
+def buffer_schema() -> type:
+    """``WindowReplayBuffer(storage=, sampler=, transform=)``: the storage typed here, the sampler and the transform
+    by their own groups' schemas (``conf/buffer/sampler/``, ``conf/buffer/transform/``)."""
     storage = schema_of(LazyTensorStorage, "torchrl.data.LazyTensorStorage")
-    sampler_schema = schema_of(sampler)
-    amp = schema_of(NegativeRewardAmplifier, "replay.NegativeRewardAmplifier")
     fields = [("_target_", str, "replay.WindowReplayBuffer"),
               ("storage", storage, dataclasses.field(default_factory=storage)),
-              ("sampler", sampler_schema, dataclasses.field(default_factory=sampler_schema)),
+              ("sampler", Any, MISSING),
               ("batch_size", int, MISSING),
-              ("transform", Optional[amp], dataclasses.field(default_factory=amp) if transform else None)]
-    schema = dataclasses.make_dataclass(f"{sampler.__name__}BufferSchema", fields)
+              ("transform", Any, None)]
+    schema = dataclasses.make_dataclass("WindowReplayBufferSchema", fields)
     schema.__module__ = __name__
     return schema
 
 
-_RUN = ("env", "run")   # what every agent is given by the run besides its options
-_LOSS = schema_of(TDMPC2Loss, "losses.TDMPC2Loss", partial=True,
-                  exclude=("world_model", "discount", "surprise_coef", "surprise_target", "seed"))
-_PLANNER = schema_of(MPPIPlanner, "modules.MPPIPlanner", partial=True,
-                     exclude=("world_model", "discount", "horizon", "seed", "precision"))
-_ESTIMATOR = ("world_model", "gamma", "generator", "value_network")   # bound by the agent
+#: the parameters the run binds (not options of a config node): every agent's, those TD-MPC2's agent passes to its
+#: loss and planner (training.agents.tdmpc2), those an agent passes to its value estimator
+BOUND = {"agent": ("env", "run"),
+         "loss": ("world_model", "discount", "surprise_coef", "surprise_target", "seed"),
+         "planner": ("world_model", "discount", "horizon", "seed", "precision"),
+         "value": ("world_model", "gamma", "generator", "value_network")}
+_RUN = BOUND["agent"]
+_LOSS = schema_of(TDMPC2Loss, "losses.TDMPC2Loss", partial=True, exclude=BOUND["loss"])
+_PLANNER = schema_of(MPPIPlanner, "modules.MPPIPlanner", partial=True, exclude=BOUND["planner"])
+_ESTIMATOR = BOUND["value"]
 
 #: (group, option) → schema; ``conf/<group>/<file>.yaml`` lists ``base_<option>`` first in its defaults
 SCHEMAS = {
     ("env", "botevade"): BotEvadeEnvConfig,
     ("model", "world_model"): schema_of(ModelConfig, "modules.ModelConfig", exclude=("obs_dim", "action_dim")),
-    ("agent", "tdmpc2"): schema_of(TDMPC2Agent, exclude=_RUN, nested={"loss": _LOSS, "planner": _PLANNER}),
+    ("agent", "tdmpc2"): schema_of(TDMPC2Agent, exclude=_RUN),
+    ("agent/loss", "tdmpc2"): _LOSS,
+    ("agent/planner", "mppi"): _PLANNER,
     ("agent", "sac"): schema_of(SACAgent, exclude=_RUN),
     ("agent", "dqn"): schema_of(DQNAgent, exclude=_RUN),
     ("agent", "bc"): schema_of(BCAgent, exclude=_RUN),
     ("agent", "cql"): schema_of(CQLAgent, exclude=_RUN),
     ("agent", "iql"): schema_of(IQLAgent, exclude=_RUN),
-    ("buffer", "uniform"): buffer_schema(WindowSampler),
-    ("buffer", "per"): buffer_schema(PrioritizedWindowSampler),
-    ("buffer", "tisb"): buffer_schema(TISBSampler, transform=True),
+    ("buffer", "buffer"): buffer_schema(),
+    ("buffer/sampler", "window"): schema_of(WindowSampler),
+    ("buffer/sampler", "prioritized"): schema_of(PrioritizedWindowSampler),
+    ("buffer/sampler", "tisb"): schema_of(TISBSampler),
+    ("buffer/transform", "amplify"): schema_of(NegativeRewardAmplifier, "replay.NegativeRewardAmplifier"),
     ("value", "variance_penalized"): schema_of(VariancePenalizedTarget, "losses.VariancePenalizedTarget",
                                                partial=True, exclude=_ESTIMATOR),
     ("value", "variance_penalized_q"): schema_of(VariancePenalizedTD0Estimator, "losses.VariancePenalizedTD0Estimator",
@@ -225,7 +240,7 @@ RENAMED = {
     "buffer.options.amplification": "buffer.transform.factor",
     "buffer.options.amplified_key": "buffer.transform.out_key (and agent.loss.reward_key / target_reward_key)",
     "buffer.options.amplify": "buffer.transform=null (false) ",
-    "buffer.options.rebalance": "buffer.sampler._target_=replay.WindowSampler (false)",
+    "buffer.options.rebalance": "buffer/sampler=window (false)",
     "buffer.options.": "buffer.sampler.",
     "buffer.amplify_targets": "agent.loss.reward_key / agent.loss.target_reward_key (the keys the loss reads)",
     "buffer.kind": "nothing (the agent checks the sampler it is given)",

@@ -1,6 +1,8 @@
 # TD-MPC2 (official defaults, docs/TD_MPC2.md §Defaults; the authors' fork differs where noted, §Fork).
 defaults:
   - base_tdmpc2
+  - loss: tdmpc2            # agent/loss=<option>: conf/agent/loss/
+  - planner: mppi           # agent/planner=lite | <option>: conf/agent/planner/
   - _self_
 _target_: training.agents.tdmpc2.TDMPC2Agent
 horizon: 3
@@ -18,12 +20,3 @@ tau: 0.01                 # Polyak rate of the target Q heads
                           # (docs/BENCHMARKS.md "torch.compile"). Off by default: compiled updates differ from eager
                           # at rounding level, which compounds over a run (the committed results are eager)
 train_mpc: true           # plan while collecting (false: act with the policy prior; eval follows eval.mpc)
-loss:                     # options and official defaults: the signature of losses.TDMPC2Loss (rho, the coefficients,
-                          # policy_q avg | min, policy_loss official | fork, scale_tau, reward_key / target_reward_key:
-                          # the replay keys the reward model and the TD target read, e.g. TISB's amplified key)
-  _target_: losses.TDMPC2Loss
-  _partial_: true         # called with the world model
-planner:                  # options and official defaults: the signature of modules.MPPIPlanner (iterations 6, the
-                          # fork 5; plan_value avg | min (fork); train_noise 1, the fork 0; ...)
-  _target_: modules.MPPIPlanner
-  _partial_: true

@@ -1,10 +1,6 @@
-# TD-MPC2 with a CPU planning budget (docs/TD_MPC2.md §CPU cost, "lite planning"): 128 samples, 3 iterations, 16 elites,
-# 8 policy trajectories — about 8x cheaper per plan than the official 512 x 6. Everything else as tdmpc2.
+# TD-MPC2 with a CPU planning budget: the lite planner (agent/planner=lite, docs/TD_MPC2.md §CPU cost). Everything
+# else as tdmpc2.
 defaults:
   - tdmpc2
+  - override planner: lite
   - _self_
-planner:
-  num_samples: 128
-  iterations: 3
-  num_elites: 16
-  num_pi_trajs: 8

@@ -1,14 +1,6 @@
-# Proportional prioritized replay over window starts (Schaul et al. 2016; pure PyTorch): replay.PrioritizedWindowSampler,
-# whose signature has the options and defaults (alpha 0.6, beta 0.4 -> beta_end 1.0 over beta_steps, eps;
-# beta_steps null = the run's number of updates, so beta reaches beta_end at the last update).
+# Proportional prioritized replay over window starts (Schaul et al. 2016): uniform replay with
+# buffer/sampler=prioritized (replay.PrioritizedWindowSampler).
 defaults:
-  - base_per
+  - uniform
+  - override sampler: prioritized
   - _self_
-_target_: replay.WindowReplayBuffer
-batch_size: ${batch_size}
-storage:
-  _target_: torchrl.data.LazyTensorStorage
-  max_size: ${buffer_capacity}
-sampler:
-  _target_: replay.PrioritizedWindowSampler
-  slice_len: ${oc.select:agent.horizon,1}
