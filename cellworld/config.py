@@ -138,8 +138,9 @@ class BotEvadeConfig:
 
 
 def _env_schema() -> type:
-    """The config schema of ``conf/env`` (registered as ``env/base_botevade``): ``_target_`` = :class:`BotEvadeEnv`
-    and the fields, types and defaults of :class:`BotEvadeConfig` (mutable, so that Hydra can merge into it)."""
+    """The config schema of ``conf/env`` (the demo registers it as ``schema/env/<option>``): ``_target_`` =
+    :class:`BotEvadeEnv` and the fields, types and defaults of :class:`BotEvadeConfig` (mutable, so that Hydra can
+    merge into it)."""
     hints = typing.get_type_hints(BotEvadeConfig)
     schema = dataclasses.make_dataclass("BotEvadeEnvConfig", [("_target_", str, "cellworld.BotEvadeEnv")] + [
         (f.name, hints[f.name], f.default) for f in fields(BotEvadeConfig)])

@@ -25,11 +25,14 @@ from .render import write_video
 
 
 def register_configs() -> None:
-    """Store the schemas the demo's config extends, ``env/base_botevade`` and ``policy/base_<option>``, in Hydra's
-    ConfigStore (the training app registers the env's with its own: training/configs.py)."""
+    """Store the schemas ``conf/demo.yaml`` merges under its choices in Hydra's ConfigStore: ``schema/env/<option>``
+    (every env option builds :class:`cellworld.BotEvadeEnv`) and ``schema/policy/<option>`` (the training app
+    derives the env's from the same class: training/configs.py)."""
     cs = ConfigStore.instance()
-    for (group, option), node in {("env", "botevade"): BotEvadeEnvConfig, **POLICY_SCHEMAS}.items():
-        cs.store(group=group, name=f"base_{option}", node=node)
+    for f in sorted((pathlib.Path(__file__).resolve().parents[1] / "conf" / "env").glob("*.yaml")):
+        cs.store(group="schema/env", name=f.stem, node=BotEvadeEnvConfig, package="env")
+    for (group, option), node in POLICY_SCHEMAS.items():
+        cs.store(group=f"schema/{group}", name=option, node=node, package=group)
 
 
 register_configs()

@@ -2,6 +2,8 @@
 #   python -m cellworld.demo                      # defaults below
 #   python -m cellworld.demo policy=cautious episodes=64 num_envs=16 env=paper_text
 defaults:
+  - optional schema/env@env: ${env}         # the schema of each choice: its class's options (cellworld.demo)
+  - optional schema/policy@policy: ${policy}
   - env: botevade
   - policy: random
   - _self_

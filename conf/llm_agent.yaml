@@ -3,6 +3,8 @@
 #   backend=openai: any OpenAI-compatible endpoint (OPENAI_API_KEY, OPENAI_BASE_URL; GPT-4o with the picture by default)
 #   backend=fake  : deterministic stand-in for tests and dry runs
 defaults:
+  - optional schema/env@env: ${env}         # the schema of each choice (llm_agent.run)
+  - optional schema/backend@backend: ${backend}
   - env: botevade
   - backend: local
   - _self_

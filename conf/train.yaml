@@ -5,6 +5,20 @@
 defaults:
   - base_train             # the schema of the keys below (training.configs.TrainSchema)
   - _self_
+  # the schema of each group's choice: its class's signature (training.configs.register_tree, a scan of conf/)
+  - optional schema/env@env: ${choice:env}
+  - optional schema/agent@agent: ${choice:agent}
+  - optional schema/agent/loss@agent.loss: ${choice:agent/loss}
+  - optional schema/agent/planner@agent.planner: ${choice:agent/planner}
+  - optional schema/model@model: ${choice:model}
+  - optional schema/buffer@buffer: ${choice:buffer}
+  - optional schema/buffer/sampler@buffer.sampler: ${choice:buffer/sampler}
+  - optional schema/buffer/transform@buffer.transform: ${choice:buffer/transform}
+  - optional schema/value@value: ${choice:value}
+  - optional schema/intrinsic@intrinsic: ${choice:intrinsic}
+  - optional schema/logger@logger: ${choice:logger}
+  - optional schema/data@data: ${choice:data}
+  - data: null             # offline datasets for agent=bc|cql|iql (their files choose data=mice)
   - env: fixed_length      # the authors' TD-MPC2 training wrapper: 300-step episodes, frozen +1 after the goal
   - agent: tdmpc2_lite    # tdmpc2 = the official 512 x 6 planner; sac | dqn (online), bc | cql | iql (offline)
   - model: small           # TD-MPC2's world model (unused by the other agents)
@@ -12,7 +26,6 @@ defaults:
   - value: td
   - intrinsic: none
   - logger: csv
-  - data: null             # offline datasets for agent=bc|cql|iql (they default to data=mice)
   - preset: null           # cpu | paper: the sizes of the paper's comparison (training.reproduce)
   - experiment: null
   - debug: null

@@ -36,22 +36,24 @@ import traceback
 import hydra
 import numpy as np
 import torch
+from hydra.core.config_store import ConfigStore
 from hydra.core.hydra_config import HydraConfig
 from hydra.types import RunMode
 from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 
-import training  # noqa: F401  (registers the config schemas that conf/env extends)
 import analysis.stored  # noqa: F401  (registers the launch_id resolver of the output directory)
 from analysis.jsonio import write_json
 from cellworld.listing import describe_dir
-from training.configs import register_configs
+from training.configs import CONF, register_tree
 from training.targets import check_targets
 
 from .factory import SCHEMAS as BACKEND_SCHEMAS
 from .scrub import Scrubber, check_config_keys, refuse_key_on_command_line, scrub_files
 
-register_configs(BACKEND_SCHEMAS)  # conf/backend/*.yaml extend backend/base_<option>
+register_tree(CONF, ("env",))  # the schemas conf/llm_agent.yaml merges under its choices
+for (_group, _option), _node in BACKEND_SCHEMAS.items():
+    ConfigStore.instance().store(group=f"schema/{_group}", name=_option, node=_node, package=_group)
 
 os.environ.setdefault("RL_WARNINGS", "0")
 log = logging.getLogger(__name__)

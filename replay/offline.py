@@ -15,8 +15,6 @@ Rows are grouped episode by episode, so the window samplers of :mod:`replay` (un
 from __future__ import annotations
 
 import pathlib
-from dataclasses import dataclass
-from typing import Iterable, List, Optional
 
 import torch
 from tensordict import TensorDict
@@ -67,7 +65,7 @@ def _load(path: pathlib.Path, world: str) -> Trajectories:
     return load_mouse([path], world=world)
 
 
-def build_offline_dataset(paths: Iterable | None = None, observation: str = "full11", world: str = "21_05",
+def build_offline_dataset(paths: list[str] | None = None, observation: str = "full11", world: str = "21_05",
                           device="cpu") -> TensorDict:
     """Transitions of the mouse JSON files / folders and ``*.traj.pt`` rollouts in ``paths`` (``None``: the shipped
     mouse episodes), with ``observation`` in the given layout. Raises ``FileNotFoundError`` for a missing path
@@ -97,13 +95,3 @@ def build_offline_dataset(paths: Iterable | None = None, observation: str = "ful
     if data is None or data.shape[0] == 0:
         raise ValueError(f"no transitions in {paths}")
     return data.to(device)
-
-
-# ---------------------------------------------------------------------------------------------- config schema
-@dataclass
-class OfflineDataConfig:
-    """Schema of ``conf/data/*.yaml``: :func:`build_offline_dataset` of ``paths``; the run supplies the env's
-    ``observation`` layout, ``world`` and the device."""
-
-    _target_: str = "replay.offline.build_offline_dataset"
-    paths: Optional[List[str]] = None         # None: the shipped mouse episodes

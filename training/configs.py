@@ -1,20 +1,25 @@
-"""Config schemas, derived from the signatures of the classes the configs build, and the start-up plugin hook.
+"""Config schemas, derived from the ``_target_`` of every config node by one scan of ``conf/``, and the start-up
+plugin hook.
 
 A component's signature is its schema: :func:`schema_of` turns a class's (or function's) keyword parameters —
 their types and defaults — into a dataclass, so an option and its default are written once, in the class.
-Each ``conf/<group>/<option>.yaml`` extends its schema through its defaults list (``- base_<option>`` then
-``- _self_``), so a key the class does not take, a value of the wrong type or a choice outside a ``Literal``
-fails when Hydra composes (``buffer.sampler.fractoin=0.5``, ``buffer.sampler.mode=poool``, ``num_envs=2.5``).
-The YAML files set only what differs from the signature's defaults.
+:func:`register_tree` scans a config folder (``conf/``, and a plugin's ``hydra.searchpath`` folder): the node of
+every ``<group>/<option>.yaml`` (or the one it extends in its defaults list) names its class, whose schema is
+stored as ``schema/<group>/<option>``; ``conf/train.yaml`` merges the schema of each group's choice under the
+file (``- optional schema/buffer/sampler@buffer.sampler: ${choice:buffer/sampler}``). So a key the class does not
+take, a value of the wrong type or a choice outside a ``Literal`` fails when Hydra composes
+(``buffer.sampler.fractoin=0.5``, ``buffer.sampler.mode=poool``, ``num_envs=2.5``), whatever group or depth the
+node sits at, and the YAML files set only what differs from the signature's defaults. The parameters the run
+binds (the world model, γ, the env's sizes) are not options: :data:`BOUND`.
 
-Nested nodes are built as they are written: a buffer node names its ``storage``, ``sampler`` and ``transform``
-(torchrl's ``ReplayBuffer(storage=, sampler=, transform=)``), a value node names its estimator class with
-``_partial_: true`` (the agent binds the world model and γ), and :func:`training.setup.build` instantiates them
-in one place.
+Nested nodes are built as they are written: a buffer node names its ``storage``, and pulls in its ``sampler`` and
+``transform`` from their groups (torchrl's ``ReplayBuffer(storage=, sampler=, transform=)``), a value node names
+its estimator class with ``_partial_: true`` (the agent binds the world model and γ), and
+:func:`training.setup.build` instantiates them in one place.
 
 Plugins (``docs/EXTENDING.md``): ``plugins=[mypkg]`` on the command line imports ``mypkg`` before Hydra composes
-(:func:`load_plugins`, called by the entry points), so it can :func:`register` schemas of its own; its YAML files
-come from ``hydra.searchpath=[file://<folder>]``.
+(:func:`load_plugins`, called by the entry points), and its YAML files, from ``hydra.searchpath=[file://<folder>]``,
+are scanned like ``conf/``: a plugin is its module and its YAML files, nothing registered by hand.
 """
 from __future__ import annotations
 
@@ -22,28 +27,34 @@ import dataclasses
 import enum
 import importlib
 import inspect
+import pathlib
 import sys
 import types
 import typing
 from typing import Any, List, Optional
 
+import yaml
 from hydra.core.config_store import ConfigStore
-from omegaconf import MISSING
-from torchrl.data import LazyTensorStorage
+from hydra.utils import get_object
+from omegaconf import MISSING, OmegaConf
 
-from cellworld.config import BotEvadeEnvConfig
-from losses import TDMPC2Loss, VariancePenalizedTarget, VariancePenalizedTD0Estimator
-from modules import MPPIPlanner
-from modules.world_model import ModelConfig
-from replay import NegativeRewardAmplifier, PrioritizedWindowSampler, TISBSampler, WindowSampler
-from replay.offline import OfflineDataConfig
-
-from .agents import BCAgent, CQLAgent, DQNAgent, IQLAgent, SACAgent, TDMPC2Agent
-from .intrinsic import LatentSurprise, NoIntrinsic, SMiRL
-from .logger import LoggerConfig
-
+CONF = pathlib.Path(__file__).resolve().parents[1] / "conf"
 _PRIMITIVE = (int, float, bool, str)
 _CHOICES: dict[tuple, type] = {}
+#: the first module names of the project's packages (a subclass's ``**options`` are followed into their classes)
+_PROJECT = ("cellworld", "modules", "losses", "replay", "training", "llm_agent")
+
+#: the parameters of a node's class that the run binds, by where the node sits: not options of the config
+BOUND = {"env": ("num_envs", "device", "config", "dtype", "compile_engine"),
+         "model": ("obs_dim", "action_dim"),
+         "agent": ("env", "run"),
+         "agent.loss": ("world_model", "discount", "surprise_coef", "surprise_target", "seed"),
+         "agent.planner": ("world_model", "discount", "horizon", "seed", "precision"),
+         "value": ("world_model", "gamma", "generator", "value_network"),
+         "buffer": ("seed", "priority_key"),
+         "data": ("observation", "world", "device"),
+         "logger": ("run_dir", "config", "resume_step"),
+         "intrinsic": ()}
 
 
 def _choices(values: tuple) -> type:
@@ -54,10 +65,10 @@ def _choices(values: tuple) -> type:
 
 
 def field_type(hint) -> Any:
-    """The OmegaConf type of an annotation: primitives, ``Optional``, ``List``, ``Literal`` of strings (an Enum),
-    else ``Any`` (checked by the class itself)."""
+    """The OmegaConf type of an annotation: primitives, ``Optional``, ``List``, ``Literal`` of strings (an Enum), a
+    dataclass, else ``Any`` (checked by the class itself)."""
     origin, args = typing.get_origin(hint), typing.get_args(hint)
-    if hint in _PRIMITIVE:
+    if hint in _PRIMITIVE or (isinstance(hint, type) and dataclasses.is_dataclass(hint)):
         return hint
     if origin is typing.Literal and all(isinstance(a, str) and a.isidentifier() for a in args):
         return _choices(args)
@@ -71,36 +82,47 @@ def field_type(hint) -> Any:
     return Any
 
 
-def _parameters(component, inherit: bool) -> list[tuple[str, inspect.Parameter, dict]]:
-    """(name, parameter, type hints) of ``component``'s signature (no ``self``); with ``inherit``, a class whose
-    ``__init__`` takes ``**options`` gets the parameters of its base class's ``__init__`` after its own (a subclass
-    that passes its options on: a plugin's loss or planner)."""
+def _parameters(component) -> list[tuple[str, inspect.Parameter, dict, Any]]:
+    """(name, parameter, type hints, owner) of ``component``'s signature (no ``self``). A class whose ``__init__``
+    takes ``**options`` has, after its own, the fields of the dataclass its ``config`` parameter is annotated with
+    (the env: ``BotEvadeEnv(**options)`` → :class:`cellworld.config.BotEvadeConfig`), else the parameters of its
+    base class when that is one of this project's (a plugin's loss or planner passing its options on)."""
     fn = component.__init__ if inspect.isclass(component) else component
     hints = typing.get_type_hints(fn)
     params = list(inspect.signature(fn).parameters.items())[1 if inspect.isclass(component) else 0:]
-    out = [(n, p, hints) for n, p in params]
-    if inherit and inspect.isclass(component) and any(p.kind == p.VAR_KEYWORD for _, p in params):
+    out = [(n, p, hints, component) for n, p in params]
+    if not (inspect.isclass(component) and any(p.kind == p.VAR_KEYWORD for _, p in params)):
+        return out
+    own = {n for n, _ in params}
+    config = [a for a in typing.get_args(hints.get("config")) + (hints.get("config"),)
+              if isinstance(a, type) and dataclasses.is_dataclass(a)]
+    if config:
+        more = _parameters(config[0])
+    else:
         base = next(c for c in component.__mro__[1:] if "__init__" in vars(c))
-        own = {n for n, _ in params}
-        out += [(n, p, h) for n, p, h in _parameters(base, inherit) if n not in own]
-    return out
+        more = _parameters(base) if base.__module__.split(".")[0] in _PROJECT else []
+    return out + [row for row in more if row[0] not in own]
 
 
 def schema_of(component, target: str | None = None, *, exclude=(), partial: bool = False,
-              inherit: bool = False) -> type:
+              nested: dict | None = None) -> type:
     """A schema dataclass of ``component``'s keyword parameters (annotations → types, defaults → defaults,
     none → ``???``), with ``_target_`` (default: the component's import path) and ``_partial_`` when
-    ``partial`` (the run binds ``exclude``, e.g. the world model and γ). ``inherit``: a subclass taking
-    ``**options`` has its base class's options too (:func:`_parameters`)."""
+    ``partial`` (the run binds ``exclude``, e.g. the world model and γ). ``nested``: the schemas of parameters
+    whose values are config nodes themselves (a buffer's ``storage``)."""
+    nested = nested or {}
     target = target or f"{component.__module__}.{component.__qualname__}"
     fields = [("_target_", str, target)] + ([("_partial_", bool, True)] if partial else [])
-    for name, p, hints in _parameters(component, inherit):
+    for name, p, hints, owner in _parameters(component):
         if name in exclude or p.kind in (p.VAR_POSITIONAL, p.VAR_KEYWORD):
+            continue
+        if name in nested:
+            fields.append((name, nested[name], dataclasses.field(default_factory=nested[name])))
             continue
         kind = field_type(hints.get(name, Any))
         default = MISSING if p.default is p.empty else p.default
         if repr(default) == "<factory>":                    # a dataclass field's default_factory
-            default = {f.name: f for f in dataclasses.fields(component)}[name].default_factory()
+            default = {f.name: f for f in dataclasses.fields(owner)}[name].default_factory()
         if isinstance(default, (list, dict, tuple)):
             default = dataclasses.field(default_factory=lambda d=default: list(d) if isinstance(d, tuple) else d.copy())
         elif isinstance(default, str) and isinstance(kind, type) and issubclass(kind, enum.Enum):
@@ -111,58 +133,96 @@ def schema_of(component, target: str | None = None, *, exclude=(), partial: bool
     return schema
 
 
-def buffer_schema() -> type:
-    """``WindowReplayBuffer(storage=, sampler=, transform=)``: the storage typed here, the sampler and the transform
-    by their own groups' schemas (``conf/buffer/sampler/``, ``conf/buffer/transform/``)."""
-    storage = schema_of(LazyTensorStorage, "torchrl.data.LazyTensorStorage")
-    fields = [("_target_", str, "replay.WindowReplayBuffer"),
-              ("storage", storage, dataclasses.field(default_factory=storage)),
-              ("sampler", Any, MISSING),
-              ("batch_size", int, MISSING),
-              ("transform", Any, None)]
-    schema = dataclasses.make_dataclass("WindowReplayBufferSchema", fields)
-    schema.__module__ = __name__
-    return schema
+def node_schema(node: dict, where: str) -> type:
+    """The schema of a config node that names its class (``_target_``), sitting at ``where`` (``buffer``,
+    ``agent.loss``): the class's signature less what the run binds there (:data:`BOUND`), ``_partial_`` if the
+    node has it, and the schemas of the nested nodes that name a class of their own (a buffer's ``storage``)."""
+    nested = {k: node_schema(v, f"{where}.{k}") for k, v in node.items()
+              if isinstance(v, dict) and isinstance(v.get("_target_"), str)}
+    return schema_of(get_object(node["_target_"]), node["_target_"], exclude=BOUND.get(where, ()),
+                     partial=node.get("_partial_") is True, nested=nested)
 
 
-#: the parameters the run binds (not options of a config node): every agent's, those TD-MPC2's agent passes to its
-#: loss and planner (training.agents.tdmpc2), those an agent passes to its value estimator
-BOUND = {"agent": ("env", "run"),
-         "loss": ("world_model", "discount", "surprise_coef", "surprise_target", "seed"),
-         "planner": ("world_model", "discount", "horizon", "seed", "precision"),
-         "value": ("world_model", "gamma", "generator", "value_network")}
-_RUN = BOUND["agent"]
-_LOSS = schema_of(TDMPC2Loss, "losses.TDMPC2Loss", partial=True, exclude=BOUND["loss"])
-_PLANNER = schema_of(MPPIPlanner, "modules.MPPIPlanner", partial=True, exclude=BOUND["planner"])
-_ESTIMATOR = BOUND["value"]
+def _merge(base: dict, top: dict) -> dict:
+    out = dict(base)
+    for k, v in top.items():
+        out[k] = _merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
+    return out
 
-#: (group, option) → schema; ``conf/<group>/<file>.yaml`` lists ``base_<option>`` first in its defaults
-SCHEMAS = {
-    ("env", "botevade"): BotEvadeEnvConfig,
-    ("model", "world_model"): schema_of(ModelConfig, "modules.ModelConfig", exclude=("obs_dim", "action_dim")),
-    ("agent", "tdmpc2"): schema_of(TDMPC2Agent, exclude=_RUN),
-    ("agent/loss", "tdmpc2"): _LOSS,
-    ("agent/planner", "mppi"): _PLANNER,
-    ("agent", "sac"): schema_of(SACAgent, exclude=_RUN),
-    ("agent", "dqn"): schema_of(DQNAgent, exclude=_RUN),
-    ("agent", "bc"): schema_of(BCAgent, exclude=_RUN),
-    ("agent", "cql"): schema_of(CQLAgent, exclude=_RUN),
-    ("agent", "iql"): schema_of(IQLAgent, exclude=_RUN),
-    ("buffer", "buffer"): buffer_schema(),
-    ("buffer/sampler", "window"): schema_of(WindowSampler),
-    ("buffer/sampler", "prioritized"): schema_of(PrioritizedWindowSampler),
-    ("buffer/sampler", "tisb"): schema_of(TISBSampler),
-    ("buffer/transform", "amplify"): schema_of(NegativeRewardAmplifier, "replay.NegativeRewardAmplifier"),
-    ("value", "variance_penalized"): schema_of(VariancePenalizedTarget, "losses.VariancePenalizedTarget",
-                                               partial=True, exclude=_ESTIMATOR),
-    ("value", "variance_penalized_q"): schema_of(VariancePenalizedTD0Estimator, "losses.VariancePenalizedTD0Estimator",
-                                                 partial=True, exclude=_ESTIMATOR),
-    ("intrinsic", "none"): schema_of(NoIntrinsic, "training.intrinsic.NoIntrinsic"),
-    ("intrinsic", "smirl"): schema_of(SMiRL, "training.intrinsic.SMiRL"),
-    ("intrinsic", "smirl_latent"): schema_of(LatentSurprise, "training.intrinsic.LatentSurprise"),
-    ("logger", "logger"): LoggerConfig,
-    ("data", "mice"): OfflineDataConfig,
-}
+
+def scan(root, groups=None) -> dict[tuple[str, str], tuple[str, dict]]:
+    """``(group, option)`` → (where its node sits, the node as its file and the files it extends write it) of
+    every ``<group>/<option>.yaml`` under ``root`` (in the top-level ``groups``; None: all) whose node names a
+    class; a file extends another of its group through a plain entry of its defaults list (``- botevade``)."""
+    root = pathlib.Path(root)
+    raw: dict[tuple[str, str], tuple[str, dict, list]] = {}
+    for f in sorted(root.rglob("*.yaml")):
+        rel = f.relative_to(root)
+        if len(rel.parts) < 2 or rel.parts[0] == "hydra" or (groups is not None and rel.parts[0] not in groups):
+            continue
+        group, text = "/".join(rel.parts[:-1]), f.read_text()
+        where = group.replace("/", ".")
+        for line in text.splitlines()[:3]:
+            if line.startswith("# @package"):
+                where = line.split("@package", 1)[1].strip()
+        data = yaml.safe_load(text) or {}
+        if not isinstance(data, dict):
+            continue
+        if where == "_global_":                             # an agent file setting training keys too: its node
+            where, sub = group.replace("/", "."), data
+            for part in where.split("."):
+                sub = sub.get(part) if isinstance(sub, dict) else None
+            data = {**(sub if isinstance(sub, dict) else {}), "defaults": data.get("defaults")}
+        raw[(group, rel.stem)] = (where, {k: v for k, v in data.items() if k != "defaults"},
+                                  [d for d in data.get("defaults") or [] if isinstance(d, str)])
+
+    def node(key, seen=()) -> dict:
+        where, own, parents = raw[key]
+        out: dict = {}
+        for parent in parents:
+            if parent != "_self_" and (key[0], parent) in raw and (key[0], parent) not in seen:
+                out = _merge(out, node((key[0], parent), seen + (key,)))
+        return _merge(out, own)
+
+    out = {}
+    for key, (where, _, _) in raw.items():
+        n = node(key)
+        if isinstance(n.get("_target_"), str):
+            out[key] = (where, n)
+    return out
+
+
+#: the top-level config groups of the training app (``conf/train.yaml``)
+TRAIN_GROUPS = ("env", "agent", "model", "buffer", "value", "intrinsic", "logger", "data")
+
+
+def register_tree(root, groups=None) -> list[str]:
+    """Store the schema of every option under ``root`` (in ``groups``) that names a class (:func:`scan`,
+    :func:`node_schema`) as ``schema/<group>/<option>`` in Hydra's ConfigStore, at its node's place; returns the
+    ``<group>/<option>`` names.
+
+    Raises:
+        ValueError: an option's ``_target_`` cannot be imported, naming its file."""
+    cs = ConfigStore.instance()
+    names = []
+    for (group, option), (where, n) in scan(root, groups).items():
+        try:
+            schema = node_schema(n, where)
+        except (ImportError, AttributeError) as e:
+            raise ValueError(f"{root}/{group}/{option}.yaml: its _target_ {n['_target_']!r} cannot be imported "
+                             f"({type(e).__name__}: {e}); a plugin's module goes in plugins=[...]") from None
+        cs.store(group=f"schema/{group}", name=option, node=schema, package=where)
+        names.append(f"{group}/{option}")
+    return names
+
+
+def _choice(group: str, *, _root_) -> str:
+    """``${choice:<group>}`` in a defaults list: the option chosen for ``group`` (``"None"`` when none is)."""
+    return str(OmegaConf.select(_root_, group, default=None))
+
+
+if not OmegaConf.has_resolver("choice"):
+    OmegaConf.register_new_resolver("choice", _choice)
 
 
 @dataclasses.dataclass
@@ -220,19 +280,11 @@ class TrainSchema:
     debug: Any = None
 
 
-def register(schemas: dict) -> None:
-    """Store ``{(group, option): schema}`` as ``<group>/base_<option>`` in Hydra's ConfigStore (a plugin calls it
-    with its own, at import)."""
-    cs = ConfigStore.instance()
-    for (group, option), node in schemas.items():
-        cs.store(group=group, name=f"base_{option}", node=node)
-
-
-def register_configs(schemas: dict | None = None) -> None:
-    """Register :data:`SCHEMAS` (or ``schemas``) and the top-level ``base_train``."""
-    register(SCHEMAS if schemas is None else schemas)
-    if schemas is None:
-        ConfigStore.instance().store(name="base_train", node=TrainSchema)
+def register_configs() -> None:
+    """The schemas of the training app's options in ``conf/`` (:func:`register_tree`) and the top-level
+    ``base_train``."""
+    register_tree(CONF, TRAIN_GROUPS)
+    ConfigStore.instance().store(name="base_train", node=TrainSchema)
 
 
 #: old override spellings → the new ones (refused before composition, with the new spelling)
@@ -265,7 +317,8 @@ def check_spelling(overrides: list[str]) -> None:
 
 def load_plugins(argv: list[str] | None = None) -> list[str]:
     """The registration hook, run before Hydra composes: import the modules of ``plugins=[a,b]`` (or
-    ``plugins=a``) on the command line, so they can :func:`register` their schemas; refuse renamed keys and absurdly nested values."""
+    ``plugins=a``) on the command line, and register the schemas of the options in the ``hydra.searchpath=[file://...]``
+    folders (:func:`register_tree`); refuse renamed keys and absurdly nested values."""
     from analysis.stored import check_arguments
 
     args = sys.argv[1:] if argv is None else list(argv)
@@ -278,4 +331,9 @@ def load_plugins(argv: list[str] | None = None) -> list[str]:
             names += [n.strip() for n in value.split(",") if n.strip()]
     for n in names:
         importlib.import_module(n)
+    for a in args:                  # the plugins' YAML files: their schemas, like conf/'s
+        if a.lstrip("+").startswith("hydra.searchpath="):
+            for entry in a.split("=", 1)[1].strip("[]").split(","):
+                if entry.strip().startswith("file://"):
+                    register_tree(entry.strip()[len("file://"):], TRAIN_GROUPS)
     return names

@@ -14,8 +14,20 @@ from dataclasses import dataclass
 from typing import Optional
 
 
+@dataclass
+class WandbOptions:
+    """The options of ``RunLogger``'s ``wandb`` (a mapping of these keys; ``logger=wandb``)."""
+
+    mode: str = "offline"                     # offline | online | disabled (WANDB_MODE, if unset)
+    project: str = "micebench"
+    name: Optional[str] = None
+    group: Optional[str] = None
+    id: Optional[str] = None                  # resume this wandb run
+
+
 class RunLogger:
-    def __init__(self, run_dir, wandb: dict | None = None, config: dict | None = None, resume_step: int | None = None):
+    def __init__(self, run_dir, wandb: WandbOptions | None = None, config: dict | None = None,
+                 resume_step: int | None = None):
         self.dir = pathlib.Path(run_dir)
         self.dir.mkdir(parents=True, exist_ok=True)
         self._columns: dict[str, list[str]] = {}
@@ -73,21 +85,3 @@ class RunLogger:
         if self.wandb is not None:
             self.wandb.finish()
             self.wandb = None
-
-
-# ---------------------------------------------------------------------------------------------- config schemas
-@dataclass
-class WandbConfig:
-    mode: str = "offline"                     # offline | online | disabled (WANDB_MODE, if unset)
-    project: str = "micebench"
-    name: Optional[str] = None
-    group: Optional[str] = None
-    id: Optional[str] = None                  # resume this wandb run
-
-
-@dataclass
-class LoggerConfig:
-    """Schema of ``conf/logger/*.yaml``: CSV always, wandb when ``wandb`` is set."""
-
-    _target_: str = "training.logger.RunLogger"
-    wandb: Optional[WandbConfig] = None

@@ -2,8 +2,7 @@
 # Discrete CQL on offline data: TorchRL's discrete-CQL example settings (the authors' are not documented).
 # A "step" is one update; evaluated in the arena with discrete actions and the 11-field observation.
 defaults:
-  - base_cql@agent     # the schema of agent (training.agents.configs)
-  - /data/base_mice@data  # the schema of data (replay.offline)
+  - override /data: mice   # the shipped mouse episodes; data.paths=[<files or folders>] for others
   - _self_
 agent:
   _target_: training.agents.cql.CQLAgent
@@ -16,8 +15,6 @@ env:
   action: discrete
   observation: full11     # models fitted on mouse data see the 11 original fields
   episode_mode: terminate
-data:                     # = data=mice; pass data.paths=[<files or folders>] for other episodes
-  _target_: replay.offline.build_offline_dataset
 discount: 0.99
 batch_size: 256
 total_steps: 20000        # updates

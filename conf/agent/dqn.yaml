@@ -1,9 +1,6 @@
 # @package _global_
 # Double DQN on the discrete free-cell action (295 cells): the authors' stable-baselines3 script and its library
 # defaults (docs/PAPER.md §Model-free baselines). The authors fed the raw 11-field observation: env.observation=full11.
-defaults:
-  - base_dqn@agent     # the schema of agent (training.agents.configs)
-  - _self_
 agent:
   _target_: training.agents.dqn.DQNAgent
   hidden: [64, 64]

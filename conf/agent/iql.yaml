@@ -2,8 +2,7 @@
 # Discrete IQL on offline data, the paper's "mouse policy": the authors' Cellworld_Offline settings
 # (docs/PAPER.md §Offline RL). A "step" is one update; evaluated in the arena with discrete actions, 11 fields.
 defaults:
-  - base_iql@agent     # the schema of agent (training.agents.configs)
-  - /data/base_mice@data  # the schema of data (replay.offline)
+  - override /data: mice   # the shipped mouse episodes; data.paths=[<files or folders>] for others
   - _self_
 agent:
   _target_: training.agents.iql.IQLAgent
@@ -19,8 +18,6 @@ env:
   action: discrete
   observation: full11
   episode_mode: terminate
-data:                     # = data=mice; pass data.paths=[<files or folders>] for other episodes
-  _target_: replay.offline.build_offline_dataset
 discount: 0.99
 batch_size: 256
 total_steps: 20000        # updates

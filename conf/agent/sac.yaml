@@ -1,9 +1,6 @@
 # @package _global_
 # SAC on the continuous (x, y, wait) action: the authors' stable-baselines3 script
 # (docs/PAPER.md §Model-free baselines).
-defaults:
-  - base_sac@agent     # the schema of agent (training.agents.configs)
-  - _self_
 agent:
   _target_: training.agents.sac.SACAgent
   hidden: [256, 256]

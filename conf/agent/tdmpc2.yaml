@@ -1,6 +1,5 @@
 # TD-MPC2 (official defaults, docs/TD_MPC2.md §Defaults; the authors' fork differs where noted, §Fork).
 defaults:
-  - base_tdmpc2
   - loss: tdmpc2            # agent/loss=<option>: conf/agent/loss/
   - planner: mppi           # agent/planner=lite | <option>: conf/agent/planner/
   - _self_

@@ -1,7 +1,4 @@
 # Deterministic stand-in: steps of `step` towards the goal with a seeded random turn (or cycles `replies`).
-defaults:
-  - base_fake
-  - _self_
 _target_: llm_agent.backends.FakeBackend
 kind: fake
 step: 0.15

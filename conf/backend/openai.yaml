@@ -1,8 +1,5 @@
 # Any OpenAI-compatible chat-completions endpoint. null values fall back to OPENAI_MODEL / OPENAI_BASE_URL (base
 # URL default https://api.openai.com/v1). The key is read from the environment only (needed except on 127.0.0.1).
-defaults:
-  - base_openai
-  - _self_
 _target_: llm_agent.openai_client.OpenAIBackend
 kind: openai
 model: null               # null: $OPENAI_MODEL or gpt-4o

@@ -2,7 +2,6 @@
 # sampler is its own group (buffer/sampler=window | prioritized | tisb). Options and defaults: the signatures of
 # replay.WindowReplayBuffer and torchrl's LazyTensorStorage.
 defaults:
-  - base_buffer
   - sampler: window
   - _self_
 _target_: replay.WindowReplayBuffer

@@ -1,8 +1,5 @@
 # BotEvade as the code the paper ran (cellworld_gym 0.0.139 / cellworld_game 0.0.187-0.0.193).
 # Every key is an option of cellworld.config.BotEvadeConfig; see docs/ENVIRONMENT.md for which is which.
-defaults:
-  - base_botevade
-  - _self_
 _target_: cellworld.BotEvadeEnv
 world: "21_05"
 predator: true

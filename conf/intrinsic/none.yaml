@@ -1,5 +1,2 @@
-
-defaults:
-  - base_none
-  - _self_
+# No intrinsic reward: the task reward only.
 _target_: training.intrinsic.NoIntrinsic

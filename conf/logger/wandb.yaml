@@ -1,7 +1,4 @@
 # CSV plus wandb, offline by default (WANDB_MODE=offline; upload later with `wandb sync`).
-defaults:
-  - base_logger
-  - _self_
 _target_: training.logger.RunLogger
 wandb:
   mode: offline

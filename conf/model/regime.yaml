@@ -3,9 +3,6 @@
 # model=cpu's and a plan of 8 envs about 0.4x (Intel Xeon Ice Lake, 1 thread: update 34 ms vs 89 ms, plan 20 ms vs
 # 52 ms). The first paper_regime pilot used it (results/paper_regime/pilot/): plain TD-MPC2 ran straight to the goal
 # but was puffed more often than the straight-to-goal control, so preset=regime now uses model=cpu.
-defaults:
-  - base_world_model
-  - _self_
 _target_: modules.ModelConfig
 latent_dim: 16
 enc_dim: 32

@@ -1,7 +1,4 @@
 # Toy model for tests and smoke runs.
-defaults:
-  - base_world_model
-  - _self_
 _target_: modules.ModelConfig
 latent_dim: 16
 enc_dim: 32

@@ -1,7 +1,4 @@
 # go for the goal, but wait in place while the predator is visible and closer than `danger` (arena units)
-defaults:
-  - base_cautious
-  - _self_
 _target_: cellworld.policies.cautious_policy
 name: cautious
 danger: 0.3

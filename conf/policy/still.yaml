@@ -1,6 +1,3 @@
 # never move: the wait action at every step (a control for the behaviour metrics)
-defaults:
-  - base_still
-  - _self_
 _target_: cellworld.policies.still_policy
 name: still

@@ -1,6 +1,3 @@
 # always request the goal cell: the reckless direct path (6 steps to the goal without a predator)
-defaults:
-  - base_straight
-  - _self_
 _target_: cellworld.policies.straight_policy
 name: straight

@@ -4,8 +4,5 @@
 # losses.VariancePenalizedTarget (alpha 0.2, max_variance, grid_size 20, wait, actions, variance, chunk_rows, dedup:
 # once per distinct next latent, exact).
 # The agent binds the world model and gamma (_partial_). For DQN / CQL: value=variance_penalized_q.
-defaults:
-  - base_variance_penalized
-  - _self_
 _target_: losses.VariancePenalizedTarget
 _partial_: true
