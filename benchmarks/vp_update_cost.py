@@ -33,9 +33,10 @@ sys.path.insert(0, str(ROOT))
 
 #: key -> (label, overrides of the value node); "plain": the standard target, the ratio's base (always measured)
 VARIANTS = {"plain": ("tdmpc2 (no penalty)", None),
-            "grid20": ("grid 20 x 20 (400 actions)", ["value.grid_size=20"]),
-            "grid4": ("grid 4 x 4 (16 actions)", ["value.grid_size=4"]),
-            "grid4_all": ("grid 4 x 4, every row (no dedup)", ["value.grid_size=4", "value.dedup=false"]),
+            "grid20": ("grid 20 x 20 (400 actions)", ["value.actions=grid", "value.grid_size=20"]),
+            "grid4": ("grid 4 x 4 (16 actions)", ["value.actions=grid", "value.grid_size=4"]),
+            "grid4_all": ("grid 4 x 4, every row (no dedup)", ["value.actions=grid", "value.grid_size=4",
+                                                                "value.dedup=false"]),
             "sample400": ("sample 400 actions", ["value.actions=sample", "value.grid_size=20"]),
             "sample16": ("sample 16 actions", ["value.actions=sample", "value.grid_size=4"])}
 

@@ -30,6 +30,7 @@ defaults:
   - experiment: null
   - debug: null
   - optional debug/planner@agent.planner: ${oc.select:debug,none}_${agent}  # debug=tiny: a toy TD-MPC2 planner
+  - optional preset/value@value: ${choice:preset}_${choice:value}   # a preset's VP settings (preset/value/)
   - override hydra/job_logging: stdout   # log records on the console only: no train.log (the run prints, not logs)
 
 experiment_name: tdmpc2

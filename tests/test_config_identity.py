@@ -94,6 +94,21 @@ def test_stored_runs_recompose_to_their_stored_config():
     assert not bad, "\n".join(bad)
 
 
+def test_a_presets_vp_settings_are_written_once_in_its_yaml():
+    """The VP grid of preset=regime|cpu (and preset=paper's sampled actions) is in conf/preset/value/: a run of the
+    preset gets it with or without training.reproduce, which names it in its runs' overrides (their run
+    directories' names)."""
+    from training import reproduce as R
+
+    assert R.PRESETS["regime"]["vp"] == R.PRESETS["cpu"]["vp"] == ["value.grid_size=4"]
+    assert R.PRESETS["paper"]["vp"] == ["value.actions=sample"] and R.PRESETS["paper_release"]["vp"] == []
+    cfgs = _compose_all([("vp", ["preset=regime", "experiment=vp_tdmpc2"]), ("plain", ["experiment=vp"]),
+                         ("tisb", ["preset=regime", "experiment=tisb"]), ("paper", ["preset=paper", "experiment=vp"])])
+    assert cfgs["vp"]["value"]["grid_size"] == 4 and cfgs["plain"]["value"]["grid_size"] == 20
+    assert cfgs["paper"]["value"]["actions"] == "sample" and cfgs["plain"]["value"]["actions"] == "grid"
+    assert not cfgs["tisb"]["value"]                   # value=td: the loss's own target, an empty node
+
+
 if __name__ == "__main__" and sys.argv[1:] == ["--write"]:
     sys.path.insert(0, str(ROOT))
     digests = {k: _digest(v) for k, v in _compose_all(study_conditions()).items()}

@@ -7,6 +7,7 @@ import inspect
 import pathlib
 
 import pytest
+import yaml
 from hydra import compose, initialize_config_dir
 from hydra.errors import ConfigCompositionException
 from hydra.utils import get_object
@@ -54,21 +55,52 @@ def _options(group, option):
     return _walk(raw, root, "" if "@package _global_" in text else f"{group}.", [])
 
 
-@pytest.mark.parametrize("group,option", FILES, ids=[f"{g}={o}" for g, o in FILES])
-def test_every_yaml_option_is_a_parameter_of_its_class(group, option):
-    bad = [f"{path}: {target} takes no {key!r}" for path, key, _, target in _options(group, option)
-           if key not in _params(target) and not any(p.kind == p.VAR_KEYWORD for p in _params(target).values())]
+def _own_node(group: str, option: str) -> dict:
+    """The node ``conf/<group>/<option>.yaml`` itself writes (an agent file's ``agent:``), defaults list left out."""
+    text = (CONF / group / f"{option}.yaml").read_text()
+    data = yaml.safe_load(text) or {}
+    if "@package _global_" in text:
+        for part in group.split("/"):
+            data = data.get(part) or {}
+    return {k: v for k, v in data.items() if k != "defaults"}
+
+
+def _misfits(node: dict, built: dict, where: str, path: str) -> list[str]:
+    """The keys of ``node`` that are no option of the class ``built`` names (or one the run binds there), and the
+    values that restate the class's default; nested nodes naming a class of their own are checked against it."""
+    from training.configs import BOUND, _parameters
+
+    params = {n: p for n, p, _, _ in _parameters(get_object(built["_target_"]))}
+    bad = []
+    for key, value in node.items():
+        if key in ("_target_", "_partial_"):
+            continue
+        if isinstance(value, dict) and isinstance(built.get(key), dict) and "_target_" in built[key]:
+            bad += _misfits(value, built[key], f"{where}.{key}", f"{path}{key}.")
+            continue
+        p = params.get(key)
+        if p is None or p.kind == p.VAR_KEYWORD or key in BOUND.get(where, ()):
+            bad.append(f"{path}{key}: not an option of {built['_target_']}")
+        elif p.default is not p.empty and (value == p.default or (isinstance(p.default, tuple)
+                                                                   and value == list(p.default))):
+            bad.append(f"{path}{key}: {value!r} is {built['_target_']}'s default, written twice")
+    return bad
+
+
+def test_every_yaml_value_is_an_option_of_its_class_and_no_default_is_restated():
+    """Every file of every group in conf/ (env options, LLM backends and demo policies included, and the nested
+    groups: buffer/sampler, agent/loss, ...): each key it writes is an option of the class its node names — the
+    class the scan that derives the schemas finds, through the files it extends — and no value is that class's
+    default (a default is written once, in the signature)."""
+    from training.configs import scan
+
+    found = scan(CONF)
+    assert {("env", "botevade"), ("backend", "openai"), ("policy", "cautious"), ("buffer/sampler", "tisb"),
+            ("agent/loss", "tdmpc2"), ("agent/planner", "lite"), ("agent", "sac")} <= set(found)
+    bad = []
+    for (group, option), (where, built) in found.items():
+        bad += _misfits(_own_node(group, option), built, where, f"conf/{group}/{option}.yaml: ")
     assert not bad, "\n".join(bad)
-
-
-@pytest.mark.parametrize("group,option", FILES, ids=[f"{g}={o}" for g, o in FILES])
-def test_no_yaml_file_copies_a_default_of_its_class(group, option):
-    copies = []
-    for path, key, value, target in _options(group, option):
-        p = _params(target).get(key)
-        if p is not None and p.default is not p.empty and not isinstance(value, dict) and value == p.default:
-            copies.append(f"{path}: {value!r} is {target}'s default")
-    assert not copies, "defaults written twice:\n" + "\n".join(copies)
 
 
 def test_composed_nodes_match_their_classes():

@@ -65,17 +65,23 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 REMAKE_DIR = ROOT / "outputs" / "remake"
 STUDIES = ROOT / "conf" / "study"
 
+
+def preset_value_overrides(preset: str) -> list[str]:
+    """The overrides a preset gives variance-penalised runs, from
+    ``conf/preset/value/<preset>_variance_penalized.yaml`` (which ``conf/train.yaml`` merges itself too): named in
+    the runs' overrides, so their run directories keep their names (``...,value.grid_size=4``)."""
+    path = ROOT / "conf" / "preset" / "value" / f"{preset}_variance_penalized.yaml"
+    node = (yaml.safe_load(path.read_text()) or {}) if path.exists() else {}
+    return [f"value.{k}={v}" for k, v in node.items()]
+
+
 #: per preset: overrides of every run, extra overrides of variance-penalised runs, default launcher
 PRESETS = {
-    "cpu": {"overrides": ["preset=cpu"], "vp": ["value.grid_size=4"], "launcher": "local"},
-    # the paper's regime on a CPU (conf/preset/regime.yaml). VP with the 4 x 4 grid, measured at model=regime (the
-    # preset's model then; model=cpu now, not yet measured): an update costs 89 ms of CPU
-    # against 1.30 s with the authors' 20 x 20 grid and 1.32 s with 400 sampled actions (plain TD-MPC2: 34 ms;
-    # benchmarks/vp_update_cost.py, Intel Xeon Ice Lake @ 2.60 GHz, 1 thread, load 3-5 on 2 cores): 50k updates
-    # take ~1.2 h with it and ~18 h with 400 actions.
-    "regime": {"overrides": ["preset=regime"], "vp": ["value.grid_size=4"], "launcher": "local"},
-    "paper": {"overrides": ["preset=paper"], "vp": ["value.actions=sample"], "launcher": "slurm"},   # the text's
-    "paper_release": {"overrides": ["preset=paper_release"], "vp": [], "launcher": "slurm"},      # the code's
+    "cpu": {"overrides": ["preset=cpu"], "vp": preset_value_overrides("cpu"), "launcher": "local"},
+    "regime": {"overrides": ["preset=regime"], "vp": preset_value_overrides("regime"), "launcher": "local"},   # on a CPU
+    "paper": {"overrides": ["preset=paper"], "vp": preset_value_overrides("paper"), "launcher": "slurm"},   # the text's
+    "paper_release": {"overrides": ["preset=paper_release"], "vp": preset_value_overrides("paper_release"),
+                      "launcher": "slurm"},   # the code's
 }
 
 

@@ -1,4 +1,3 @@
-# go for the goal, but wait in place while the predator is visible and closer than `danger` (arena units)
+# go for the goal, but wait in place while the predator is visible and closer than `danger` (arena units; the
+# signature's default 0.3)
 _target_: cellworld.policies.cautious_policy
-name: cautious
-danger: 0.3

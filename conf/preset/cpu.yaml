@@ -3,8 +3,8 @@
 # minutes of one core on a 2-core laptop (measured per study in results/<study>/README.md). Smaller model
 # (model=cpu), 10k env steps instead of 100k, a 10-episode validation pass every 2500 steps,
 # 30 episodes for the reported evaluation (last and best checkpoint). The VP grid is 4 x 4 here
-# (set by training.reproduce for variance-penalised conditions); its fidelity to the exact 20 x 20 grid is
-# measured in results/ablation/README.md.
+# (conf/preset/value/cpu_variance_penalized.yaml, for variance-penalised conditions); its fidelity to the exact
+# 20 x 20 grid is measured in results/ablation/README.md.
 defaults:
   - override /model: cpu
 total_steps: 10000

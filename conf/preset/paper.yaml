@@ -2,8 +2,9 @@
 # The paper preset (python -m training.reproduce --preset paper --launcher slurm): the values the paper's text
 # states (docs/PAPER.md §Paper text and released code), 100k env steps, the authors' 5M-parameter model (model=paper:
 # 5 Q networks), the official planner (agent=tdmpc2, horizon 3), 100 evaluation episodes per evaluation. For
-# variance-penalised conditions training.reproduce adds value.actions=sample (400 uniformly sampled actions, the
-# text's wording; value.grid_size=20 is the default). The released code's values: preset=paper_release.
+# variance-penalised conditions conf/preset/value/paper_variance_penalized.yaml sets value.actions=sample (400
+# uniformly sampled actions, the text's wording; value.grid_size=20 is the default). The released code's values:
+# preset=paper_release.
 # Meant for a GPU (device=cuda) or a cluster: ~1.2 s per env step on 2 CPU cores was measured for the release.
 defaults:
   - override /model: paper
