@@ -155,6 +155,27 @@ def test_old_spellings_are_refused_with_the_new_one():
         with pytest.raises(SystemExit, match=new.replace(".", r"\.")):
             check_spelling([old])
     check_spelling(["buffer.sampler.fraction=0.3", "experiment=tisb"])
+    with pytest.raises(SystemExit, match=r"buffer/sampler=<option> \(conf/buffer/sampler/: prioritized, tisb, window"):
+        check_spelling(["buffer.sampler._target_=replay.WindowSampler"])     # a group's node: its file, not its class
+    with pytest.raises(SystemExit, match=r"agent/planner=<option>"):
+        check_spelling(["agent.planner._target_=modules.MPPIPlanner"])
+
+
+def test_a_swapped_sampler_trains_and_keeps_the_transform(tmp_path):
+    """buffer/sampler=window with buffer=tisb: TISB's amplifier without its rebalancing (the override tisb.yaml
+    names), typed by WindowSampler's signature (TISB's fraction is no option of it), and it trains."""
+    import torch
+
+    from training.train import run
+
+    torch.set_num_threads(1)
+    summary = run(_compose("debug=tiny", "experiment=tisb", "buffer/sampler=window"), str(tmp_path / "run"))
+    assert summary["finished"] and summary["updates"] > 0
+    cfg = _compose("buffer=tisb", "buffer/sampler=window")
+    assert cfg.buffer.sampler._target_ == "replay.WindowSampler" and "fraction" not in cfg.buffer.sampler
+    assert cfg.buffer.transform._target_ == "replay.NegativeRewardAmplifier"
+    with pytest.raises(ConfigCompositionException, match="fraction"):
+        _compose("buffer=tisb", "buffer/sampler=window", "buffer.sampler.fraction=0.3")
 
 
 def test_a_run_directory_of_the_earlier_layout_is_refused_with_the_reason():

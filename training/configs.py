@@ -309,6 +309,13 @@ def check_spelling(overrides: list[str]) -> None:
         SystemExit: with the old and the new spelling."""
     for o in overrides:
         key = o.split("=", 1)[0].lstrip("+~")
+        node = key.removesuffix("._target_")
+        if key.endswith("._target_") and (CONF / node.replace(".", "/")).is_dir() and "." in node:
+            group = node.replace(".", "/")
+            options = ", ".join(sorted(f.stem for f in (CONF / group).glob("*.yaml")))
+            raise SystemExit(f"error: {key} swaps the class of a config group's node, whose options are typed by its "
+                             f"file: choose the file instead, {group}=<option> (conf/{group}/: {options}; a plugin's "
+                             "own, docs/EXTENDING.md)")
         for old, new in RENAMED.items():
             if key == old or (old.endswith(".") and key.startswith(old)):
                 hint = new + key[len(old):] if old.endswith(".") else new
