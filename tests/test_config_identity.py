@@ -12,7 +12,6 @@ import json
 import pathlib
 import sys
 
-import pytest
 import yaml
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]

@@ -78,7 +78,7 @@ def preset_value_overrides(preset: str) -> list[str]:
 #: per preset: overrides of every run, extra overrides of variance-penalised runs, default launcher
 PRESETS = {
     "cpu": {"overrides": ["preset=cpu"], "vp": preset_value_overrides("cpu"), "launcher": "local"},
-    "regime": {"overrides": ["preset=regime"], "vp": preset_value_overrides("regime"), "launcher": "local"},   # on a CPU
+    "regime": {"overrides": ["preset=regime"], "vp": preset_value_overrides("regime"), "launcher": "local"},  # on a CPU
     "paper": {"overrides": ["preset=paper"], "vp": preset_value_overrides("paper"), "launcher": "slurm"},   # the text's
     "paper_release": {"overrides": ["preset=paper_release"], "vp": preset_value_overrides("paper_release"),
                       "launcher": "slurm"},   # the code's
