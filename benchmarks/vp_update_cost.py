@@ -33,9 +33,10 @@ sys.path.insert(0, str(ROOT))
 
 #: key -> (label, overrides of the value node); "plain": the standard target, the ratio's base (always measured)
 VARIANTS = {"plain": ("tdmpc2 (no penalty)", None),
-            "grid20": ("grid 20 x 20 (400 actions)", ["value.grid_size=20"]),
-            "grid4": ("grid 4 x 4 (16 actions)", ["value.grid_size=4"]),
-            "grid4_all": ("grid 4 x 4, every row (no dedup)", ["value.grid_size=4", "value.dedup=false"]),
+            "grid20": ("grid 20 x 20 (400 actions)", ["value.actions=grid", "value.grid_size=20"]),
+            "grid4": ("grid 4 x 4 (16 actions)", ["value.actions=grid", "value.grid_size=4"]),
+            "grid4_all": ("grid 4 x 4, every row (no dedup)", ["value.actions=grid", "value.grid_size=4",
+                                                                "value.dedup=false"]),
             "sample400": ("sample 400 actions", ["value.actions=sample", "value.grid_size=20"]),
             "sample16": ("sample 16 actions", ["value.actions=sample", "value.grid_size=4"])}
 
@@ -44,15 +45,16 @@ def make(preset: str, value: list[str] | None):
     from hydra import compose, initialize_config_dir
     from omegaconf import OmegaConf
 
-    from training.setup import make_agent, make_env
+    from training.setup import make_agent, make_env, make_intrinsic
 
     overrides = [f"preset={preset}", "experiment=tdmpc2" if value is None else "experiment=vp_tdmpc2",
                  *(value or [])]
     with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
         cfg = OmegaConf.to_container(compose(config_name="train", overrides=overrides), resolve=True,
                                      enum_to_str=True)
-    env = make_env(cfg["env"], 2, "cpu", cfg["intrinsic"])
-    return cfg, env, make_agent(cfg, env, "cpu")
+    intrinsic = make_intrinsic(cfg)   # one reward for the env and the agent
+    env = make_env(cfg["env"], 2, "cpu", intrinsic)
+    return cfg, env, make_agent(cfg, env, "cpu", intrinsic)
 
 
 def window_batch(b: int, h: int, obs_dim: int, act_dim: int, seed: int = 0):
@@ -73,10 +75,10 @@ def late_batch(cfg: dict, b: int, h: int, seed: int = 0):
     run's training env (fixed-length: frozen after the goal; ``buffer_capacity`` rows), and the share of distinct
     next observations."""
     from cellworld.policies import straight_policy
-    from training.setup import make_env
+    from training.setup import make_env, make_intrinsic
 
     episodes = max(1, int(cfg["buffer_capacity"]) // int(cfg["env"]["max_steps"]))
-    env = make_env(cfg["env"], episodes, "cpu", cfg["intrinsic"])
+    env = make_env(cfg["env"], episodes, "cpu", make_intrinsic(cfg))
     env.set_seed(seed)
     g = torch.Generator().manual_seed(seed)
     policy = straight_policy(episodes, g)
