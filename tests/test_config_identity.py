@@ -81,7 +81,7 @@ def test_stored_runs_recompose_to_their_stored_config():
     from training.run_dir import config_diff, stored_config, stored_overrides
 
     runs = stored_runs()
-    assert any("inflight" in r.parts for r in runs) and any("runs" in r.parts for r in runs)
+    assert any("runs" in r.parts for r in runs)   # in-flight states come and go: checked whenever one is committed
     composed = _compose_all([(str(r), stored_overrides(r)) for r in runs])
     bad = []
     for r in runs:

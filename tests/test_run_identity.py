@@ -66,9 +66,11 @@ def test_signal_checkpoints_and_resume_joins_the_curves(tmp_path, sig):
     step = load_checkpoint(cut / "checkpoint.pt")["counters"]["step"]
     # a signal that lands inside a validation pass keeps the last periodic checkpoint instead (the pass is not
     # cut short to save a step that the resumed run would re-evaluate); either way the curves must join
-    assert "checkpoint saved" in err or f"no new checkpoint (the last one, at step {step}, is kept)" in err, err
+    if "checkpoint saved" in err:                              # the checkpoint is at the step the signal came
+        assert max(_steps(cut / "train.csv")) <= step
+    else:                                                      # rows past the kept checkpoint: the resume drops them
+        assert f"no new checkpoint (the last one, at step {step}, is kept)" in err, err
     assert 0 < step < 600
-    assert max(_steps(cut / "train.csv")) <= step
     out = _train(cut).stdout                                  # hydra.run.dir alone: the stored config
     assert f"resuming {cut} from step {step}" in out
     for name in ("train.csv", "eval.csv"):
