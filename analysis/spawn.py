@@ -17,13 +17,15 @@ import pathlib
 import numpy as np
 import torch
 
+from cellworld.config import BotEvadeConfig
 from cellworld.constants import GOAL_XY, START_POSE
 from cellworld.geometry import nearest_centre
 from cellworld.trajectory import Trajectories
 from cellworld.world import World
 
-#: the capture (puff) radius of the arena, arena units: a spawn this close to the start–goal line is "on the line"
-CAPTURE_RADIUS = 0.1
+#: the capture (puff) radius of the arena (the env's default), arena units: a spawn this close to the start–goal
+#: line is "on the line"
+CAPTURE_RADIUS = BotEvadeConfig.capture_radius
 #: fresh episodes of the arena's spawn distribution
 ARENA_EPISODES = 1000
 ARENA_FILE = "arena_spawns.json"
