@@ -167,12 +167,13 @@ def test_paper_regime_study_launches_balanced_chunks_into_its_store():
     assert "experiment=tdmpc2 seed=10,11 " in cmds[2] and "seed=8,9 " in cmds[12]   # seed-chunk by seed-chunk
 
 
-def test_seeds_per_launch_0_puts_every_seed_of_a_group_in_one_multirun(capsys):
-    """For a cluster, where a multirun's jobs all run at once: paper_regime in 3 multiruns, not 15."""
+def test_seeds_per_launch_0_puts_every_seed_of_a_group_in_one_multirun(capsys, tmp_path):
+    """For a cluster, where a multirun's jobs all run at once: paper_regime in 3 multiruns, not 15 (an empty sweep
+    directory and store: the checkout's own runs in progress or finished must not change the plan)."""
     from training.reproduce import main
 
     assert main(["paper_regime", "--dry-run", "--seeds-per-launch", "0", "--launcher", "slurm",
-                 "--store", "/nonexistent/store"]) == 0
+                 "--store", str(tmp_path / "store"), "--sweep-dir", str(tmp_path / "sweep")]) == 0
     cmds = [line for line in capsys.readouterr().out.splitlines() if line.startswith("$ ")]
     assert len(cmds) == 3 and all("hydra/launcher=slurm" in c for c in cmds)
     assert "experiment=tdmpc2,tisb seed=0,1,2,3,4,5,6,7,8,9 " in cmds[0]
