@@ -282,16 +282,13 @@ def _pack_best(best: dict, state: dict) -> dict:
     if same(best["agent"], agent):
         return {"file": {**best, "agent": {}}, "from_checkpoint": list(agent)}
     optim, target = UNREAD_BY_EVALUATION
-    taken = [k for k in best["agent"] if k.endswith(optim) and k in agent]
-    wm, kept_wm = best["agent"].get("world_model"), agent.get("world_model")
-    if isinstance(wm, dict) and isinstance(kept_wm, dict):
-        taken += [["world_model", k] for k in wm if k.startswith(target) and k in kept_wm
-                  and kept_wm[k].shape == wm[k].shape]
-    whole = {k for k in taken if isinstance(k, str)}
-    pairs = {tuple(k) for k in taken if not isinstance(k, str)}
-    file_agent = {k: (v if k != "world_model" else {e: t for e, t in v.items() if ("world_model", e) not in pairs})
-                  for k, v in best["agent"].items() if k not in whole}
-    return {"file": {**best, "agent": file_agent}, "from_checkpoint": taken}
+    whole = [k for k in best["agent"] if k.endswith(optim) and k in agent]
+    wm, kept = best["agent"].get("world_model") or {}, agent.get("world_model") or {}
+    entries = [e for e in wm if e.startswith(target) and e in kept and kept[e].shape == wm[e].shape]
+    file_agent = {k: v for k, v in best["agent"].items() if k not in whole}
+    if entries:
+        file_agent["world_model"] = {e: t for e, t in wm.items() if e not in entries}
+    return {"file": {**best, "agent": file_agent}, "from_checkpoint": whole + [["world_model", e] for e in entries]}
 
 
 def _unpack_best(packed: dict, state: dict) -> dict:
