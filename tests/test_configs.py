@@ -174,6 +174,13 @@ def test_a_swapped_sampler_trains_and_keeps_the_transform(tmp_path):
     cfg = _compose("buffer=tisb", "buffer/sampler=window")
     assert cfg.buffer.sampler._target_ == "replay.WindowSampler" and "fraction" not in cfg.buffer.sampler
     assert cfg.buffer.transform._target_ == "replay.NegativeRewardAmplifier"
+    from replay import NegativeRewardAmplifier, TISBSampler, WindowSampler
+    from training.setup import make_buffer, make_intrinsic
+
+    built = OmegaConf.to_container(cfg, resolve=True, enum_to_str=True)
+    rb = make_buffer(built, "cpu", make_intrinsic(built))       # what the run samples with, not only its config
+    assert type(rb.sampler) is WindowSampler and not isinstance(rb.sampler, TISBSampler)
+    assert any(isinstance(t, NegativeRewardAmplifier) for t in rb.transform)
     with pytest.raises(ConfigCompositionException, match="fraction"):
         _compose("buffer=tisb", "buffer/sampler=window", "buffer.sampler.fraction=0.3")
 
