@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import inspect
 import pathlib
+import re
 
 import pytest
 import yaml
@@ -154,11 +155,7 @@ def test_old_spellings_are_refused_with_the_new_one():
                      ("buffer.amplify_targets=td_target", "agent.loss.target_reward_key")):
         with pytest.raises(SystemExit, match=new.replace(".", r"\.")):
             check_spelling([old])
-    check_spelling(["buffer.sampler.fraction=0.3", "experiment=tisb"])
-    with pytest.raises(SystemExit, match=r"buffer/sampler=<option> \(conf/buffer/sampler/: prioritized, tisb, window"):
-        check_spelling(["buffer.sampler._target_=replay.WindowSampler"])     # a group's node: its file, not its class
-    with pytest.raises(SystemExit, match=r"agent/planner=<option>"):
-        check_spelling(["agent.planner._target_=modules.MPPIPlanner"])
+    check_spelling(["buffer.sampler.fraction=0.3", "experiment=tisb", "buffer.sampler._target_=replay.WindowSampler"])
 
 
 def test_a_swapped_sampler_trains_and_keeps_the_transform(tmp_path):
@@ -183,6 +180,47 @@ def test_a_swapped_sampler_trains_and_keeps_the_transform(tmp_path):
     assert any(isinstance(t, NegativeRewardAmplifier) for t in rb.transform)
     with pytest.raises(ConfigCompositionException, match="fraction"):
         _compose("buffer=tisb", "buffer/sampler=window", "buffer.sampler.fraction=0.3")
+
+
+def test_a_class_swapped_on_the_command_line_trains_typed_by_its_signature(tmp_path):
+    """``buffer.sampler._target_=replay.WindowSampler`` (the override conf/buffer/tisb.yaml names) from the command
+    line: the node is typed by WindowSampler's signature, the options the files set for TISB's sampler that
+    WindowSampler does not take are dropped and named once (tisb_release's fraction; its weighting is an option of
+    both, kept), TISB's amplifier stays, the run trains and its buffer samples with WindowSampler. The same key
+    given on the command line is an error, and so is a class the project does not declare."""
+    import json
+    import os
+    import subprocess
+    import sys
+
+    from replay import NegativeRewardAmplifier, TISBSampler, WindowSampler
+    from training.configs import register_swaps
+    from training.setup import make_buffer, make_intrinsic
+
+    root, env = CONF.parent, {**os.environ, "PYTHONPATH": str(CONF.parent)}
+    base = [sys.executable, "-m", "training.train", "debug=tiny", "buffer=tisb_release", "progress=false",
+            "buffer.sampler._target_=replay.WindowSampler"]
+    res = subprocess.run(base + [f"hydra.run.dir={tmp_path / 'run'}"], cwd=root, env=env, capture_output=True,
+                         text=True, timeout=600)
+    assert res.returncode == 0, res.stderr[-2000:]
+    assert res.stdout.count("dropped buffer.sampler.fraction (") == 1, res.stdout
+    stored = yaml.safe_load((tmp_path / "run" / ".hydra" / "config.yaml").read_text())
+    sampler = stored["buffer"]["sampler"]
+    assert sampler["_target_"] == "replay.WindowSampler" and "fraction" not in sampler and "mode" not in sampler
+    assert sampler["weighting"] == "episode" and sampler["slice_len"] == stored["agent"]["horizon"]
+    assert stored["buffer"]["transform"]["_target_"] == "replay.NegativeRewardAmplifier"
+    assert json.loads((tmp_path / "run" / "summary.json").read_text())["finished"]
+    rb = make_buffer(stored, "cpu", make_intrinsic(stored))       # what the run sampled with
+    assert type(rb.sampler) is WindowSampler and not isinstance(rb.sampler, TISBSampler)
+    assert rb.sampler.weighting == "episode"
+    assert any(isinstance(t, NegativeRewardAmplifier) for t in rb.transform)
+    for given, message in (([base[-1], "buffer.sampler.fraction=0.3"], "buffer.sampler.fraction: replay.WindowSampler "
+                            "(buffer.sampler._target_ on the command line) takes no option 'fraction'"),
+                           (["buffer.sampler._target_=os.system"],
+                            "buffer.sampler._target_='os.system' is not a class"),
+                           (["buffer.sampler._target_=replay.WindowSampler,replay.TISBSampler"], "buffer/sampler=")):
+        with pytest.raises(SystemExit, match=re.escape(message)):     # refused before anything is registered
+            register_swaps(given)
 
 
 def test_a_run_directory_of_the_earlier_layout_is_refused_with_the_reason():

@@ -17,6 +17,10 @@ Nested nodes are built as they are written: a buffer node names its ``storage``,
 its estimator class with ``_partial_: true`` (the agent binds the world model and γ), and
 :func:`training.setup.build` instantiates them in one place.
 
+A class swapped on the command line, ``buffer.sampler._target_=replay.WindowSampler``, types its node the same way
+(:func:`register_swaps` before composing, :func:`apply_swaps` after): the options the files set for the group's own
+class that the new class does not take are dropped and named, one given on the command line is an error.
+
 Plugins (``docs/EXTENDING.md``): ``plugins=[mypkg]`` on the command line imports ``mypkg`` before Hydra composes
 (:func:`load_plugins`, called by the entry points), and its YAML files, from ``hydra.searchpath=[file://<folder>]``,
 are scanned like ``conf/``: a plugin is its module and its YAML files, nothing registered by hand.
@@ -309,28 +313,108 @@ def check_spelling(overrides: list[str]) -> None:
         SystemExit: with the old and the new spelling."""
     for o in overrides:
         key = o.split("=", 1)[0].lstrip("+~")
-        node = key.removesuffix("._target_")
-        if key.endswith("._target_") and (CONF / node.replace(".", "/")).is_dir() and "." in node:
-            group = node.replace(".", "/")
-            options = ", ".join(sorted(f.stem for f in (CONF / group).glob("*.yaml")))
-            raise SystemExit(f"error: {key} swaps the class of a config group's node, whose options are typed by its "
-                             f"file: choose the file instead, {group}=<option> (conf/{group}/: {options}; a plugin's "
-                             "own, docs/EXTENDING.md)")
         for old, new in RENAMED.items():
             if key == old or (old.endswith(".") and key.startswith(old)):
                 hint = new + key[len(old):] if old.endswith(".") else new
                 raise SystemExit(f"error: {key} was renamed: use {hint} (docs/TRAINING.md, Config layout)")
 
 
+#: this process's command-line class swaps (``buffer.sampler._target_=replay.WindowSampler``): node path → (the
+#: new class's schema, the keys of the files' classes it does not take, dropped after composing)
+SWAPS: dict[str, tuple[type, tuple[str, ...]]] = {}
+
+
+def _stored_schemas(group: str) -> dict[str, type]:
+    """option → the schema stored as ``schema/<group>/<option>`` (:func:`register_tree`)."""
+    cs = ConfigStore.instance()
+    try:
+        names = cs.list(f"schema/{group}")
+    except OSError:                                     # no such group
+        return {}
+    out = {}
+    for name in names:
+        if name.endswith(".yaml"):
+            schema = OmegaConf.get_type(cs.load(f"schema/{group}/{name}").node)
+            if dataclasses.is_dataclass(schema):
+                out[name[:-len(".yaml")]] = schema
+    return out
+
+
+def register_swaps(overrides: list[str]) -> dict[str, tuple[type, tuple[str, ...]]]:
+    """Type the nodes whose class the command line swaps (``<node>._target_=<class>``, ``<node>`` a config group's
+    node at any depth: ``buffer.sampler``) by the new class's signature, whichever option of the group is chosen:
+    the group's stored schemas are replaced by the new class's, plus the options of the files' classes that the
+    new one does not take (typed ``Any``, unset), so those files still compose; :func:`apply_swaps` drops them
+    after composing. A key of the node set on the command line that the new class does not take is an error.
+
+    Raises:
+        SystemExit: a ``_target_`` this project does not declare, a sweep over ``_target_`` values, or a
+            command-line option the new class does not take."""
+    from .targets import TargetError, check_targets
+
+    for o in overrides:
+        key, value = o.split("=", 1)
+        if o.startswith("~") or not key.lstrip("+").endswith("._target_"):
+            continue
+        node = key.lstrip("+").removesuffix("._target_")
+        group = node.replace(".", "/")
+        stored = _stored_schemas(group)
+        if not stored:
+            continue                                    # not a group's node: the launch's checks judge it
+        if any(c in value for c in ",[]()*"):
+            raise SystemExit(f"error: {o}: a sweep over a node's class is not one run's config; sweep over the "
+                             f"group's files instead, {group}=<option>,<option> (docs/EXTENDING.md)")
+        try:
+            check_targets({"_target_": value}, where=node, source="the command line")
+        except TargetError as e:
+            raise SystemExit(f"error: {e}") from None
+        partial = any("_partial_" in {f.name for f in dataclasses.fields(s)} for s in stored.values())
+        new = node_schema({"_target_": value, **({"_partial_": True} if partial else {})}, node)
+        own = {f.name for f in dataclasses.fields(new)}
+        for other in overrides:
+            okey = other.split("=", 1)[0].lstrip("+~")
+            if okey.startswith(node + ".") and okey[len(node) + 1:].split(".")[0] not in own:
+                raise SystemExit(f"error: {other.split('=', 1)[0]}: {value} ({key} on the command line) takes no "
+                                 f"option {okey[len(node) + 1:].split('.')[0]!r}; its options: "
+                                 f"{', '.join(sorted(own - {'_target_', '_partial_'}))}")
+        extra = tuple(sorted({f.name for s in stored.values() for f in dataclasses.fields(s)} - own))
+        union = dataclasses.make_dataclass(new.__name__, [(k, Any, dataclasses.field(default=MISSING))
+                                                          for k in extra], bases=(new,))
+        union.__module__ = __name__
+        for option in stored:
+            ConfigStore.instance().store(group=f"schema/{group}", name=option, node=union, package=node)
+        SWAPS[node] = (new, extra)
+    return SWAPS
+
+
+def apply_swaps(cfg, say=print) -> None:
+    """Give each swapped node of the composed ``cfg`` (:func:`register_swaps`) the new class's schema: the options
+    of the files' class that the new class does not take are dropped, and those a file set are named, once."""
+    for node, (schema, extra) in SWAPS.items():
+        parent_path, _, name = node.rpartition(".")
+        parent = OmegaConf.select(cfg, parent_path) if parent_path else cfg
+        if parent is None or OmegaConf.select(cfg, node) is None:
+            continue
+        sub = parent._get_node(name)
+        dropped = [k for k in extra if k in sub and not OmegaConf.is_missing(sub, k)]
+        kept = {k: v for k, v in OmegaConf.to_container(sub, resolve=False).items() if k not in extra}
+        parent[name] = OmegaConf.merge(OmegaConf.structured(schema), kept)
+        if dropped:
+            say(f"{node}._target_={kept['_target_']}: dropped {', '.join(f'{node}.{k}' for k in dropped)} (set by the "
+                "config files for the group's own class; the new class takes no such option)")
+
+
 def load_plugins(argv: list[str] | None = None) -> list[str]:
     """The registration hook, run before Hydra composes: import the modules of ``plugins=[a,b]`` (or
     ``plugins=a``) on the command line, and register the schemas of the options in the ``hydra.searchpath=[file://...]``
-    folders (:func:`register_tree`); refuse renamed keys and absurdly nested values."""
+    folders (:func:`register_tree`), then type the nodes whose class the command line swaps (:func:`register_swaps`);
+    refuse renamed keys and absurdly nested values."""
     from analysis.stored import check_arguments
 
     args = sys.argv[1:] if argv is None else list(argv)
     check_arguments(args)   # before Hydra parses them
-    check_spelling([a for a in args if "=" in a and not a.startswith("-")])
+    overrides = [a for a in args if "=" in a and not a.startswith("-")]
+    check_spelling(overrides)
     names = []
     for a in args:
         if a.lstrip("+").startswith("plugins="):
@@ -343,4 +427,5 @@ def load_plugins(argv: list[str] | None = None) -> list[str]:
             for entry in a.split("=", 1)[1].strip("[]").split(","):
                 if entry.strip().startswith("file://"):
                     register_tree(entry.strip()[len("file://"):], TRAIN_GROUPS)
+    register_swaps(overrides)       # after the plugins' schemas: a plugin's class may be swapped in, or out
     return names

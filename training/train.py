@@ -61,7 +61,11 @@ if not OmegaConf.has_resolver("gpus_for"):
 def _compose(overrides: list[str]) -> dict:
     from hydra import compose
 
-    return OmegaConf.to_container(compose(config_name="train", overrides=overrides), resolve=True, enum_to_str=True)
+    from .configs import apply_swaps
+
+    cfg = compose(config_name="train", overrides=overrides)
+    apply_swaps(cfg, say=lambda message: None)
+    return OmegaConf.to_container(cfg, resolve=True, enum_to_str=True)
 
 
 class StoppedEarly(BaseException):
@@ -113,10 +117,12 @@ def main(cfg: DictConfig) -> float:
 
     from cellworld.listing import describe_dir
 
+    from .configs import apply_swaps
     from .console import say
     from .run_dir import RunDirError, discard_fresh_dir, stored_config
     from .trainer import RunInterrupted, resume_command
 
+    apply_swaps(cfg)   # buffer.sampler._target_=<class> on the command line: the node typed by that class
     hc = HydraConfig.get()
     run_dir = hc.runtime.output_dir
     try:
