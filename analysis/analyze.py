@@ -118,16 +118,13 @@ def scripted_rollouts(cfg: DictConfig, out_dir: pathlib.Path, progress: bool = F
     """Roll out the scripted policies of :mod:`cellworld.demo` (one file per policy and seed under
     ``out_dir/rollouts``) and return them pooled per policy."""
     from cellworld import BotEvadeEnv
-    from cellworld.demo import make_policy
-    from cellworld.policies import SCHEMAS as POLICIES
+    from cellworld.demo import make_policy, policy_node
     from cellworld.trajectory import record_episodes
 
     env_opts = OmegaConf.to_container(cfg.env, resolve=True) or {}
     out = OrderedDict()
     for name in cfg.policies:
-        if ("policy", name) not in POLICIES:
-            raise ValueError(f"unknown policy {name!r}: choose from {[o for _, o in POLICIES]}")
-        node = OmegaConf.structured(POLICIES[("policy", name)])  # the schema of conf/policy/<name>.yaml
+        node = policy_node(name)  # conf/policy/<name>.yaml, typed by its builder's signature
         if "danger" in node:
             node.danger = float(cfg.danger)
         runs = []

@@ -188,11 +188,8 @@ def control_rollouts(env_cfg: dict, eval_cfg: dict, seeds, names=tuple(CONTROLS)
     terminate``, the same eval seed and episode count); the random control once per study seed (its policy's
     generator), the deterministic ones once (one sample: their episodes would be identical for every seed).
     ``env_cfg``/``eval_cfg``: the runs' ``env`` and ``eval`` config nodes (:func:`training.reproduce.eval_setup`)."""
-    from omegaconf import OmegaConf
-
     from cellworld import BotEvadeEnv
-    from cellworld.demo import make_policy
-    from cellworld.policies import SCHEMAS
+    from cellworld.demo import make_policy, policy_node
     from cellworld.trajectory import record_episodes
 
     options = {k: v for k, v in env_cfg.items() if k != "_target_"}
@@ -200,7 +197,7 @@ def control_rollouts(env_cfg: dict, eval_cfg: dict, seeds, names=tuple(CONTROLS)
 
     out: OrderedDict[str, dict[int, Trajectories]] = OrderedDict()
     for name in names:
-        node = OmegaConf.structured(SCHEMAS[("policy", name)])
+        node = policy_node(name)
         out[name] = {}
         for s in ([int(eval_cfg["seed"])] if name in DETERMINISTIC else [int(x) for x in seeds]):
             env = BotEvadeEnv(**{**options, "num_envs": n, "device": "cpu", "episode_mode": "terminate"})

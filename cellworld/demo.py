@@ -7,32 +7,70 @@ one episode and a PNG of the arena.
 """
 from __future__ import annotations
 
+import dataclasses
+import inspect
 import json
 import pathlib
 import time
+import typing
 
 import hydra
 import torch
 from hydra.core.config_store import ConfigStore
-from hydra.utils import instantiate
-from omegaconf import DictConfig, OmegaConf
+from hydra.utils import get_object, instantiate
+from omegaconf import MISSING, DictConfig, OmegaConf
 from tqdm import tqdm
 
 from .config import BotEvadeEnvConfig
 from .listing import describe_dir
-from .policies import SCHEMAS as POLICY_SCHEMAS
 from .render import write_video
+
+CONF = pathlib.Path(__file__).resolve().parents[1] / "conf"
+#: the parameters of a policy builder that the demo binds: not options of its node
+POLICY_BOUND = ("num_envs", "generator")
+
+
+def policy_schema(target: str) -> type:
+    """The schema of a ``conf/policy`` node naming the builder ``target`` (:mod:`cellworld.policies`): its keyword
+    options less :data:`POLICY_BOUND`, typed by their annotations, with the signature's defaults (a default is
+    written once, in the builder; this package sits below the training app's scan, ``training.configs``)."""
+    fn = get_object(target)
+    hints = typing.get_type_hints(fn)
+    options = [p for name, p in inspect.signature(fn).parameters.items() if name not in POLICY_BOUND]
+    schema = dataclasses.make_dataclass(f"{fn.__name__}_schema", [("_target_", str, target)] + [
+        (p.name, hints.get(p.name, typing.Any), MISSING if p.default is p.empty else p.default) for p in options])
+    schema.__module__ = __name__
+    return schema
+
+
+def policy_node(name: str) -> DictConfig:
+    """The node of ``conf/policy/<name>.yaml`` typed by its builder's schema (:func:`policy_schema`): the options
+    the file sets over the signature's defaults.
+
+    Raises:
+        ValueError: no such file, naming the policies there."""
+    path = CONF / "policy" / f"{name}.yaml"
+    if not path.is_file():
+        raise ValueError(f"unknown policy {name!r}: choose from {policy_names()}")
+    node = OmegaConf.load(path)
+    return OmegaConf.merge(OmegaConf.structured(policy_schema(node._target_)), node)
+
+
+def policy_names() -> list[str]:
+    """The demo's policies: the files of ``conf/policy``."""
+    return sorted(f.stem for f in (CONF / "policy").glob("*.yaml"))
 
 
 def register_configs() -> None:
     """Store the schemas ``conf/demo.yaml`` merges under its choices in Hydra's ConfigStore: ``schema/env/<option>``
-    (every env option builds :class:`cellworld.BotEvadeEnv`) and ``schema/policy/<option>`` (the training app
-    derives the env's from the same class: training/configs.py)."""
+    (every env option builds :class:`cellworld.BotEvadeEnv`; the training app derives the env's from the same
+    class: training/configs.py) and ``schema/policy/<option>``, the signature of the builder each file names."""
     cs = ConfigStore.instance()
-    for f in sorted((pathlib.Path(__file__).resolve().parents[1] / "conf" / "env").glob("*.yaml")):
+    for f in sorted((CONF / "env").glob("*.yaml")):
         cs.store(group="schema/env", name=f.stem, node=BotEvadeEnvConfig, package="env")
-    for (group, option), node in POLICY_SCHEMAS.items():
-        cs.store(group=f"schema/{group}", name=option, node=node, package=group)
+    for name in policy_names():
+        target = OmegaConf.load(CONF / "policy" / f"{name}.yaml")._target_
+        cs.store(group="schema/policy", name=name, node=policy_schema(target), package="policy")
 
 
 register_configs()
@@ -40,10 +78,14 @@ register_configs()
 
 def make_policy(cfg, num_envs: int, generator: torch.Generator):
     """A function observation [N, 10|11] -> continuous action [N, 3] (x, y, wait): the ``_target_`` of a
-    ``conf/policy`` node (:mod:`cellworld.policies`) with its options (``name`` is a label), for ``num_envs``
-    arenas, drawing from ``generator``."""
-    options = {k: v for k, v in cfg.items() if k != "name"}
-    return instantiate(options, _partial_=True)(num_envs=num_envs, generator=generator)
+    ``conf/policy`` node (:mod:`cellworld.policies`) with its options, for ``num_envs`` arenas, drawing from
+    ``generator``."""
+    return instantiate(cfg, _partial_=True)(num_envs=num_envs, generator=generator)
+
+
+def policy_label(cfg) -> str:
+    """A policy node's name in the progress bar and the console: its builder's (``cautious_policy``)."""
+    return str(cfg["_target_"]).rsplit(".", 1)[-1]
 
 
 def run(cfg: DictConfig, out_dir: pathlib.Path) -> dict:
@@ -61,7 +103,7 @@ def run(cfg: DictConfig, out_dir: pathlib.Path) -> dict:
     ep_steps = torch.zeros(env.num_envs, dtype=torch.long)
     ep_visible = torch.zeros(env.num_envs, dtype=torch.long)
     episodes: list[dict] = []
-    bar = tqdm(total=int(cfg.episodes), desc=f"demo {cfg.policy.name}", unit="ep", mininterval=1.0)
+    bar = tqdm(total=int(cfg.episodes), desc=f"demo {policy_label(cfg.policy)}", unit="ep", mininterval=1.0)
     start = time.perf_counter()
     env_steps = 0
     while len(episodes) < int(cfg.episodes):
@@ -113,7 +155,7 @@ def run(cfg: DictConfig, out_dir: pathlib.Path) -> dict:
 def main(cfg: DictConfig) -> None:
     out_dir = pathlib.Path(hydra.core.hydra_config.HydraConfig.get().runtime.output_dir)
     s = run(cfg, out_dir)
-    print(f"{s['episodes']} episodes of policy '{cfg.policy.name}': success {s['success_rate']:.2f}, "
+    print(f"{s['episodes']} episodes of policy '{policy_label(cfg.policy)}': success {s['success_rate']:.2f}, "
           f"goal {s['goal_rate']:.2f}, puffs/episode {s['puffs_per_episode']:.1f}, steps {s['mean_steps']:.1f}, "
           f"predator visible {s['predator_visible_share']:.2f} ({s['env_steps_per_s']:.0f} env steps/s)")
     print(describe_dir(out_dir))

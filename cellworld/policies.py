@@ -1,12 +1,10 @@
-"""Scripted policies of the demo (``conf/policy/*.yaml``) and their config schemas.
+"""Scripted policies of the demo (``conf/policy/*.yaml``; each builder's signature is its node's schema).
 
 Each builder ``f(num_envs, generator, **options)`` returns a function observation [N, 10|11] -> continuous
 action [N, 3] (x, y, wait), for :func:`cellworld.demo.make_policy` (``hydra.utils.instantiate`` of the node's
 ``_target_``); ``generator`` is the seeded ``torch.Generator`` of the policies that draw random numbers.
 """
 from __future__ import annotations
-
-from dataclasses import dataclass
 
 import torch
 
@@ -45,38 +43,3 @@ def cautious_policy(num_envs: int, generator: torch.Generator, danger: float = 0
         act[close, 2] = 1.0  # wait
         return act
     return cautious
-
-
-# ---------------------------------------------------------------------------------------------- config schemas
-@dataclass
-class RandomPolicyConfig:
-    _target_: str = "cellworld.policies.random_policy"
-    name: str = "random"                      # a label: the policy's name in the demo's outputs
-
-
-@dataclass
-class StillPolicyConfig:
-    _target_: str = "cellworld.policies.still_policy"
-    name: str = "still"
-
-
-@dataclass
-class StraightPolicyConfig:
-    _target_: str = "cellworld.policies.straight_policy"
-    name: str = "straight"
-
-
-@dataclass
-class CautiousPolicyConfig:
-    _target_: str = "cellworld.policies.cautious_policy"
-    name: str = "cautious"
-    danger: float = 0.3                       # arena units
-
-
-#: (group, option) → schema of ``conf/policy/<option>.yaml``, registered by :mod:`cellworld.demo`
-SCHEMAS = {
-    ("policy", "random"): RandomPolicyConfig,
-    ("policy", "still"): StillPolicyConfig,
-    ("policy", "straight"): StraightPolicyConfig,
-    ("policy", "cautious"): CautiousPolicyConfig,
-}

@@ -30,7 +30,7 @@ env:
 
 hydra:
   run:
-    dir: outputs/llm_agent/${backend.kind}/${now:%Y-%m-%d_%H-%M-%S}-${launch_id:}
+    dir: outputs/llm_agent/${hydra.runtime.choices.backend}/${now:%Y-%m-%d_%H-%M-%S}-${launch_id:}
   sweep:
     dir: multirun/llm_agent/${now:%Y-%m-%d_%H-%M-%S}-${launch_id:}
     subdir: ${hydra.job.num}

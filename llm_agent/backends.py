@@ -13,7 +13,6 @@ import math
 import re
 import time
 from dataclasses import dataclass
-from typing import List, Optional
 
 import torch
 
@@ -104,17 +103,3 @@ class FakeBackend(ChatBackend):
                                "thoughts": "Fake backend: a step towards the goal."})
         self.calls += 1
         return Completion(text, len(text_in.split()), len(text.split()), time.perf_counter() - start, self.name)
-
-
-# ---------------------------------------------------------------------------------------------- config schema
-@dataclass
-class FakeBackendConfig:
-    """Schema of ``conf/backend/fake.yaml`` (options of :class:`FakeBackend`)."""
-
-    _target_: str = "llm_agent.backends.FakeBackend"
-    kind: str = "fake"                        # a label: the backend's kind in run names and outputs
-    step: float = 0.15                        # arena units
-    jitter_deg: float = 30.0
-    seed: int = 0
-    vision: bool = False
-    replies: Optional[List[str]] = None

@@ -1,10 +1,9 @@
-"""``make_backend``: an LLM chat backend from a ``conf/backend/*.yaml`` node, and the schemas of that group.
+"""``make_backend``: an LLM chat backend from a ``conf/backend/*.yaml`` node.
 
-Each node names its backend class in ``_target_`` and is built with ``hydra.utils.instantiate``; ``kind`` is a
-label (run names, outputs). The schemas sit beside the backends (:class:`~llm_agent.backends.FakeBackendConfig`,
-:class:`~llm_agent.openai_client.OpenAIBackendConfig`, :class:`~llm_agent.local.LocalBackendConfig`) and are
-registered by the app, :mod:`llm_agent.run`. Kept apart from :mod:`llm_agent.backends` (the interface the concrete
-backends import), so no import runs in a circle; transformers is imported only when the local backend is built.
+Each node names its backend class in ``_target_`` and is built with ``hydra.utils.instantiate``; the class's
+signature is the node's schema (derived by the scan of ``conf/`` that types every node, registered by the app,
+:mod:`llm_agent.run`). Kept apart from :mod:`llm_agent.backends` (the interface the concrete backends import), so
+no import runs in a circle; transformers is imported only when the local backend is built.
 """
 from __future__ import annotations
 
@@ -14,25 +13,21 @@ from hydra.utils import get_class, instantiate
 
 from training.targets import check_targets
 
-from .backends import ChatBackend, FakeBackendConfig
-from .local import LocalBackendConfig
-from .openai_client import OpenAIBackendConfig
+from .backends import ChatBackend
 
-#: (group, option) → schema of ``conf/backend/<option>.yaml``
-SCHEMAS = {
-    ("backend", "fake"): FakeBackendConfig,
-    ("backend", "openai"): OpenAIBackendConfig,
-    ("backend", "local"): LocalBackendConfig,
-}
+#: keys of an earlier layout of the backend nodes, left out when a stored or hand-written node carries them:
+#: ``kind``, the label of the files before their class typed them (``kind: fake``)
+OLD_LAYOUT = ("kind",)
 
 
 def make_backend(cfg: dict, device="cpu") -> ChatBackend:
-    """The :class:`ChatBackend` that ``cfg["_target_"]`` names, built with the node's options (less the ``kind``
-    label); a backend whose constructor takes ``device`` (one that runs a model in process) gets ``device``.
+    """The :class:`ChatBackend` that ``cfg["_target_"]`` names, built with the node's options (a node of the
+    earlier layout builds too: :data:`OLD_LAYOUT`); a backend whose constructor takes ``device`` (one that runs a
+    model in process) gets ``device``.
 
     Raises:
         ValueError: no ``_target_``, or one that is not a :class:`ChatBackend`."""
-    options = {k: v for k, v in dict(cfg).items() if k != "kind"}
+    options = {k: v for k, v in dict(cfg).items() if k not in OLD_LAYOUT}
     target = options.get("_target_")
     if not target:
         raise ValueError(f"an LLM backend config needs a _target_ (a ChatBackend class, see conf/backend/*.yaml), "

@@ -23,8 +23,6 @@ import copy
 import importlib.util
 import pathlib
 import time
-from dataclasses import dataclass
-from typing import Optional
 
 import torch
 
@@ -195,22 +193,3 @@ class TransformersBackend(ChatBackend):
 
     def close(self) -> None:
         self.model = None
-
-
-# ---------------------------------------------------------------------------------------------- config schema
-@dataclass
-class LocalBackendConfig:
-    """Schema of ``conf/backend/local.yaml`` (options of :class:`TransformersBackend`; the app supplies
-    ``device``)."""
-
-    _target_: str = "llm_agent.local.TransformersBackend"
-    kind: str = "local"                       # a label: the backend's kind in run names and outputs
-    model_path: Optional[str] = None
-    dtype: str = "float32"
-    max_new_tokens: int = 96
-    temperature: float = 0.0
-    top_p: float = 0.9
-    seed: int = 0
-    json_mode: bool = True
-    num_threads: Optional[int] = None
-    cache_prefix: bool = True

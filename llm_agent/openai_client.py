@@ -27,8 +27,6 @@ import socket
 import threading
 import time
 import urllib.parse
-from dataclasses import dataclass
-from typing import Optional
 
 from .backends import BackendError, ChatBackend, Completion
 from .scrub import DEFAULT_KEY_ENV, Scrubber, api_key_from_env
@@ -200,23 +198,3 @@ class OpenAIBackend(ChatBackend):
 def _count(value) -> int:
     """A token count from ``usage`` (-1 when missing or not a non-negative integer)."""
     return value if isinstance(value, int) and not isinstance(value, bool) and value >= 0 else -1
-
-
-# ---------------------------------------------------------------------------------------------- config schema
-@dataclass
-class OpenAIBackendConfig:
-    """Schema of ``conf/backend/openai.yaml`` (options of :class:`OpenAIBackend`)."""
-
-    _target_: str = "llm_agent.openai_client.OpenAIBackend"
-    kind: str = "openai"                      # a label: the backend's kind in run names and outputs
-    model: Optional[str] = None
-    base_url: Optional[str] = None
-    api_key_env: str = "OPENAI_API_KEY"      # the environment variable holding the key (never the key itself)
-    timeout_s: float = 60.0                   # s
-    vision: bool = True
-    temperature: float = 0.0
-    max_tokens: int = 200
-    max_retries: int = 3
-    backoff_s: float = 1.0                    # s
-    json_mode: bool = True
-    image_detail: str = "low"

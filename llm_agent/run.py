@@ -36,7 +36,6 @@ import traceback
 import hydra
 import numpy as np
 import torch
-from hydra.core.config_store import ConfigStore
 from hydra.core.hydra_config import HydraConfig
 from hydra.types import RunMode
 from hydra.utils import instantiate
@@ -48,12 +47,9 @@ from cellworld.listing import describe_dir
 from training.configs import CONF, register_tree
 from training.targets import check_targets
 
-from .factory import SCHEMAS as BACKEND_SCHEMAS
 from .scrub import Scrubber, check_config_keys, refuse_key_on_command_line, scrub_files
 
-register_tree(CONF, ("env",))  # the schemas conf/llm_agent.yaml merges under its choices
-for (_group, _option), _node in BACKEND_SCHEMAS.items():
-    ConfigStore.instance().store(group=f"schema/{_group}", name=_option, node=_node, package=_group)
+register_tree(CONF, ("env", "backend"))  # the schemas conf/llm_agent.yaml merges under its choices (signatures)
 
 os.environ.setdefault("RL_WARNINGS", "0")
 log = logging.getLogger(__name__)
@@ -250,18 +246,18 @@ def run(cfg: DictConfig, out_dir, scrub: Scrubber | None = None) -> dict:
     try:
         traj = record_episodes(env, policy, int(cfg.episodes), seed=int(cfg.seed), condition=f"llm-{backend.name}",
                                source="llm", progress=bool(cfg.progress), on_step=on_step, on_episode=on_episode,
-                               notes=f"LLM agent, backend {backend_cfg['kind']} ({backend.name}), "
+                               notes=f"LLM agent, backend {backend_cfg['_target_']} ({backend.name}), "
                                      f"{'picture' if policy.vision else 'text scene'}")
     finally:
         writer.close()
     rollout_s = time.perf_counter() - t0
-    traj.meta.update(llm={"backend": backend_cfg["kind"], "model": backend.name, "vision": policy.vision,
+    traj.meta.update(llm={"backend": backend_cfg["_target_"], "model": backend.name, "vision": policy.vision,
                           "max_step": policy.max_step, "step_rule": policy.step_rule,
                           "max_retries": policy.max_retries})
     traj.save(out / "rollouts.traj.pt")
     rows = scrub(step_rows(traj, policy.records))
     write_csv(rows, out / "steps.csv")  # the same rows, in episode order
-    summary = {**episode_summary(traj), "backend": backend_cfg["kind"], "model": backend.name,
+    summary = {**episode_summary(traj), "backend": backend_cfg["_target_"], "model": backend.name,
                "vision": policy.vision, "seed": int(cfg.seed), "max_steps": int(env.config.max_steps),
                "model_load_s": load_s, "rollout_s": rollout_s, **policy.stats(),
                "recorded_steps": len(rows), "all_policy_steps": len(policy.records),
@@ -295,7 +291,7 @@ def main(cfg: DictConfig) -> None:
             print(f"error: {line} (a way in that no check caught: please report it)", file=sys.stderr, flush=True)
     if code or leaks:
         sys.exit(1)
-    print(scrub(f"{s['episodes']} episodes of the LLM agent ({s['backend']}: {s['model']}): success "
+    print(scrub(f"{s['episodes']} episodes of the LLM agent ({s['backend'].rsplit('.', 1)[-1]}: {s['model']}): success "
                 f"{s['success_rate']:.2f}, goal {s['goal_rate']:.2f}, puffs/episode {s['puffs_per_episode']:.1f}, "
                 f"length {s['mean_length']:.1f}; {s['model_calls']} model calls, parse failures "
                 f"{s['parse_failure_rate']:.1%}, fallbacks {s['fallback_rate']:.1%}, {s['latency_s_per_step']:.2f} "

@@ -81,4 +81,5 @@ def test_demo_cli_multirun(tmp_path):
     assert out.returncode == 0, out.stderr[-2000:]
     summaries = sorted(tmp_path.glob("*/summary.json"))
     assert len(summaries) == 2
-    assert {json.loads(p.read_text())["policy"]["name"] for p in summaries} == {"straight", "cautious"}
+    assert {json.loads(p.read_text())["policy"]["_target_"] for p in summaries} == {
+        "cellworld.policies.straight_policy", "cellworld.policies.cautious_policy"}   # the builder that ran

@@ -29,7 +29,21 @@ def _cfg(*overrides):
 @pytest.mark.parametrize("backend", ["fake", "openai", "local"])
 def test_every_backend_config_composes(backend, monkeypatch):
     cfg = _cfg(f"backend={backend}")
-    assert cfg.backend.kind == backend and cfg.env.max_steps == 20 and cfg.agent.max_step == 0.2
+    target = {"fake": "llm_agent.backends.FakeBackend", "openai": "llm_agent.openai_client.OpenAIBackend",
+              "local": "llm_agent.local.TransformersBackend"}[backend]
+    assert cfg.backend._target_ == target and cfg.env.max_steps == 20 and cfg.agent.max_step == 0.2
+    assert "kind" not in cfg.backend and "device" not in cfg.backend and "api_key" not in cfg.backend  # no label;
+    # the app binds the device, and the key is read from the environment only
+
+
+def test_a_backend_node_of_the_earlier_layout_still_builds():
+    """Nodes written before the class typed them carried a ``kind`` label (``{_target_: ..., kind: fake}``): a stored
+    or hand-written one builds the same backend."""
+    from llm_agent import FakeBackend, make_backend
+
+    old = make_backend({"_target_": "llm_agent.backends.FakeBackend", "kind": "fake", "step": 0.05})
+    new = make_backend({"_target_": "llm_agent.backends.FakeBackend", "step": 0.05})
+    assert type(old) is type(new) is FakeBackend and old.step == new.step == 0.05 and old.name == new.name
 
 
 @pytest.mark.parametrize("override, message", [
@@ -61,7 +75,8 @@ def test_backend_is_built_from_its_target():
 def test_fake_run_writes_trajectories_steps_csv_summary_and_gifs(tmp_path):
     s = run(_cfg("backend=fake", "episodes=2", "env.max_steps=12", "seed=3"), tmp_path)
     traj = Trajectories.load(tmp_path / "rollouts.traj.pt")
-    assert len(traj) == 2 and traj.meta["source"] == "llm" and traj.meta["llm"]["backend"] == "fake"
+    assert len(traj) == 2 and traj.meta["source"] == "llm"
+    assert traj.meta["llm"]["backend"] == s["backend"] == "llm_agent.backends.FakeBackend"   # the class that ran
     with open(tmp_path / "steps.csv") as f:
         rows = list(csv.DictReader(f))
     assert tuple(rows[0]) == STEP_COLUMNS and len(rows) == int(traj.length.sum()) == s["recorded_steps"]
@@ -87,7 +102,7 @@ def test_cli_with_the_fake_backend(tmp_path):
            "progress=false", f"hydra.run.dir={tmp_path}"]
     out = subprocess.run(cmd, capture_output=True, text=True, cwd=CONF.parent, timeout=300, check=False)
     assert out.returncode == 0, out.stderr[-2000:]
-    assert "1 episodes of the LLM agent (fake: fake)" in out.stdout
+    assert "1 episodes of the LLM agent (FakeBackend: fake)" in out.stdout
     assert (tmp_path / "rollouts.traj.pt").exists() and (tmp_path / "steps.csv").exists()
 
 

@@ -125,10 +125,10 @@ def test_pictures_for_a_text_only_backend_are_refused(env):
 
 
 def test_make_backend_builds_the_target_and_rejects_unknown_ones():
-    fake = make_backend({"_target_": "llm_agent.backends.FakeBackend", "kind": "fake", "seed": 1, "step": 0.1})
+    fake = make_backend({"_target_": "llm_agent.backends.FakeBackend", "seed": 1, "step": 0.1})
     assert isinstance(fake, FakeBackend) and fake.step == 0.1
     with pytest.raises(ValueError, match="needs a _target_"):
-        make_backend({"kind": "fake"})
+        make_backend({"step": 0.1})
     for undeclared in ("llm_agent.nowhere.GPT5Backend", "llm_agent.backends.Completion"):  # the allow-list first
         with pytest.raises(ValueError, match="is not a class this project's config tree declares for backend"):
             make_backend({"_target_": undeclared})

@@ -121,8 +121,8 @@ def test_llm_backend_and_env_targets_are_checked():
     from llm_agent.factory import make_backend
 
     with pytest.raises(TargetError, match="backend._target_='os.getcwd'"):
-        make_backend({"_target_": "os.getcwd", "kind": "x"})
-    assert make_backend({"_target_": "llm_agent.backends.FakeBackend", "kind": "fake"}).name == "fake"
+        make_backend({"_target_": "os.getcwd"})
+    assert make_backend({"_target_": "llm_agent.backends.FakeBackend"}).name == "fake"
 
 
 def test_analyze_reads_stored_overrides_as_plain_strings(tmp_path, monkeypatch):

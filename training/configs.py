@@ -58,7 +58,10 @@ BOUND = {"env": ("num_envs", "device", "config", "dtype", "compile_engine"),
          "buffer": ("seed", "priority_key"),
          "data": ("observation", "world", "device"),
          "logger": ("run_dir", "config", "resume_step"),
-         "intrinsic": ()}
+         "intrinsic": (),
+         # the LLM app (llm_agent.run): the device it runs on; the API key is read from the environment variable
+         # the node's api_key_env names, never a config value
+         "backend": ("device", "api_key")}
 
 
 def _choices(values: tuple) -> type:
