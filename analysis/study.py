@@ -367,6 +367,15 @@ def tisb_share(run: pathlib.Path) -> dict | None:
             "first_below_half": int(below[0]) if below.size else None}
 
 
+def run_timing(run: pathlib.Path, evals: list[dict]) -> dict:
+    """A finished run's wall-clock from its own records, never from file times (a checkout, a copy or a re-made
+    report sets those): ``train_s``, the training (summary.json ``wall_s``, s), and ``total_s``, the training with
+    its validation passes (+ eval.csv's ``eval_s`` of each, s; ``evals``: its rows); start-up and the final
+    evaluations are in neither."""
+    train_s = float(json.loads((run / "summary.json").read_text()).get("wall_s", 0.0))
+    return {"train_s": train_s, "total_s": train_s + sum(r.get("eval_s", 0.0) for r in evals)}
+
+
 def hardware_of(run: pathlib.Path, note: str | None = None) -> str:
     """The one-line hardware of a run (its summary.json's "hardware", :func:`modules.hardware.kind`); ``note``
     (the study's ``hardware_not_recorded``) for a run that predates the record, else "not recorded"."""
@@ -966,16 +975,8 @@ def write_study(study: dict, conditions: dict[str, list[str]], sweep_dir, out_di
             entry["hardware"][str(s)] = hardware_of(run, note.get(s) if isinstance(note, dict) else note)
             if (share := tisb_share(run)) is not None:
                 entry["tisb_share"][str(s)] = share
-            info = json.loads((run / "summary.json").read_text())
-            entry["steps"].append(int(info["step"]))
-            cfg_time = (run / ".hydra" / "config.yaml").stat().st_mtime
-            end = (run / "summary.json").stat().st_mtime
-            train_s = float(info.get("wall_s", 0.0))
-            total_s = end - cfg_time
-            if total_s < train_s:   # the files' times are a checkout's: training + each logged evaluation's time
-                total_s = train_s + sum(r.get("eval_s", 0.0) for r in entry["evals"][-1])   # (start-up not in it)
-            timing.append({"condition": name, "seed": s, "train_s": train_s,
-                           "total_s": total_s, "start": cfg_time, "end": end, "run": run.name})
+            entry["steps"].append(int(json.loads((run / "summary.json").read_text())["step"]))
+            timing.append({"condition": name, "seed": s, **run_timing(run, entry["evals"][-1]), "run": run.name})
         loaded[name] = entry
     controls = control_rollouts(*eval_cfgs, study["seeds"]) if loaded and eval_cfgs else {}
     arena = SP.load_or_measure(out_dir / SP.ARENA_FILE, eval_cfgs[0], world) if loaded and eval_cfgs else None
@@ -1190,18 +1191,12 @@ def _write_readme(study, summary, out_dir, command, wall_s, load_log, tabs) -> N
              f"{platform.release()}, torch {torch.__version__}"]
     timing = summary.get("timing") or []
     if timing:
-        tr = [t["train_s"] for t in timing]
-        tot = [t["total_s"] for t in timing]
-        lines.append(f"* wall-clock per run: training {np.mean(tr) / 60:.1f} min on average (max "
-                     f"{np.max(tr) / 60:.1f}), {np.mean(tot) / 60:.1f} min with evaluations "
-                     f"(max {np.max(tot) / 60:.1f}); "
-                     f"{len(timing)} runs")
+        lines.append(timing_line(timing))
     if wall_s is not None:
         lines.append(f"* wall-clock of the launch that wrote this report: {wall_s / 60:.1f} min")
     lines += summary.get("training_lines", [])
     if load_log is not None or (timing and not summary.get("remade_from")):
-        window = (min(t["start"] for t in timing), max(t["end"] for t in timing)) if timing else (0.0, 0.0)
-        lines.append(f"* CPU load: {_load_stats(load_log, *window)}")
+        lines.append(f"* CPU load: {_load_stats(load_log)}")
     if summary["missing"]:
         lines.append("* **missing** (not finished yet; re-run the command to continue): "
                      + ", ".join(summary["missing"]))
@@ -1246,20 +1241,26 @@ def _write_html(summary, out_dir, tabs, figures) -> None:
     (out_dir / "report.html").write_text("\n".join(h), encoding="utf-8")
 
 
-def _load_stats(load_log, t0: float, t1: float) -> str:
-    """``load_log``: a file, or a list of files (e.g. one per sitting), of 'unix-time load1 ...' lines."""
+def timing_line(timing: list[dict]) -> str:
+    """The README's wall-clock line of the runs' :func:`run_timing` records."""
+    tr, tot = [t["train_s"] for t in timing], [t["total_s"] for t in timing]
+    return (f"* wall-clock per run: training {np.mean(tr) / 60:.1f} min on average (max {np.max(tr) / 60:.1f}), "
+            f"{np.mean(tot) / 60:.1f} min with evaluations (max {np.max(tot) / 60:.1f}); {len(timing)} runs")
+
+
+def _load_stats(load_log) -> str:
+    """``load_log``: a file, or a list of files (e.g. one per sitting), of 'unix-time load1 ...' lines, recorded
+    while the runs trained (the launch's own, or the sittings' logs given with ``--load-log``): all its samples
+    (the runs record no clock times to cut it with, and their files' times are a checkout's)."""
     paths = [] if load_log is None else [load_log] if isinstance(load_log, (str, pathlib.Path)) else list(load_log)
     paths = [pathlib.Path(p) for p in paths if pathlib.Path(p).exists()]
     if not paths:
         return f"1-min load average when this report was written: {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores"
-    every_sample = sorted((float(parts[0]), float(parts[1])) for path in paths for line in
-                          path.read_text().splitlines() if len(parts := line.split()) >= 2)
-    samples = [(t, v) for t, v in every_sample if t0 <= t <= t1]
+    samples = sorted((float(parts[0]), float(parts[1])) for path in paths for line in
+                     path.read_text().splitlines() if len(parts := line.split()) >= 2)
     when = "while the runs trained"
-    if not samples and every_sample:   # the runs' window comes from file times, which a git checkout resets
-        samples, when = every_sample, "over the whole log (none in the runs' time window, taken from file times)"
     if not samples:
-        return "no load samples in the runs' time window"
+        return "no load samples in the load log"
     times, vals = [t for t, _ in samples], [v for _, v in samples]
     every = f" every {np.median(np.diff(times)):.0f} s" if len(times) > 1 else ""
     return (f"1-min load average sampled{every} {when}: mean {np.mean(vals):.2f}, "

@@ -3,6 +3,7 @@ second launch, and results/<study>/ in the documented form; plus the seed-level 
 from __future__ import annotations
 
 import json
+import os
 import pathlib
 import subprocess
 import sys
@@ -106,19 +107,45 @@ def test_a_swept_boolean_finds_its_run(tmp_path):
     assert override_map(["a=NULL", "b='False'", "c=x"]) == {"a": "null", "b": "False", "c": "x"}  # quoted: a string
 
 
-def test_load_stats_reads_the_window_and_the_sampling_interval(tmp_path):
+def test_load_stats_read_every_sample_of_the_logs_and_the_sampling_interval(tmp_path):
     from analysis.study import _load_stats
 
     log = tmp_path / "load.log"
     log.write_text("".join(f"{1000 + 30 * i} {load} 1.0 1.0\n" for i, load in enumerate([9.0, 2.0, 3.0, 9.0])))
-    line = _load_stats(log, 1030, 1060)   # the middle two samples only
-    assert "sampled every 30 s" in line and "mean 2.50" in line and "max 3.00" in line and "(2 samples)" in line
-    outside = _load_stats(log, 0, 10)   # a checkout resets the file times the window comes from: the whole log
-    assert "over the whole log" in outside and "(4 samples)" in outside and "max 9.00" in outside
+    line = _load_stats(log)
+    assert line == "1-min load average sampled every 30 s while the runs trained: mean 5.75, max 9.00 on " \
+                   f"{os.cpu_count()} cores (4 samples)"
     empty = tmp_path / "empty.log"
     empty.write_text("")
-    assert _load_stats(empty, 0, 10) == "no load samples in the runs' time window"
+    assert _load_stats(empty) == "no load samples in the load log"
     later = tmp_path / "later.log"                                   # a second sitting's log, read with the first
     later.write_text("1150 4.0 1.0 1.0\n1120 6.0 1.0 1.0\n")
-    line = _load_stats([later, log], 1030, 1200)
-    assert "sampled every 30 s" in line and "mean 4.80" in line and "max 9.00" in line and "(5 samples)" in line
+    line = _load_stats([later, log])
+    assert "sampled every 30 s" in line and "mean 5.50" in line and "max 9.00" in line and "(6 samples)" in line
+
+
+def test_a_remade_report_times_its_runs_from_their_records_not_their_file_times(tmp_path):
+    """The wall-clock and CPU-load lines of a re-made report come from the stored runs' summary.json (wall_s) and
+    eval.csv (eval_s) and the load log: a copy of a committed study's runs gives its README's lines, and touching
+    every file to other times (as a checkout or a copy does) gives the same lines again."""
+    import random
+    import shutil
+
+    from analysis.study import _load_stats, _read_eval, run_timing, timing_line
+
+    study = pathlib.Path(__file__).resolve().parents[1] / "results" / "vp_vs_tdmpc2"
+    runs = tmp_path / "runs"
+    shutil.copytree(study / "runs", runs)
+    shutil.copy(study / "load.log", tmp_path / "load.log")
+
+    def lines():
+        timing = [run_timing(r, _read_eval(r)) for r in sorted(runs.iterdir())]
+        return [timing_line(timing), f"* CPU load: {_load_stats(tmp_path / 'load.log')}"]
+
+    first = lines()
+    assert set(first) <= set((study / "README.md").read_text().splitlines())   # the committed report's lines
+    rng = random.Random(0)
+    for f in [tmp_path / "load.log", *runs.rglob("*")]:
+        t = rng.uniform(1.0e9, 2.0e9)
+        os.utime(f, (t, t))
+    assert lines() == first
