@@ -3,7 +3,7 @@ seeds, permutation tests of the contrasts with the paper's effect sizes, the pai
 straight runner, the treatment's competence, controls, the mouse reference, a power table, learning curves and the
 study's report.
 
-A study (``conf/study/<name>.yaml``, run by ``python -m training.reproduce``) maps condition names to the overrides
+A study (``conf/study/<name>.yaml``, run by ``python -m study.reproduce``) maps condition names to the overrides
 of their runs (and, optionally, their own seeds: the negative control repeats the baseline on other seeds);
 :func:`write_study` finds each (condition, seed) run in the sweep directory by its stored overrides and writes
 ``results/<study>/``: ``summary.json`` (every number), ``README.md`` and ``report.html`` (the same numbers, with
@@ -187,7 +187,7 @@ def control_rollouts(env_cfg: dict, eval_cfg: dict, seeds, names=tuple(CONTROLS)
     """The controls (:data:`CONTROLS`) on the runs' evaluation episodes (same env options, ``episode_mode=
     terminate``, the same eval seed and episode count); the random control once per study seed (its policy's
     generator), the deterministic ones once (one sample: their episodes would be identical for every seed).
-    ``env_cfg``/``eval_cfg``: the runs' ``env`` and ``eval`` config nodes (:func:`training.reproduce.eval_setup`)."""
+    ``env_cfg``/``eval_cfg``: the runs' ``env`` and ``eval`` config nodes (:func:`study.reproduce.eval_setup`)."""
     from omegaconf import OmegaConf
 
     from cellworld import BotEvadeEnv
@@ -940,7 +940,7 @@ def write_study(study: dict, conditions: dict[str, list[str]], sweep_dir, out_di
     episodes the controls are evaluated (None: no controls). Both checkpoints are analysed where the runs hold
     them (``last``: ``rollouts.traj.pt``, the final evaluation; ``best``: ``rollouts_best.traj.pt``, the evaluation
     with the best validation success); tables and figures use ``last`` and say so. ``store``: the study's
-    committed-run store (:mod:`training.run_store`), read for the runs the sweep directory lacks (a fresh clone has
+    committed-run store (:mod:`study.run_store`), read for the runs the sweep directory lacks (a fresh clone has
     no sweep).
     Returns {"expected", "complete", "missing", "summary"}."""
     out_dir = pathlib.Path(out_dir)
@@ -1184,9 +1184,9 @@ def _preamble(summary) -> list[str]:
 def _write_readme(study, summary, out_dir, command, wall_s, load_log, tabs) -> None:
     root = pathlib.Path(__file__).resolve().parents[1]
     lines = [f"# {summary['title']}", "",
-             "Written by `python -m training.reproduce` (statistics: `analysis.study`; seed = unit; definitions: "
+             "Written by `python -m study.reproduce` (statistics: `analysis.study`; seed = unit; definitions: "
              "docs/ANALYSIS.md).", "",
-             "```bash", command or f"python -m training.reproduce {study['name']}", "```", "",
+             "```bash", command or f"python -m study.reproduce {study['name']}", "```", "",
              f"* preset: `{summary['preset']}`; seeds {study['seeds']}; commit of the training code: "
              f"`{summary.get('runs_commit') or _git_commit(root)}`; of this report: `{_git_commit(root)}`",
              f"* machine (this report): {_cpu_name()}, {os.cpu_count()} cores, {platform.system()} "

@@ -18,7 +18,7 @@ set up beyond the project's install. Steps:
    the seed phase does not depend on either.
 
 The rows: ``preset=paper`` (the authors' 5M model, the official planner) for TD-MPC2, VP-TD-MPC2 (400 sampled
-actions, as ``training.reproduce`` runs the paper preset), SAC and DQN; ``preset=regime`` for TD-MPC2 and
+actions, as ``study.reproduce`` runs the paper preset), SAC and DQN; ``preset=regime`` for TD-MPC2 and
 VP-TD-MPC2 (its 4 × 4 grid). A 100k-env-step run's projected hours are 100,000 / rate / 3,600 (evaluation
 excluded). Put the table, with the GPU's name, in docs/BENCHMARKS.md and the README's cost table.
 """

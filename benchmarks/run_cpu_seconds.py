@@ -1,4 +1,4 @@
-"""CPU seconds of one study run, side by side with an earlier commit: the run ``training.reproduce`` launches.
+"""CPU seconds of one study run, side by side with an earlier commit: the run ``study.reproduce`` launches.
 
     python benchmarks/run_cpu_seconds.py                                   # CPU preset, tdmpc2 seed 0, vs 44bc15c
     python benchmarks/run_cpu_seconds.py --base 44bc15c --rounds 2 -- experiment=vp_tdmpc2 value.grid_size=4
@@ -6,7 +6,7 @@
     python benchmarks/run_cpu_seconds.py --base HEAD --base-env MICEBENCH_MKL_AVX512=0 --preset regime --target 0.65 \
         -- experiment=tdmpc2 total_steps=10000                  # MKL's AVX-512 path (AMD) vs its default, 10k steps
 
-Each round runs ``python -m training.train preset=<preset> <overrides> seed=<seed>`` (what ``training.reproduce``
+Each round runs ``python -m training.train preset=<preset> <overrides> seed=<seed>`` (what ``study.reproduce``
 runs for one condition and seed, its evaluation schedule included) once from a ``git worktree`` of ``--base`` and
 once from this checkout, alternating which goes first, each in a fresh run directory, and measures the CPU seconds
 (user + system) of the run's process with ``os.wait4``. Prints the CPU model and its vector/matrix flags, the

@@ -26,7 +26,7 @@ defaults:
   - value: td
   - intrinsic: none
   - logger: csv
-  - preset: null           # cpu | paper: the sizes of the paper's comparison (training.reproduce)
+  - preset: null           # cpu | paper: the sizes of the paper's comparison (study.reproduce)
   - experiment: null
   - debug: null
   - optional debug/planner@agent.planner: ${oc.select:debug,none}_${agent}  # debug=tiny: a toy TD-MPC2 planner

@@ -72,7 +72,7 @@ def test_the_readme_commands_leave_a_clone_clean(tmp_path):
         f"{py} -m analysis.analyze 'inputs=[runs]' progress=false",
         f"{py} -m cellworld.demo policy=cautious episodes=4 num_envs=4",
         f"{py} scripts/make_readme_media.py",
-        f"{py} -m training.reproduce ablation --remake",
+        f"{py} -m study.reproduce ablation --remake",
     ]
     for cmd in commands:
         done = subprocess.run(["bash", "-o", "pipefail", "-c", cmd], cwd=clone, env=env, capture_output=True,

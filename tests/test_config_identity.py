@@ -50,7 +50,7 @@ def _compose_all(pairs: list[tuple[str, list[str]]]) -> dict[str, dict]:
 
 def study_conditions() -> list[tuple[str, list[str]]]:
     """(``<study>/<condition>``, its full overrides with its first seed) of every ``conf/study/*.yaml``."""
-    from training import reproduce as R
+    from study import reproduce as R
 
     out = []
     for path in sorted(R.STUDIES.glob("*.yaml")):
@@ -95,9 +95,9 @@ def test_stored_runs_recompose_to_their_stored_config():
 
 def test_a_presets_vp_settings_are_written_once_in_its_yaml():
     """The VP grid of preset=regime|cpu (and preset=paper's sampled actions) is in conf/preset/value/: a run of the
-    preset gets it with or without training.reproduce, which names it in its runs' overrides (their run
+    preset gets it with or without study.reproduce, which names it in its runs' overrides (their run
     directories' names)."""
-    from training import reproduce as R
+    from study import reproduce as R
 
     assert R.PRESETS["regime"]["vp"] == R.PRESETS["cpu"]["vp"] == ["value.grid_size=4"]
     assert R.PRESETS["paper"]["vp"] == ["value.actions=sample"] and R.PRESETS["paper_release"]["vp"] == []

@@ -218,7 +218,7 @@ def test_deep_configs_are_refused_without_a_recursion_error(tmp_path):
 def test_run_store_copies_only_regular_files_inside_the_run(tmp_path, capsys):
     import json
 
-    from training.run_store import export
+    from study.run_store import export
 
     secret = tmp_path / "home" / "secret.txt"
     secret.parent.mkdir()
@@ -450,7 +450,7 @@ def test_running_out_of_memory_on_a_mouse_file_names_it(tmp_path, monkeypatch):
 
 # ------------------------------------------------------------------------------------------ a clean clone
 def test_scratch_studies_and_debug_settings_report_under_the_sweep_directory(tmp_path):
-    from training.reproduce import ROOT as REPO, load_study, results_dir, results_root
+    from study.reproduce import ROOT as REPO, load_study, results_dir, results_root
 
     smoke, ablation, sweep = load_study("smoke"), load_study("ablation"), tmp_path / "sweep"
     assert smoke["scratch"] is True and not ablation.get("scratch")
@@ -462,7 +462,7 @@ def test_scratch_studies_and_debug_settings_report_under_the_sweep_directory(tmp
 
 
 def test_the_readme_smoke_command_leaves_the_clone_clean(tmp_path):
-    """``python -m training.reproduce smoke debug=tiny`` (here its report step) writes nothing the tree tracks or
+    """``python -m study.reproduce smoke debug=tiny`` (here its report step) writes nothing the tree tracks or
     would show as untracked (before: an untracked ``results/smoke/``)."""
     import shutil
     import subprocess
@@ -475,7 +475,7 @@ def test_the_readme_smoke_command_leaves_the_clone_clean(tmp_path):
                               capture_output=True, text=True).stdout
 
     before = status()
-    res = subprocess.run([sys.executable, "-m", "training.reproduce", "smoke", "debug=tiny", "--analyze-only",
+    res = subprocess.run([sys.executable, "-m", "study.reproduce", "smoke", "debug=tiny", "--analyze-only",
                           f"--sweep-dir={tmp_path / 'sweep'}"], cwd=ROOT, capture_output=True, text=True,
                          timeout=600)
     assert res.returncode == 0, res.stderr[-2000:]

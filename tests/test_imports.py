@@ -7,7 +7,7 @@ import pathlib
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 #: a package may import only packages of a lower layer (and itself): losses read the model modules' TensorDict keys
-LAYERS = {"cellworld": 0, "modules": 1, "losses": 2, "replay": 2, "analysis": 3, "training": 4, "llm_agent": 5}
+LAYERS = {"cellworld": 0, "modules": 1, "losses": 2, "replay": 2, "analysis": 3, "training": 4, "llm_agent": 5, "study": 5}
 
 
 def _modules() -> dict[str, pathlib.Path]:

@@ -1,9 +1,9 @@
-"""Runs in progress packed compactly and exactly (:mod:`training.inflight`), and runs that survive SIGKILL.
+"""Runs in progress packed compactly and exactly (:mod:`study.inflight`), and runs that survive SIGKILL.
 
 Fast: a ``debug=tiny`` checkpoint packed and unpacked into a fresh directory is the same checkpoint bit for bit
 (the replay buffer regenerated from the env seed and the actions), a tampered pack is refused, the actions'
 time order is recovered. Slow (subprocesses, the commands the study runs): a study run stopped half-way, packed,
-continued by ``python -m training.reproduce`` on a fresh clone (the committed results only, no sweep directory)
+continued by ``python -m study.reproduce`` on a fresh clone (the committed results only, no sweep directory)
 ends as the uninterrupted run; a study run killed with SIGKILL at seeded random points three times, resumed each
 time, ends as the uninterrupted run."""
 from __future__ import annotations
@@ -22,9 +22,9 @@ import pytest
 import torch
 from hydra import compose, initialize_config_dir
 
-from training import inflight
+from study import inflight
 from training.checkpoint import load_checkpoint
-from training.reproduce import condition_overrides, condition_seeds, load_study, main, sweep_commands
+from study.reproduce import condition_overrides, condition_seeds, load_study, main, sweep_commands
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 STUDY = """title: "in-flight test"
@@ -144,7 +144,7 @@ ENV = {**os.environ, "MICEBENCH_MKL_AVX512": "0"}
 
 @pytest.fixture(scope="module")
 def study(tmp_path_factory):
-    """The study file, the multirun command the study launches (as ``training.reproduce`` builds it) for a sweep
+    """The study file, the multirun command the study launches (as ``study.reproduce`` builds it) for a sweep
     directory and store, and the run trained once by it without interruption → (file, command, run dir)."""
     tmp = tmp_path_factory.mktemp("inflight_study")
     path = tmp / "inflight_test.yaml"

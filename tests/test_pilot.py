@@ -1,4 +1,4 @@
-"""The pilot report (:mod:`training.pilot`): per-run gates, the count of finished runs that pass, unfinished runs
+"""The pilot report (:mod:`study.pilot`): per-run gates, the count of finished runs that pass, unfinished runs
 shown but never counted; on the committed paper_regime pilot and on synthetic runs."""
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import pathlib
 
 import pytest
 
-from training.pilot import controls_report, gate_anchor, main, report
+from study.pilot import controls_report, gate_anchor, main, report
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 PILOT = ROOT / "results" / "paper_regime" / "pilot" / "runs"

@@ -139,7 +139,7 @@ def test_auto_precision_is_recorded_in_the_run_summary(tmp_path):
 def test_the_bf16_check_study_composes():
     from hydra import compose, initialize_config_dir
 
-    from training.reproduce import condition_overrides, load_study
+    from study.reproduce import condition_overrides, load_study
 
     conf = str(pathlib.Path(__file__).resolve().parents[1] / "conf")
     study = load_study("precision")

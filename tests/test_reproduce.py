@@ -1,4 +1,4 @@
-"""``python -m training.reproduce`` end to end on a seconds-long study: the sweep, the skip of finished runs on a
+"""``python -m study.reproduce`` end to end on a seconds-long study: the sweep, the skip of finished runs on a
 second launch, and results/<study>/ in the documented form; plus the seed-level statistics."""
 from __future__ import annotations
 
@@ -10,14 +10,14 @@ import sys
 import pytest
 
 from analysis.study import iqm_curve, override_map
-from training.reproduce import condition_overrides, condition_seeds, load_study, sweep_commands
+from study.reproduce import condition_overrides, condition_seeds, load_study, sweep_commands
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 
 
 def test_reproduce_smoke_study_end_to_end(tmp_path):
     sweep, results = tmp_path / "runs", tmp_path / "results"
-    cmd = [sys.executable, "-m", "training.reproduce", "smoke", "debug=tiny", f"--sweep-dir={sweep}",
+    cmd = [sys.executable, "-m", "study.reproduce", "smoke", "debug=tiny", f"--sweep-dir={sweep}",
            f"--results={results}"]
     subprocess.run(cmd, cwd=ROOT, check=True, capture_output=True, text=True)
     runs = sorted(p.parent.name for p in sweep.glob("*/summary.json"))
@@ -51,7 +51,7 @@ def test_reproduce_smoke_study_end_to_end(tmp_path):
     for f in ("README.md", "report.html", "figures/learning_curves.png", "figures/density.png"):
         assert (out / f).exists(), f
     readme = (out / "README.md").read_text()
-    assert "training.reproduce smoke" in readme and "CPU load" in readme and "commit" in readme
+    assert "study.reproduce smoke" in readme and "CPU load" in readme and "commit" in readme
     assert "Competence gate" in readme and "Power" in readme and "control: still" in readme
     html = (out / "report.html").read_text()
     assert "Contrasts" in html and "Competence gate" in html     # the report carries the same tables

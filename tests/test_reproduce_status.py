@@ -1,4 +1,4 @@
-"""``python -m training.reproduce <study> --status`` on a tiny fake study: a stored run, one in progress (with a
+"""``python -m study.reproduce <study> --status`` on a tiny fake study: a stored run, one in progress (with a
 checkpoint, and one without), an in-flight pack and runs not started, read from files only."""
 import json
 
@@ -6,8 +6,8 @@ import pytest
 import torch
 import yaml
 
-from training import reproduce
-from training.study_status import NOT_STARTED, PACKED, RUNNING, STORED, study_status
+from study import reproduce
+from study.status import NOT_STARTED, PACKED, RUNNING, STORED, study_status
 
 
 def _run(d, overrides, seed, **files):

@@ -1,4 +1,4 @@
-"""The committed-run store of ``python -m training.reproduce`` end to end on ``debug=tiny`` (two arms x two seeds):
+"""The committed-run store of ``python -m study.reproduce`` end to end on ``debug=tiny`` (two arms x two seeds):
 each run's light outputs are stored as it ends and never a checkpoint; a fresh clone (an empty sweep directory,
 the store kept) re-trains nothing and re-makes the report from the store; a run missing from the store is the
 only one trained."""
@@ -12,8 +12,8 @@ import sys
 
 import pytest
 
-from training.reproduce import main
-from training.run_store import light_files
+from study.reproduce import main
+from study.run_store import light_files
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 STUDY = """title: "store test: TD-MPC2 vs TISB"
@@ -30,8 +30,8 @@ LIGHT = {"eval.csv", "train.csv", "summary.json", "rollouts.traj.pt", "rollouts_
 
 
 def reproduce(study, sweep, results, *args) -> str:
-    """``python -m training.reproduce <study file> debug=tiny ...`` as a user runs it; returns its output."""
-    cmd = [sys.executable, "-m", "training.reproduce", str(study), "debug=tiny", f"--sweep-dir={sweep}",
+    """``python -m study.reproduce <study file> debug=tiny ...`` as a user runs it; returns its output."""
+    cmd = [sys.executable, "-m", "study.reproduce", str(study), "debug=tiny", f"--sweep-dir={sweep}",
            f"--results={results}", *args]
     done = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, check=False)
     assert done.returncode == 0, done.stdout + done.stderr
@@ -131,7 +131,7 @@ def test_only_the_run_missing_from_the_store_is_trained(trained, tmp_path):
 
 
 def test_export_copies_a_finished_runs_light_files_only(tmp_path):
-    from training.run_store import export
+    from study.run_store import export
 
     run = tmp_path / "sweep" / "experiment=tdmpc2,seed=0"
     (run / ".hydra").mkdir(parents=True)
@@ -152,7 +152,7 @@ def test_export_copies_a_finished_runs_light_files_only(tmp_path):
 
 
 def test_paper_regime_study_launches_balanced_chunks_into_its_store():
-    from training.reproduce import condition_overrides, condition_seeds, load_study, sweep_commands
+    from study.reproduce import condition_overrides, condition_seeds, load_study, sweep_commands
 
     study = load_study("paper_regime")
     assert study["preset"] == "regime" and study["store"] is True
@@ -170,7 +170,7 @@ def test_paper_regime_study_launches_balanced_chunks_into_its_store():
 def test_seeds_per_launch_0_puts_every_seed_of_a_group_in_one_multirun(capsys, tmp_path):
     """For a cluster, where a multirun's jobs all run at once: paper_regime in 3 multiruns, not 15 (an empty sweep
     directory and store: the checkout's own runs in progress or finished must not change the plan)."""
-    from training.reproduce import main
+    from study.reproduce import main
 
     assert main(["paper_regime", "--dry-run", "--seeds-per-launch", "0", "--launcher", "slurm",
                  "--store", str(tmp_path / "store"), "--sweep-dir", str(tmp_path / "sweep")]) == 0
@@ -185,7 +185,7 @@ def test_remake_leaves_the_committed_results_as_they_are(tmp_path, monkeypatch, 
     """``--remake`` re-makes a copy under outputs/remake/ (the clone's results/ untouched); ``--overwrite-results``
     re-makes results/<study>/ in place."""
     import analysis.study
-    import training.reproduce as R
+    import study.reproduce as R
 
     made = []
     monkeypatch.setattr(analysis.study, "remake_study", lambda study, old, out, *a, **k: made.append(out))
@@ -204,7 +204,7 @@ def test_remake_leaves_the_committed_results_as_they_are(tmp_path, monkeypatch, 
 def test_a_study_names_its_pilot_among_its_seeds(tmp_path):
     """paper_regime's pilot is vp_tdmpc2's first two seeds; a pilot or a hardware note naming what the study does
     not have stops with a message."""
-    from training.reproduce import load_study
+    from study.reproduce import load_study
 
     study = load_study("paper_regime")
     assert study["pilot"] == {"vp_tdmpc2": [0, 1]} and set(study["hardware_not_recorded"]) == {"tdmpc2", "tisb"}
@@ -219,7 +219,7 @@ def test_a_study_names_its_pilot_among_its_seeds(tmp_path):
 def test_a_remake_composes_the_evaluation_of_runs_whose_overrides_were_renamed_since():
     """results/amplification's runs stored buffer.options.amplification=..., a key renamed since: the re-make
     composes the study's current overrides at the summary's preset, the same episodes (eval seed and count)."""
-    from training.reproduce import ROOT, eval_setup, load_study, remake_eval_setup
+    from study.reproduce import ROOT, eval_setup, load_study, remake_eval_setup
 
     old = json.loads((ROOT / "results" / "amplification" / "summary.json").read_text())
     env, ev = remake_eval_setup(load_study("amplification"), old)

@@ -178,7 +178,7 @@ def test_the_store_keeps_a_version_1_file_compact(rollouts, tmp_path):
     metric input bit for bit and the file times kept."""
     import os
 
-    from training.run_store import compact_copy
+    from study.run_store import compact_copy
 
     tr = rollouts[0]
     src = tmp_path / "old.traj.pt"

@@ -1,5 +1,5 @@
 # @package _global_
-# The CPU preset of the paper's comparison (python -m training.reproduce --preset cpu): every run fits in a few
+# The CPU preset of the paper's comparison (python -m study.reproduce --preset cpu): every run fits in a few
 # minutes of one core on a 2-core laptop (measured per study in results/<study>/README.md). Smaller model
 # (model=cpu), 10k env steps instead of 100k, a 10-episode validation pass every 2500 steps,
 # 30 episodes for the reported evaluation (last and best checkpoint). The VP grid is 4 x 4 here

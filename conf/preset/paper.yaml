@@ -1,5 +1,5 @@
 # @package _global_
-# The paper preset (python -m training.reproduce --preset paper --launcher slurm): the values the paper's text
+# The paper preset (python -m study.reproduce --preset paper --launcher slurm): the values the paper's text
 # states (docs/PAPER.md §Paper text and released code), 100k env steps, the authors' 5M-parameter model (model=paper:
 # 5 Q networks), the official planner (agent=tdmpc2, horizon 3), 100 evaluation episodes per evaluation. For
 # variance-penalised conditions conf/preset/value/paper_variance_penalized.yaml sets value.actions=sample (400

@@ -1,5 +1,5 @@
 # @package _global_
-# The paper's regime on a CPU (python -m training.reproduce paper_regime --preset regime): 100k env steps and the
+# The paper's regime on a CPU (python -m study.reproduce paper_regime --preset regime): 100k env steps and the
 # paper text's hyperparameters (gamma 0.995, lr 1e-4, batch 512, 1,000 seed steps and 1,000 pretraining updates,
 # horizon 3) on a model and planner that fit 2 CPU cores: model=cpu (latent 64, MLP 128, 5 Q heads) and the lite
 # planner (agent=tdmpc2_lite: 128 samples, 3 iterations). Deviation from the text: 0.5 updates per env step (the

@@ -2,7 +2,7 @@
 # compiled whole, on the same seeds at the CPU preset. Compiled updates differ from eager at rounding level, which
 # compounds over a run, so a preset may turn agent.compile on only once this study shows goal-rate and success
 # curves that agree within their intervals (docs/BENCHMARKS.md §torch.compile):
-#   python -m training.reproduce compile
+#   python -m study.reproduce compile
 title: "torch.compile against eager (learning-curve check)"
 store: true
 seeds: [0, 1, 2, 3, 4]

@@ -4,7 +4,7 @@
 # two mechanisms alone against plain TD-MPC2, and the baseline again on seeds 10-19 as the negative control.
 # 50 runs, long: every finished run's light outputs are committed in results/paper_regime/runs/ as it ends
 # (store: true), and the same command continues the study on any machine, training only the runs not committed:
-#   python -m training.reproduce paper_regime
+#   python -m study.reproduce paper_regime
 # Cost per run, measured by the model=cpu pilot (results/paper_regime/pilot_model_cpu/: plain TD-MPC2, eager
 # updates, two runs at once on a 2-core AMD EPYC Zen 3, load 2-3.6): 8,876-8,896 s of wall-clock per 100k-step run
 # (7,142-7,178 s at load 2.3: the study's seeds 0 and 1);

@@ -1,4 +1,4 @@
-# A seconds-long study for tests and a first try: python -m training.reproduce smoke debug=tiny
+# A seconds-long study for tests and a first try: python -m study.reproduce smoke debug=tiny
 title: "Smoke study: TD-MPC2 vs TISB"
 scratch: true   # a try, not a result: the report goes to the sweep directory (outputs/), not results/
 seeds: [0, 1]

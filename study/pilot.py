@@ -6,7 +6,7 @@ straight runner's success on the same validation episodes − 0.10) and median s
 of a pilot before its runs are spent on a preset. This module turns the pilot's committed run directories into that
 answer:
 
-    python -m training.pilot results/paper_regime/pilot/runs/tdmpc2_seed*
+    python -m study.pilot results/paper_regime/pilot/runs/tdmpc2_seed*
 
 prints markdown: per run its learning curve (``eval.csv``: the validation passes, or for runs trained before the
 evaluation schedule, the 100-episode evaluations), its reported evaluation of the last and the best checkpoint

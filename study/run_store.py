@@ -7,14 +7,14 @@ evaluation trajectories ``*.traj.pt``, in the compact form (:func:`compact_copy`
 ``.hydra/config.yaml`` and ``overrides.yaml``), never checkpoints, replay buffers, locks or logs; and only regular
 files inside the run directory (a link is skipped, with a message). Committed, the store is what a fresh clone
 continues from:
-``python -m training.reproduce`` skips every (condition, seed) whose stored run finished and the report is
+``python -m study.reproduce`` skips every (condition, seed) whose stored run finished and the report is
 re-made from the store where the sweep directory lacks a run.
 
 :class:`StoreRuns` is the Hydra callback that exports a run when its job ends, in the job's own process: a
 multirun's first run is stored as soon as it ends, whatever the launcher (joblib workers, SLURM jobs), and two
 jobs never write the same directory. :func:`export` copies into a temporary directory and renames it into
 place, ``summary.json`` last, so a reader never sees a half-copied run as finished, and deletes the run's packed
-in-flight state (``<store>/../inflight/<run id>/``, :mod:`training.inflight`), which the stored run supersedes.
+in-flight state (``<store>/../inflight/<run id>/``, :mod:`study.inflight`), which the stored run supersedes.
 """
 from __future__ import annotations
 
@@ -93,14 +93,14 @@ def export(run_dir, store) -> pathlib.Path | None:
               file=sys.stderr, flush=True)
     shutil.rmtree(dest, ignore_errors=True)
     tmp.rename(dest)
-    drop(store.parent / INFLIGHT, run_dir.name)   # stored: its in-flight state (training.inflight) is obsolete
+    drop(store.parent / INFLIGHT, run_dir.name)   # stored: its in-flight state (study.inflight) is obsolete
     return dest
 
 
 class StoreRuns(Callback):
     """Hydra callback: when a job ends, :func:`export` its run directory into ``dir`` (``hydra.callbacks``; set by
-    ``training.reproduce`` for a study with a store). A failed copy is reported, not raised: the run itself is
-    intact in the sweep directory and the next ``training.reproduce`` launch exports it."""
+    ``study.reproduce`` for a study with a store). A failed copy is reported, not raised: the run itself is
+    intact in the sweep directory and the next ``study.reproduce`` launch exports it."""
 
     def __init__(self, dir: str) -> None:
         self.dir = pathlib.Path(dir)

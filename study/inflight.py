@@ -1,8 +1,8 @@
 """Runs in progress, packed into the repository: a compact, exact, portable state that a fresh clone continues.
 
 A study trains in jobs after which the machine may be lost (a time-limited or preemptible partition). Its finished
-runs are committed (:mod:`training.run_store`); a run still training lives only in the sweep directory, whose
-``checkpoint.pt`` is ~16 MB at ``preset=regime``, 70 % of it the replay buffer. ``python -m training.reproduce
+runs are committed (:mod:`study.run_store`); a run still training lives only in the sweep directory, whose
+``checkpoint.pt`` is ~16 MB at ``preset=regime``, 70 % of it the replay buffer. ``python -m study.reproduce
 <study> --pack-inflight`` writes, for every run of the study with a checkpoint and no finished summary,
 ``results/<study>/inflight/<run id>/`` (the run id is the run directory's name):
 
@@ -27,7 +27,7 @@ order of (end step, env), so walking the segments from the newest back, the next
 whose unassigned history ends latest (the highest index on a tie). Packing regenerates the buffer once and
 refuses (:class:`InflightError`) when it does not reproduce the checkpoint's, so what is committed restores.
 
-``python -m training.reproduce <study>`` calls :func:`restore_study` before launching: every packed run whose
+``python -m study.reproduce <study>`` calls :func:`restore_study` before launching: every packed run whose
 sweep directory lacks a checkpoint at least as new is written there (``checkpoint.pt`` regenerated and checked
 against the digest — a mismatch refuses with a clear error and writes nothing — ``best.pt``, the CSVs, the
 config), and the launch resumes it as if the job had never ended. A run that a process is training (its
@@ -52,7 +52,7 @@ import time
 
 import torch
 
-from .checkpoint import load_checkpoint, save_checkpoint
+from training.checkpoint import load_checkpoint, save_checkpoint
 
 INFLIGHT = "inflight"
 PACK = "state.pt.xz"
@@ -154,8 +154,8 @@ def regenerate(cfg: dict, actions: torch.Tensor, run_dir) -> tuple[dict, dict, d
     """Replay the training env from its seed with ``actions`` [N, T, ...] through a fresh trainer's segment writer
     and buffer (built as :class:`training.trainer.Trainer` builds them) → (buffer state, writer state, env state,
     env transform state). The global torch RNG is left as it was."""
-    from .setup import base_env
-    from .trainer import Trainer
+    from training.setup import base_env
+    from training.trainer import Trainer
 
     rng = torch.get_rng_state()
     threads = torch.get_num_threads()
@@ -439,7 +439,7 @@ def restore_study(conditions: dict[str, list[str]], seeds, sweep_dir, out) -> li
     it, or holds an older checkpoint of it and no process trains it → one line per packed run."""
     from analysis.study import find_runs, finished
 
-    from .run_dir import RunDirError, RunLock
+    from training.run_dir import RunDirError, RunLock
 
     root = pathlib.Path(out) / INFLIGHT
     if not root.is_dir():

@@ -1,13 +1,13 @@
-"""``python -m training.reproduce``: the paper's comparison in one command — sweep, then the study's report.
+"""``python -m study.reproduce``: the paper's comparison in one command — sweep, then the study's report.
 
-    python -m training.reproduce ablation tisb_sweep                 # CPU preset, 2 local joblib workers
-    python -m training.reproduce ablation --preset paper --launcher slurm hydra.launcher.partition=gpu device=cuda
-    python -m training.reproduce ablation --analyze-only             # re-make results/ablation from finished runs
-    python -m training.reproduce ablation --remake                   # re-make it from its committed summary.json
+    python -m study.reproduce ablation tisb_sweep                 # CPU preset, 2 local joblib workers
+    python -m study.reproduce ablation --preset paper --launcher slurm hydra.launcher.partition=gpu device=cuda
+    python -m study.reproduce ablation --analyze-only             # re-make results/ablation from finished runs
+    python -m study.reproduce ablation --remake                   # re-make it from its committed summary.json
                                                                      # into outputs/remake/ablation (results/ kept)
-    python -m training.reproduce paper_regime                        # its own preset (regime); continues the study
-    python -m training.reproduce paper_regime --launcher slurm --seeds-per-launch 0   # on a cluster: 3 multiruns
-    python -m training.reproduce paper_regime --status               # every run: stored, in progress, CPU-h left
+    python -m study.reproduce paper_regime                        # its own preset (regime); continues the study
+    python -m study.reproduce paper_regime --launcher slurm --seeds-per-launch 0   # on a cluster: 3 multiruns
+    python -m study.reproduce paper_regime --status               # every run: stored, in progress, CPU-h left
 
 A **study** (``conf/study/<name>.yaml``) names its conditions (each a list of overrides), seeds and contrasts.
 For each study this command
@@ -28,7 +28,7 @@ under the sweep directory (``outputs/reproduce/<preset>/results/<study>/``), not
 the clone clean (``--results DIR`` chooses).
 
 A study may name its own ``preset`` (the default of ``--preset``) and set ``store: true``: then every finished run's
-light outputs are committed with the study, in ``results/<study>/runs/<run id>/`` (:mod:`training.run_store`;
+light outputs are committed with the study, in ``results/<study>/runs/<run id>/`` (:mod:`study.run_store`;
 ``--store DIR`` elsewhere, ``--no-store`` off). Before launching, every (condition, seed) whose stored run
 finished is skipped (printed, not launched) and only the rest is trained; each run is copied into the store when
 its job ends (a Hydra callback in the job's process), and the report reads a run from the store where the sweep
@@ -36,7 +36,7 @@ directory lacks it. So a fresh clone continues the study where the committed run
 from them (``--analyze-only``).
 
 Runs still training when the machine may be lost are packed into the repository with ``--pack-inflight``
-(:mod:`training.inflight`: ``results/<study>/inflight/<run id>/``, exact, 3-5 MB a run at ``preset=regime``); before
+(:mod:`study.inflight`: ``results/<study>/inflight/<run id>/``, exact, 3-5 MB a run at ``preset=regime``); before
 launching, the command restores every packed run that the sweep directory lacks, and the launch continues it.
 
 A committed ``results/<study>/`` is never overwritten by a run of another setting: when its ``summary.json`` names a
@@ -59,6 +59,8 @@ import sys
 import time
 
 import yaml
+
+import training  # noqa: F401  importing it registers the config schemas that conf/ extends (training.configs)
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 #: where ``--remake`` writes a re-made study (``--overwrite-results``: in results/ itself)
@@ -192,10 +194,10 @@ def sweep_commands(conditions: dict[str, list[str]], seeds, sweep_dir, launcher:
     """Multirun command lines covering every (condition, seed): conditions with the same seeds whose overrides
     differ in the value of one key are joined into one sweep (``key=a,b,c``), the others get one each. ``seeds``:
     one list, or condition → its seeds. ``store``: every job copies its light outputs there when it ends
-    (:class:`training.run_store.StoreRuns`). ``seeds_per_launch``: each multirun takes that many of its group's
+    (:class:`study.run_store.StoreRuns`). ``seeds_per_launch``: each multirun takes that many of its group's
     seeds, and the launches go seed-chunk by seed-chunk through the groups, so that a study stopped half-way has
     every condition at about the same number of seeds (None: one multirun per group, all its seeds)."""
-    callback = [] if store is None else ["++hydra.callbacks.store_runs._target_=training.run_store.StoreRuns",
+    callback = [] if store is None else ["++hydra.callbacks.store_runs._target_=study.run_store.StoreRuns",
                                          f"++hydra.callbacks.store_runs.dir={store}"]
     groups: dict[tuple, list[list[str]]] = {}
     for name, ovr in conditions.items():
@@ -250,7 +252,7 @@ def results_root(results: str | None, study: dict, extra: list[str], sweep_dir: 
     repository's ``results/``."""
     if results is not None:
         return pathlib.Path(results)
-    from .run_dir import override_key
+    from training.run_dir import override_key
 
     if study.get("scratch") or any(override_key(o) == "debug" for o in extra):
         return sweep_dir / "results"
@@ -358,12 +360,12 @@ def main(argv=None) -> int:
     ap.add_argument("--analyze-only", action="store_true", help="skip training; report on the finished runs")
     ap.add_argument("--pack-inflight", action="store_true",
                     help="write every run in progress (a checkpoint, not finished) into results/<study>/inflight/"
-                         "<run id>/, compact and exact (training.inflight), and stop: commit it at the end of a "
+                         "<run id>/, compact and exact (study.inflight), and stop: commit it at the end of a "
                          "job after which the machine may be lost; the study command continues from it")
     ap.add_argument("--no-analyze", action="store_true", help="train only")
     ap.add_argument("--dry-run", action="store_true", help="print the multirun commands and stop")
     ap.add_argument("--status", action="store_true", help="list every run (stored, in progress, not started) and "
-                                                          "the CPU time left, then stop (training.study_status)")
+                                                          "the CPU time left, then stop (study.status)")
     ap.add_argument("--seeds-per-launch", type=int, default=None,
                     help="seeds per multirun, replacing the study's seeds_per_launch; 0: every seed of a group in "
                          "one multirun (a cluster, where a multirun's jobs all run at once)")
@@ -401,7 +403,7 @@ def main(argv=None) -> int:
     preset = args.preset or (own.pop() if own else "cpu")
     launcher = args.launcher or PRESETS[preset]["launcher"]
     sweep_dir = pathlib.Path(args.sweep_dir or ROOT / "outputs" / "reproduce" / preset).resolve()
-    command = shlex.join(["python", "-m", "training.reproduce", *(sys.argv[1:] if argv is None else argv)])
+    command = shlex.join(["python", "-m", "study.reproduce", *(sys.argv[1:] if argv is None else argv)])
     t0 = time.time()
     failed = []
     if args.remake:
@@ -417,7 +419,7 @@ def main(argv=None) -> int:
             print(f"{study['name']}: re-made {out} from {committed / 'summary.json'}"
                   f"{' (in place: --overwrite-results)' if out == committed else ''}", flush=True)
         return 0
-    from .run_dir import RUNTIME_KEYS, override_key
+    from training.run_dir import RUNTIME_KEYS, override_key
 
     # the setting a report describes: the preset and the overrides that change what is trained (not num_threads)
     label = " ".join([preset, *(o for o in extra if override_key(o) not in RUNTIME_KEYS)])
@@ -427,7 +429,7 @@ def main(argv=None) -> int:
     stores = {s["name"]: store_dir(s, outs[s["name"]], args.store, args.no_store) for s in studies}
     if args.status:
         from .inflight import INFLIGHT
-        from .study_status import format_status, study_status
+        from .status import format_status, study_status
 
         for study in studies:
             rows = study_status(condition_overrides(study, preset, extra), condition_seeds(study), sweep_dir,

@@ -1,4 +1,4 @@
-"""Where a study stands (``python -m training.reproduce <study> --status``): every run stored, in progress or not
+"""Where a study stands (``python -m study.reproduce <study> --status``): every run stored, in progress or not
 started, and the CPU time left, read from files only (no run is started, nothing is written; seconds on a fresh
 clone).
 
