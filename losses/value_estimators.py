@@ -37,6 +37,7 @@ from torchrl.envs.utils import step_mdp
 from torchrl.objectives.utils import hold_out_net
 from torchrl.objectives.value import TD0Estimator, ValueEstimatorBase
 
+from modules import draws
 from modules.world_model import LATENT, OBSERVATION, Q_VALUE
 
 VARIANCE_MODES = ("joint", "ensemble", "actions")
@@ -179,7 +180,7 @@ class VariancePenalizedTarget(LatentTDTarget):
             lin = torch.linspace(0.0, 1.0, g, device=dev)
             xy = torch.stack(torch.meshgrid(lin, lin, indexing="ij"), -1).reshape(-1, 2)
         else:
-            xy = torch.rand(g * g, 2, generator=self.generator, device=dev)
+            xy = draws.uniform((g * g, 2), self.generator, device=dev)
         env_actions = torch.cat([xy, xy.new_full((g * g, 1), self.wait)], -1)
         return wm.to_agent(env_actions)
 

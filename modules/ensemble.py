@@ -12,6 +12,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from . import draws
 from .layers import activation
 
 
@@ -69,7 +70,7 @@ class QEnsemble(nn.Module):
                 h = torch.baddbmm(bs[i], h, ws[i])
             if i < n - 1:
                 if i == 0 and self.dropout > 0 and self.training and not self.is_target:
-                    h = F.dropout(h, self.dropout, training=True)
+                    h = draws.dropout(h, self.dropout)
                 h = self.act(F.layer_norm(h, h.shape[-1:]) * gs[i] + betas[i])
         return h
 
@@ -129,7 +130,7 @@ class QEnsemble(nn.Module):
                         h = torch.addmm(b[j], h, w[j])
                     if j < n_lin - 1:
                         if j == 0 and drop:
-                            h = F.dropout(h, self.dropout, training=True)
+                            h = draws.dropout(h, self.dropout)
                         h = self.act(F.layer_norm(h, h.shape[-1:], gain[j], shift[j]))
                 res = h if decode is None else decode(h)
                 if out is None:

@@ -6,6 +6,7 @@ import math
 import torch
 from torch import nn
 
+from . import draws
 from .layers import mlp
 
 
@@ -37,7 +38,7 @@ class PolicyPrior(nn.Module):
         elif noise is not None:
             eps = noise.to(mu.dtype)
         else:
-            eps = torch.randn(mu.shape, generator=generator, device=mu.device, dtype=mu.dtype)
+            eps = draws.normal(mu.shape, generator, device=mu.device, dtype=mu.dtype)
         pre = mu + eps * log_std.exp()
         gauss = (-0.5 * eps.pow(2) - log_std - 0.5 * math.log(2 * math.pi)).sum(-1, keepdim=True)
         action = torch.tanh(pre)

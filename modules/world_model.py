@@ -36,6 +36,7 @@ import torch
 from tensordict.nn import TensorDictModule
 from torch import nn
 
+from . import draws
 from .ensemble import QEnsemble
 from .layers import SimNorm, init_weights, mlp, zero_last_layer
 from .policy import PolicyPrior
@@ -220,8 +221,7 @@ class WorldModel(nn.Module):
             return self.twohot.decode(self.q_logits(z, a, target=target, detach=detach))
         if reduce not in ("min", "avg"):
             raise ValueError(f"reduce must be 'min', 'avg' or 'all', got {reduce!r}")
-        idx = torch.randperm(self.config.num_q, generator=generator,
-                             device=generator.device if generator is not None else None)[:2].to(z.device)
+        idx = draws.permutation(self.config.num_q, generator, z.device)[:2]
         pair = self.twohot.decode(self.q_logits(z, a, target=target, detach=detach, heads=idx))
         return pair.min(0).values if reduce == "min" else pair.mean(0)
 
