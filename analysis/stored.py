@@ -18,7 +18,7 @@ from omegaconf import OmegaConf
 MAX_NODES = 100_000
 #: config keys that may differ between the launches of one run (how it runs, not what it trains): a resume may
 #: change them, and studies ignore them when they match runs to conditions
-RUNTIME_KEYS = ("resume", "progress", "num_threads")
+RUNTIME_KEYS = ("resume", "progress", "num_threads", "members")
 
 
 def walk(obj, limit: int = MAX_NODES, where: str = "config"):

@@ -39,6 +39,8 @@ resume: true              # an existing run directory resumes with its stored co
 device: cpu               # cpu | cuda | cuda:1 | auto
 num_threads: 1            # torch threads; keep 1 under multirun (docs/DEPENDENCIES.md §Threads), 2 for a lone run on 2 cores
 num_envs: 8               # arenas stepped together
+members: 1                # M > 1: seeds seed..seed+M-1 trained in one process, the updates stacked (training.members;
+                          # TD-MPC2, value=td; each a normal run directory of its seed; pays on a GPU, docs/TRAINING.md)
 total_steps: 100000       # env steps (transitions summed over the envs), the paper's 100k
 seed_steps: null          # random-action steps; null = max(1000, 5 * env.max_steps)
 pretrain_updates: 500     # updates once the seed steps are in; null = seed_steps (the original)
@@ -75,4 +77,4 @@ hydra:
     chdir: false
     config:
       override_dirname:
-        exclude_keys: [resume, progress, num_threads]
+        exclude_keys: [resume, progress, num_threads, members]

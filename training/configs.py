@@ -252,6 +252,7 @@ class TrainSchema:
     resume: bool = True
     device: str = "cpu"
     num_threads: int = 1
+    members: int = 1
     num_envs: int = MISSING
     total_steps: int = MISSING
     seed_steps: Optional[int] = None

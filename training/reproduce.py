@@ -125,14 +125,20 @@ def load_study(name: str) -> dict:
     for key in ("conditions", "seeds"):
         if not study.get(key):
             raise SystemExit(f"{path}: needs a non-empty {key!r}")
-    # a condition is a list of overrides, or {overrides: [...], seeds: [...]} (its own seeds: a negative control)
-    study["seeds_of"] = {}
+    # a condition is a list of overrides, or {overrides: [...], seeds: [...], members: M}: its own seeds (a negative
+    # control) and/or its seeds trained M to a process (training.members)
+    study["seeds_of"], study["members_of"] = {}, {}
     for cond, spec in list(study["conditions"].items()):
         if isinstance(spec, dict):
-            if not spec.get("overrides") or not spec.get("seeds"):
-                raise SystemExit(f"{path}: condition {cond!r} needs 'overrides' and 'seeds'")
+            if not spec.get("overrides") or not (spec.get("seeds") or "members" in spec):
+                raise SystemExit(f"{path}: condition {cond!r} needs 'overrides' and 'seeds' (or 'members')")
             study["conditions"][cond] = spec["overrides"]
-            study["seeds_of"][cond] = [int(x) for x in spec["seeds"]]
+            if spec.get("seeds"):
+                study["seeds_of"][cond] = [int(x) for x in spec["seeds"]]
+            m = spec.get("members", 1)
+            if not (isinstance(m, int) and not isinstance(m, bool) and m >= 1):
+                raise SystemExit(f"{path}: condition {cond!r}: members must be a positive integer, got {m!r}")
+            study["members_of"][cond] = m
     pair = study.get("negative_control")
     if pair and (len(pair) != 2 or not set(pair) <= set(study["conditions"])):
         raise SystemExit(f"{path}: negative_control must name two of its conditions, got {pair!r}")
@@ -187,34 +193,58 @@ def condition_overrides(study: dict, preset: str, extra: list[str]) -> dict[str,
     return out
 
 
+def member_chunks(seeds: list[int], members: int) -> list[list[int]]:
+    """``seeds`` in the processes of ``members=M`` (:mod:`training.members`): runs of consecutive seeds, each cut
+    into chunks of at most M (a process trains seeds s .. s + k - 1)."""
+    chunks: list[list[int]] = []
+    for s in sorted(seeds):
+        if chunks and s == chunks[-1][-1] + 1 and len(chunks[-1]) < members:
+            chunks[-1].append(s)
+        else:
+            chunks.append([s])
+    return chunks
+
+
 def sweep_commands(conditions: dict[str, list[str]], seeds, sweep_dir, launcher: str,
-                   store: pathlib.Path | None = None, seeds_per_launch: int | None = None) -> list[list[str]]:
+                   store: pathlib.Path | None = None, seeds_per_launch: int | None = None,
+                   members: dict[str, int] | None = None) -> list[list[str]]:
     """Multirun command lines covering every (condition, seed): conditions with the same seeds whose overrides
     differ in the value of one key are joined into one sweep (``key=a,b,c``), the others get one each. ``seeds``:
     one list, or condition → its seeds. ``store``: every job copies its light outputs there when it ends
     (:class:`training.run_store.StoreRuns`). ``seeds_per_launch``: each multirun takes that many of its group's
     seeds, and the launches go seed-chunk by seed-chunk through the groups, so that a study stopped half-way has
-    every condition at about the same number of seeds (None: one multirun per group, all its seeds)."""
+    every condition at about the same number of seeds (None: one multirun per group, all its seeds). ``members``:
+    condition → M: its seeds trained M to a process (:func:`member_chunks`; ``members=k seed=<first seeds>``, one
+    multirun per chunk size), each member still a run directory of its own seed."""
     callback = [] if store is None else ["++hydra.callbacks.store_runs._target_=training.run_store.StoreRuns",
                                          f"++hydra.callbacks.store_runs.dir={store}"]
     groups: dict[tuple, list[list[str]]] = {}
     for name, ovr in conditions.items():
         own = tuple(seeds[name] if isinstance(seeds, dict) else seeds)
-        groups.setdefault((own, tuple(_split(o)[0] for o in ovr)), []).append(ovr)
+        m = int((members or {}).get(name, 1))
+        groups.setdefault((own, tuple(_split(o)[0] for o in ovr), m), []).append(ovr)
     launches = []   # (seed chunk, overrides, seeds)
-    for (group_seeds, keys), members in groups.items():
+    for (group_seeds, keys, m), members_ in groups.items():
         fixed, varying = [], []
         for i, key in enumerate(keys):
-            values = list(dict.fromkeys(m[i].partition("=")[2] for m in members))
+            values = list(dict.fromkeys(o[i].partition("=")[2] for o in members_))
             (fixed if len(values) == 1 else varying).append((key, values))
         if len(varying) > 1:   # not a one-key sweep: one multirun per condition
-            batches = [[(k, [_split(o)[1]]) for k, o in zip(keys, m)] for m in members]
+            batches = [[(k, [_split(o)[1]]) for k, o in zip(keys, ovr)] for ovr in members_]
         else:
             batches = [fixed + varying]
         step = seeds_per_launch or len(group_seeds)
         for batch in batches:
             args = [f"{k}={','.join(v)}" for k, v in batch]
-            launches += [(i // step, args, group_seeds[i:i + step]) for i in range(0, len(group_seeds), step)]
+            if m == 1:
+                launches += [(i // step, args, group_seeds[i:i + step]) for i in range(0, len(group_seeds), step)]
+                continue
+            by_size: dict[int, list[int]] = {}   # chunk size -> the chunks' first seeds
+            for chunk in member_chunks(list(group_seeds), m):
+                by_size.setdefault(len(chunk), []).append(chunk[0])
+            for size, firsts in by_size.items():
+                extra = [f"members={size}"] if size > 1 else []
+                launches += [(group_seeds.index(firsts[0]) // step, args + extra, firsts)]
     launches.sort(key=lambda x: x[0])   # stable: within a seed chunk, the groups in order
     return [[sys.executable, "-m", "training.train", "-m", f"hydra/launcher={launcher}", *args,
              f"seed={','.join(str(s) for s in chunk)}", "progress=false", f"hydra.sweep.dir={sweep_dir}", *callback]
@@ -464,7 +494,8 @@ def main(argv=None) -> int:
             for line in committed + done:
                 print(line, flush=True)
             chunk = study.get("seeds_per_launch") if args.seeds_per_launch is None else args.seeds_per_launch
-            cmds = sweep_commands({n: conds[n] for n in todo}, todo, sweep_dir, launcher, store, chunk or None)
+            cmds = sweep_commands({n: conds[n] for n in todo}, todo, sweep_dir, launcher, store, chunk or None,
+                                  study["members_of"])
             codes = launch(cmds, sweep_dir / "reproduce.log", dry_run=args.dry_run)
             failed += [c for c in codes if c != 0]
             if store is not None and not args.dry_run:

@@ -65,7 +65,8 @@ OLD_LAYOUT = (("buffer", "options"), ("buffer", "kind"), ("value", "name"), ("in
 
 
 #: key → (least, greatest) value of the run's counts and sizes (the paper's runs: 100k steps, 8 envs, batch 128)
-RANGES = {"total_steps": (1, 10 ** 10), "num_envs": (1, 4096), "batch_size": (1, 65536), "segment_len": (1, 10 ** 6),
+RANGES = {"total_steps": (1, 10 ** 10), "num_envs": (1, 4096), "members": (1, 1024), "batch_size": (1, 65536),
+          "segment_len": (1, 10 ** 6),
           "buffer_capacity": (1, 10 ** 9), "log_every": (1, 10 ** 10), "eval.every": (1, 10 ** 10),
           "checkpoint.every": (1, 10 ** 10), "eval.episodes": (1, 10 ** 6), "eval.validation_episodes": (1, 10 ** 6),
           "eval.num_envs": (1, 4096), "seed_steps": (0, 10 ** 10), "pretrain_updates": (0, 10 ** 10)}
@@ -96,8 +97,8 @@ def check_run(cfg: dict) -> None:
         need(int(cfg[key]) >= 1, f"{key} must be >= 1, got {cfg[key]}")
     for key, (lo, hi) in RANGES.items():
         v = _value(cfg, key)
-        if v is None and key in ("seed_steps", "pretrain_updates", "eval.num_envs"):
-            continue
+        if v is None and key in ("seed_steps", "pretrain_updates", "eval.num_envs", "members"):  # members: absent
+            continue                                                                            # from older runs
         need(isinstance(v, int) and not isinstance(v, bool) and lo <= v <= hi,
              f"{key}={v!r} is outside its allowed range: an integer in [{lo}, {hi:,}]")
     for key, lo, hi, closed in (("utd_ratio", 0, 1000, True), ("discount", 0, 1, True), ("time_limit_s", 0, math.inf, False)):

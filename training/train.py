@@ -80,14 +80,24 @@ class LaunchError(ValueError):
     """A launch refused before anything is written: a config that fails validation."""
 
 
-def run(cfg: DictConfig, run_dir: str, overrides: list[str] = ()) -> dict:
+def run(cfg: DictConfig, run_dir: str, overrides: list[str] = (), member_dirs: list | None = None) -> dict:
     """Open (or resume) the run in ``run_dir`` and train it; see the module docstring. A new run's config is
-    validated before its directory is written to (:class:`LaunchError`)."""
+    validated before its directory is written to (:class:`LaunchError`). ``members`` > 1: the members' runs
+    (:mod:`training.members`, in ``member_dirs``; the first is ``run_dir``), trained together; returns the first's
+    summary."""
     from .run_dir import RunLock, open_run, stored_config
     from .targets import check_new_keys, check_targets
     from .trainer import Trainer
 
     resolved = OmegaConf.to_container(cfg, resolve=True, enum_to_str=True)
+    if int(resolved.get("members") or 1) > 1:
+        from .members import run_members
+
+        try:
+            check_new_keys(overrides, cfg)
+        except ValueError as e:
+            raise LaunchError(str(e)) from None
+        return run_members(resolved, run_dir, list(overrides), member_dirs)[0]
     trainer = None
     if stored_config(run_dir) is None:   # a new run: a bad config is refused before anything of it is written
         existed = pathlib.Path(run_dir).exists()
@@ -111,16 +121,15 @@ def run(cfg: DictConfig, run_dir: str, overrides: list[str] = ()) -> dict:
 def main(cfg: DictConfig) -> float:
     import signal
 
-    from cellworld.listing import describe_dir
-
     from .console import say
     from .run_dir import RunDirError, discard_fresh_dir, stored_config
     from .trainer import RunInterrupted, resume_command
 
     hc = HydraConfig.get()
     run_dir = hc.runtime.output_dir
+    dirs = _member_dirs(cfg, hc)
     try:
-        summary = run(cfg, run_dir, list(hc.overrides.task))
+        summary = run(cfg, run_dir, list(hc.overrides.task), dirs)
     except (KeyboardInterrupt, StoppedEarly) as e:
         signum = getattr(e, "signum", signal.SIGINT)
         then = (f"resume with: {resume_command(run_dir)}" if stored_config(run_dir) is not None
@@ -137,13 +146,41 @@ def main(cfg: DictConfig) -> float:
     except RunInterrupted as e:      # the checkpoint is on disk: the message may find no reader (say)
         say(str(e))
         sys.exit(128 + e.signum)
+    for d in dirs[1:]:                # the other members (training.members): their own lines
+        import json
+
+        _say_done(d, json.loads((pathlib.Path(d) / "summary.json").read_text()), cfg)
+    _say_done(run_dir, summary, cfg)
+    return float(summary.get("eval_success", 0.0))
+
+
+def _say_done(run_dir, summary: dict, cfg) -> None:
+    """The last lines of a run: its stored experiment and seed, what it did, what its directory holds."""
+    from cellworld.listing import describe_dir
+
+    from .run_dir import stored_config
+
     stored = stored_config(run_dir) or OmegaConf.to_container(cfg)   # a resumed run trains its stored config
     steps = "" if summary["offline"] else f"{summary['step']} env steps, "
     print(f"{stored['experiment_name']} seed {stored['seed']}: {steps}{summary['updates']} updates, "
           f"eval success {summary.get('eval_success', float('nan')):.2f}, puffs {summary.get('eval_puffs', 0):.2f} "
           f"({summary['wall_s']:.0f} s)")
     print(describe_dir(run_dir))
-    return float(summary.get("eval_success", 0.0))
+
+
+def _member_dirs(cfg: DictConfig, hc) -> list:
+    """The run directories of ``members=M`` (:func:`training.members.member_dirs`; a multirun's are named by
+    their overrides, like separate jobs); ``[output_dir]`` for a single run."""
+    from hydra.types import RunMode
+
+    from .members import member_dirs, member_seeds
+
+    if int(cfg.get("members") or 1) <= 1:
+        return [hc.runtime.output_dir]
+    multirun = hc.mode == RunMode.MULTIRUN
+    return member_dirs(hc.runtime.output_dir, member_seeds(cfg), list(hc.overrides.task),
+                       sweep_dir=hc.sweep.dir if multirun else None,
+                       exclude=hc.job.config.override_dirname.exclude_keys if multirun else ())
 
 
 def check_launcher(argv: list[str]) -> None:

@@ -446,12 +446,7 @@ class Trainer:
                   "stored config)", flush=True)
         else:
             self._start_fresh()
-        hw = hardware(self.device)
-        c["hardware_segments"].append({"from_step": int(c["step"]), "hardware": kind(hw),
-                                       "mkl_avx512_shim": hw["mkl_avx512_shim"]})
-        print(f"hardware: {kind(hw)}{', MKL AVX-512 path forced' if hw['mkl_avx512_shim'] else ''}", flush=True)
-        self.logger: RunLogger = build(cfg["logger"], "logger", _partial_=True)(run_dir=self.dir, config=cfg,
-                                                                      resume_step=c["step"] if resumed else None)
+        self._open_logs(resumed)
         previous = self._install_signal_handlers()
         try:
             try:
@@ -477,6 +472,21 @@ class Trainer:
         finally:                                 # the handlers stay until the checkpoint is on disk
             for s, h in previous.items():
                 signal.signal(s, h)
+        return self._finish(report)
+
+    def _open_logs(self, resumed: bool) -> None:
+        """The run's hardware segment (from this step on) and its logger (a resumed run appends)."""
+        cfg, c = self.cfg, self.counters
+        hw = hardware(self.device)
+        c["hardware_segments"].append({"from_step": int(c["step"]), "hardware": kind(hw),
+                                       "mkl_avx512_shim": hw["mkl_avx512_shim"]})
+        print(f"hardware: {kind(hw)}{', MKL AVX-512 path forced' if hw['mkl_avx512_shim'] else ''}", flush=True)
+        self.logger: RunLogger = build(cfg["logger"], "logger", _partial_=True)(run_dir=self.dir, config=cfg,
+                                                                      resume_step=c["step"] if resumed else None)
+
+    def _finish(self, report: dict) -> dict:
+        """``summary.json`` of the finished run (its reported evaluation ``report``), the last learning curve."""
+        c = self.counters
         summary = {"finished": True, "step": c["step"], "updates": c["updates"], "episodes": c["episodes"],
                    "offline": self.offline, "wall_s": round(c["wall_s"], 2),
                    "tables_source": getattr(getattr(base_env(self.eval_env), "world", None), "tables_source", None),
