@@ -24,6 +24,7 @@ from tensordict import TensorDict
 from training.agents.stacked_tdmpc2 import StackedTDMPC2
 from training.members import MemberRNG, member_dirs
 from training.reproduce import load_study, member_chunks, sweep_commands
+from training.train import run_id
 
 from tests.test_tdmpc2_agent import SETTINGS, build_agent
 
@@ -220,7 +221,7 @@ def test_members_in_the_study_file_and_its_commands(tmp_path):
 def test_member_dirs_are_the_directories_of_separate_runs(tmp_path):
     ovr = ["debug=tiny", "seed=4", "members=3", "experiment=tdmpc2"]
     dirs = member_dirs(tmp_path / "debug=tiny,experiment=tdmpc2,seed=4", [4, 5, 6], ovr, sweep_dir=tmp_path,
-                       exclude=["members", "progress"])
+                       exclude=["members", "progress"], job_name=run_id)
     assert [d.name for d in dirs] == [f"debug=tiny,experiment=tdmpc2,seed={s}" for s in (4, 5, 6)]
     assert member_dirs(tmp_path / "tdmpc2" / "seed4" / "t", [4, 5], ovr)[1] == tmp_path / "tdmpc2" / "seed5" / "t"
     assert member_dirs(tmp_path / "run", [0, 1], [])[1] == tmp_path / "run-seed1"

@@ -70,27 +70,31 @@ def member_overrides(overrides: list[str], seed: int, first: int) -> list[str]:
     return [o for o in overrides if override_key(o) != "seed"] + [f"seed={seed}"]
 
 
-def member_dirs(run_dir, seeds: list[int], overrides: list[str], sweep_dir=None, exclude=()) -> list[pathlib.Path]:
+def member_dirs(run_dir, seeds: list[int], overrides: list[str], sweep_dir=None, exclude=(),
+                job_name=None) -> list[pathlib.Path]:
     """Where each member's run lives: the launch's ``run_dir`` for the first; for the others, in a multirun
     (``sweep_dir`` given), the job directory of a separate run of that seed (named by its overrides as Hydra names
-    it: sorted, ``exclude`` keys left out, made path-safe by :func:`training.train.run_id`); else ``run_dir`` with
-    its path component ``seed<first>`` replaced by ``seed<s>`` (the default ``hydra.run.dir``), or, without one,
-    ``<run_dir>-seed<s>``."""
+    it: sorted, ``exclude`` keys left out, then ``job_name``, :func:`training.train.run_id`, makes it path-safe);
+    else ``run_dir`` with its path component ``seed<first>`` replaced by ``seed<s>`` (the default
+    ``hydra.run.dir``), or, without one, ``<run_dir>-seed<s>``."""
     from .run_dir import override_key
-    from .train import run_id
 
     run_dir = pathlib.Path(run_dir)
     out = [run_dir]
     for s in seeds[1:]:
         if sweep_dir is not None:
             lines = sorted(o for o in member_overrides(overrides, s, seeds[0]) if override_key(o) not in set(exclude))
-            out.append(pathlib.Path(sweep_dir) / run_id(",".join(lines)))
+            out.append(pathlib.Path(sweep_dir) / job_name(",".join(lines)))
         elif f"seed{seeds[0]}" in run_dir.parts:
             parts = [f"seed{s}" if p == f"seed{seeds[0]}" else p for p in run_dir.parts]
             out.append(pathlib.Path(*parts))
         else:
             out.append(run_dir.with_name(f"{run_dir.name}-seed{s}"))
     return out
+
+
+class MembersLaunchError(ValueError):
+    """A member's new run refused before anything of it is written (its config fails validation)."""
 
 
 class MembersInterrupted(RunInterrupted):
@@ -296,20 +300,32 @@ class Members:
             bar.close()
 
 
-def run_members(cfg: dict, run_dir, overrides: list[str], dirs: list[pathlib.Path] | None = None) -> list[dict]:
+def run_members(cfg: dict, run_dir, overrides: list[str], dirs: list[pathlib.Path] | None,
+                compose) -> list[dict]:
     """Open (or resume) every member's run and train them together (``python -m training.train members=M``);
     members whose run already finished are left as they are (one left: it trains as a single run). ``cfg``: the
     launch's resolved config; ``dirs``: the members' run directories (:func:`member_dirs`; default: ``run_dir``
-    and its siblings). A new member's config is validated before its directory is written to
-    (:class:`training.train.LaunchError`). Returns the summaries, in seed order."""
-    from .run_dir import RunLock, discard_fresh_dir, open_run, stored_config
-    from .targets import check_targets
-    from .train import LaunchError, _compose
+    and its siblings); ``compose``: overrides → resolved config (for :func:`training.run_dir.open_run`). A new
+    member's config is validated before its directory is written to (:class:`MembersLaunchError`). Returns the
+    summaries, in seed order."""
+    from .run_dir import discard_fresh_dir
 
     seeds = member_seeds(cfg)
     dirs = [pathlib.Path(d) for d in (dirs or member_dirs(run_dir, seeds, overrides))]
     if len(set(dirs)) != len(dirs):
-        raise LaunchError(f"the members' run directories are not distinct: {[str(d) for d in dirs]}")
+        raise MembersLaunchError(f"the members' run directories are not distinct: {[str(d) for d in dirs]}")
+    try:
+        return _train_members(cfg, seeds, dirs, overrides, compose)
+    except MembersLaunchError:
+        for d in dirs[1:]:              # the folders this launch made for the others (the first: train.main's)
+            discard_fresh_dir(d)
+        raise
+
+
+def _train_members(cfg, seeds, dirs, overrides, compose) -> list[dict]:
+    from .run_dir import RunLock, open_run, stored_config
+    from .targets import check_targets
+
     with contextlib.ExitStack() as locks:
         for d in dirs:
             locks.enter_context(RunLock(d))
@@ -323,11 +339,9 @@ def run_members(cfg: dict, run_dir, overrides: list[str], dirs: list[pathlib.Pat
                     check_targets(c, source="this launch's config")
                     trainer = Trainer(c, d)
                 except ValueError as e:
-                    for other in dirs[1:]:
-                        discard_fresh_dir(other)
-                    raise LaunchError(str(e)) from None
+                    raise MembersLaunchError(str(e)) from None
             print(f"run directory: {d}", flush=True)
-            run_cfg = open_run(d, c, ovr, _compose)
+            run_cfg = open_run(d, c, ovr, compose)
             if trainer is None or run_cfg != c:
                 trainer = Trainer(run_cfg, d)
             rng = MemberRNG()            # torch's global generator as this member's Trainer left it

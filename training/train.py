@@ -91,13 +91,16 @@ def run(cfg: DictConfig, run_dir: str, overrides: list[str] = (), member_dirs: l
 
     resolved = OmegaConf.to_container(cfg, resolve=True, enum_to_str=True)
     if int(resolved.get("members") or 1) > 1:
-        from .members import run_members
+        from .members import MembersLaunchError, run_members
 
         try:
             check_new_keys(overrides, cfg)
         except ValueError as e:
             raise LaunchError(str(e)) from None
-        return run_members(resolved, run_dir, list(overrides), member_dirs)[0]
+        try:
+            return run_members(resolved, run_dir, list(overrides), member_dirs, _compose)[0]
+        except MembersLaunchError as e:
+            raise LaunchError(str(e)) from None
     trainer = None
     if stored_config(run_dir) is None:   # a new run: a bad config is refused before anything of it is written
         existed = pathlib.Path(run_dir).exists()
@@ -180,7 +183,7 @@ def _member_dirs(cfg: DictConfig, hc) -> list:
     multirun = hc.mode == RunMode.MULTIRUN
     return member_dirs(hc.runtime.output_dir, member_seeds(cfg), list(hc.overrides.task),
                        sweep_dir=hc.sweep.dir if multirun else None,
-                       exclude=hc.job.config.override_dirname.exclude_keys if multirun else ())
+                       exclude=hc.job.config.override_dirname.exclude_keys if multirun else (), job_name=run_id)
 
 
 def check_launcher(argv: list[str]) -> None:
