@@ -33,11 +33,11 @@ text), ``config`` (e.g. the env options) and ``episodes``: one dict per episode 
 unit, a seed or a mouse —, ``subject``, ``file``, ``start_step``), always of length E.
 
 On disk (:meth:`Trajectories.save` / :meth:`Trajectories.load`): one ``torch.save`` file, loadable with
-``torch.load(..., weights_only=True)`` (no pickled code), in the compact version-2 form of
+``torch.load(..., weights_only=True)`` (no pickled code), in the compact version-3 form of
 :mod:`cellworld.trajectory_codec` (valid states only, flags as bits, one LZMA stream; every tensor restored bit
-for bit, except the ``approximate`` keys a writer names, rounded to float16). Version-1 files
-(``{"format", "version", "batch_size", "tensors": {key: tensor}, "episode_tensors", "meta"}``, every tensor
-whole) still load. The suffix ``.traj.pt`` is the convention that ``python -m analysis.analyze`` looks for.
+for bit, except the ``approximate`` columns a writer names, kept on a fixed grid or as float16). Version-2 files
+and version-1 files (``{"format", "version", "batch_size", "tensors": {key: tensor}, "episode_tensors", "meta"}``,
+every tensor whole) still load. The suffix ``.traj.pt`` is the convention that ``python -m analysis.analyze`` looks for.
 
 :func:`record_episodes` rolls a batched :class:`cellworld.BotEvadeEnv` and returns its episodes in this format.
 """
@@ -183,10 +183,11 @@ class Trajectories:
         return Trajectories(steps, eps, meta)
 
     # ------------------------------------------------------------------ disk
-    def save(self, path, approximate: Sequence[str] = ()) -> pathlib.Path:
+    def save(self, path, approximate: Sequence[str] | dict = ()) -> pathlib.Path:
         """Write to ``path`` in the compact form (one torch.save file, see the module docstring); parents are
-        created. ``approximate``: keys whose floats are stored rounded to float16 (e.g.
-        :data:`cellworld.trajectory_codec.APPROXIMATE_ROLLOUT` for evaluation rollouts); all others bit for bit."""
+        created. ``approximate``: the float columns stored approximately, key → one entry per column (e.g.
+        :data:`cellworld.trajectory_codec.APPROXIMATE_ROLLOUT` for evaluation rollouts: a fixed grid), or keys
+        whose every column is rounded to float16; all others bit for bit."""
         path = pathlib.Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
         tmp = path.with_name(path.name + ".tmp")
@@ -212,7 +213,7 @@ class Trajectories:
             raise ValueError(f"{path}: not a readable trajectory file ({type(e).__name__}: {e})") from e
         if not isinstance(blob, dict) or blob.get("format") != FORMAT:
             raise ValueError(f"{path}: not a {FORMAT} file (format={blob.get('format') if isinstance(blob, dict) else type(blob).__name__!r})")
-        if blob.get("version") == trajectory_codec.VERSION:
+        if blob.get("version") in trajectory_codec.VERSIONS:
             try:
                 blob = trajectory_codec.decode(blob)
             except (ValueError, KeyError, TypeError, IndexError) as e:
