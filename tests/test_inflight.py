@@ -9,7 +9,9 @@ time, ends as the uninterrupted run."""
 from __future__ import annotations
 
 import csv
+import io
 import json
+import lzma
 import os
 import pathlib
 import random
@@ -86,6 +88,68 @@ def test_pack_then_unpack_gives_the_checkpoint_bit_for_bit(tiny_run, tmp_path):
     assert set(restored["agent"]["world_model"]) == set(best["agent"]["world_model"])
     for name in ("train.csv", "eval.csv", ".hydra/config.yaml", ".hydra/overrides.yaml"):
         assert (tmp_path / "fresh" / name).read_text() == (tiny_run / name).read_text(), name
+
+
+def _format_1(payload: dict) -> bytes:
+    """A pack as format 1 wrote it: each float tensor of 64 or more elements byte-plane shuffled on its own, the
+    rest as it is, in one LZMA-compressed torch.save."""
+    def shuffle(t):
+        if isinstance(t, torch.Tensor):
+            if not t.is_floating_point() or t.numel() < 64:
+                return t
+            flat = t.contiguous().reshape(-1)
+            return {inflight._SHUFFLED: flat.view(torch.uint8).reshape(flat.numel(), flat.element_size()).t()
+                    .contiguous(), "dtype": str(t.dtype).removeprefix("torch."), "shape": list(t.shape)}
+        if isinstance(t, dict):
+            return {k: shuffle(v) for k, v in t.items()}
+        if isinstance(t, (list, tuple)):
+            return type(t)(shuffle(v) for v in t)
+        return t
+    buf = io.BytesIO()
+    torch.save(shuffle({**payload, "format": 1}), buf)
+    return lzma.compress(buf.getvalue())
+
+
+def test_a_format_1_pack_still_restores_bit_for_bit(tiny_run, tmp_path):
+    """A pack written before format 2 (committed by an older version) restores the same checkpoint and best.pt;
+    format 2 is the smaller (the target critics XOR-ed with the online ones, byte planes grouped)."""
+    inflight.pack_run(tiny_run, tmp_path / "packed")
+    path = tmp_path / "packed" / inflight.PACK
+    payload = inflight.decode(path.read_bytes(), path)
+    wm = payload["state"]["agent"]["world_model"]
+    assert inflight._online_of("target_qs.weights.0", wm) == "qs.module.net.weights.0"
+    old = _format_1(payload)
+    assert len(old) > path.stat().st_size
+    path.write_bytes(old)
+    assert inflight.decode(old, path)["format"] == 1
+    assert inflight.unpack_run(tmp_path / "packed", tmp_path / "fresh") == 240
+    for name in ("checkpoint.pt", "best.pt"):
+        a, b = (load_checkpoint(d / name) for d in (tiny_run, tmp_path / "fresh"))
+        if name == "checkpoint.pt":
+            a, b = _without_unread_rows(a), _without_unread_rows(b)
+        else:       # what the pack takes from the checkpoint: the optimisers' moments and the target critics
+            a = {**a, "agent": {k: v for k, v in a["agent"].items() if not k.endswith("optim")}}
+            b = {**b, "agent": {k: v for k, v in b["agent"].items() if not k.endswith("optim")}}
+            for d in (a, b):
+                d["agent"]["world_model"] = {e: t for e, t in d["agent"]["world_model"].items()
+                                             if not e.startswith("target_qs.")}
+        assert inflight.same(a, b), name
+
+
+def test_encoding_keeps_every_bit_and_every_alias():
+    """Format 2 round-trips any tensors (float and integer, NaN, -0.0, 0-dim, empty, bool), a target network's
+    tensor beside its online one, and a tensor reached twice (restored as one tensor)."""
+    g = torch.Generator().manual_seed(0)
+    w = torch.randn(7, 9, generator=g)
+    t = w + 0.01 * torch.randn(7, 9, generator=g)
+    t[0, 0], t[0, 1] = float("nan"), -0.0
+    shared = torch.arange(100, dtype=torch.float64)
+    payload = {"format": inflight.FORMAT, "wm": {"qs.net.weights.0": w, "target_qs.weights.0": t},
+               "misc": [torch.tensor(3.5), torch.zeros(0), torch.tensor([True, False]), torch.tensor(7),
+                        torch.randn(3, generator=g).half(), shared, shared[10:20]], "n": 4, "s": "text"}
+    back = inflight.decode(inflight.encode(payload), "test")
+    assert inflight.same(payload, back)
+    assert back["misc"][5] is not back["misc"][6]            # a view of it is its own tensor, the same values
 
 
 def _packed_best(packed_dir) -> dict:

@@ -11,9 +11,11 @@ runs are committed (:mod:`training.run_store`); a run still training lives only 
   T steps, action dims] — and a SHA-256 of the buffer (:func:`replay_digest`); the run's ``best.pt`` less what the
   checkpoint holds (:func:`_pack_best`: nothing of it when the best is the checkpoint, else all but the
   optimisers' moments and the target critics, which evaluating the best never reads); and its
-  ``train.csv`` / ``eval.csv`` up to the checkpoint's step. Float tensors are stored byte-plane shuffled (the
-  exponent bytes of a float32 array compress well once they sit together), the whole LZMA-compressed; every byte
-  of every tensor is kept, so the state is exact. Written through a temporary file and renamed into place.
+  ``train.csv`` / ``eval.csv`` up to the checkpoint's step. Format 2 (:func:`encode`) stores every tensor's bytes
+  grouped by byte plane across all tensors of its element size (the exponent bytes of all float32 arrays compress
+  well once they sit together) and the target critics as the XOR of their bits with the online critics', the
+  whole LZMA-compressed; every byte of every tensor is kept, so the state is exact (format 1, each float tensor
+  shuffled on its own, is still read). Written through a temporary file and renamed into place.
 * ``.hydra/config.yaml`` and ``.hydra/overrides.yaml``: the run's stored config, as a run directory has them (so
   :func:`analysis.study.find_runs` finds the packed run by its overrides);
 * ``inflight.json`` (:data:`MANIFEST`): step, updates, sizes, the digest, the packing time — for people and
@@ -57,10 +59,13 @@ from .checkpoint import load_checkpoint, save_checkpoint
 INFLIGHT = "inflight"
 PACK = "state.pt.xz"
 MANIFEST = "inflight.json"
-FORMAT = 1
+FORMAT = 2
+#: the pack formats :func:`decode` reads (1: each float tensor byte-plane shuffled on its own)
+FORMATS = (1, 2)
 CHECKPOINT, BEST, CSVS = "checkpoint.pt", "best.pt", ("train.csv", "eval.csv")
 HYDRA = (pathlib.Path(".hydra") / "config.yaml", pathlib.Path(".hydra") / "overrides.yaml")
-_SHUFFLED = "__inflight_shuffled__"   # the marker key of a byte-plane shuffled float tensor in a packed state
+_SHUFFLED = "__inflight_shuffled__"   # format 1: the marker key of a byte-plane shuffled float tensor
+_TENSOR = "__inflight_tensor__"       # format 2: the marker key of a tensor (its index in the packed planes)
 
 
 class InflightError(ValueError):
@@ -195,27 +200,121 @@ def same(a, b) -> bool:
 
 
 # ---------------------------------------------------------------------------------------------- encoding
-def _shuffle(tree, memo: dict):
-    """Float tensors → {marker: their bytes as [itemsize, numel] uint8 planes, dtype, shape} (aliases once)."""
+def _planes(tensors: list[torch.Tensor]) -> tuple[torch.Tensor, list[dict]]:
+    """Every tensor's bytes in one uint8 tensor, grouped by element size and, within a group, by byte plane
+    across all its tensors (every tensor's first byte, then every second byte, ...): the sign and exponent bytes
+    of all float32 arrays sit together, where LZMA finds what they share. → (bytes, one index entry per tensor)."""
+    groups: dict[int, list[torch.Tensor]] = {}
+    index = []
+    for t in tensors:
+        size = t.element_size()
+        offset = sum(x.numel() for x in groups.get(size, []))
+        groups.setdefault(size, []).append(t.reshape(-1))
+        index.append({"dtype": str(t.dtype).removeprefix("torch."), "shape": list(t.shape), "size": size,
+                      "offset": offset})
+    parts, starts = [], {}
+    at = 0
+    for size in sorted(groups, reverse=True):
+        flat = torch.cat([x.view(torch.uint8).reshape(-1, size) for x in groups[size]]) if groups[size] else \
+            torch.zeros(0, size, dtype=torch.uint8)
+        starts[size] = at
+        parts.append(flat.t().contiguous().reshape(-1))
+        at += flat.numel()
+    for entry in index:
+        entry["start"] = starts[entry["size"]]
+        entry["count"] = sum(x.numel() for x in groups[entry["size"]])
+    return (torch.cat(parts) if parts else torch.zeros(0, dtype=torch.uint8)), index
+
+
+def _from_planes(planes: torch.Tensor, entry: dict) -> torch.Tensor:
+    size, count, n = entry["size"], entry["count"], 1
+    for d in entry["shape"]:
+        n *= d
+    group = planes[entry["start"]:entry["start"] + size * count].reshape(size, count)
+    raw = group[:, entry["offset"]:entry["offset"] + n].t().clone(memory_format=torch.contiguous_format)   # its own
+    return raw.reshape(-1).view(getattr(torch, entry["dtype"])).reshape(entry["shape"])
+
+
+#: the integer type whose bits a float tensor of each element size is XOR-ed in
+_BITS = {8: torch.int64, 4: torch.int32, 2: torch.int16}
+
+
+def _online_of(key: str, siblings: dict) -> str | None:
+    """The online tensor beside a target network's tensor (``target_qs.weights.0`` → ``qs.module.net.weights.0``):
+    the one sibling key that starts with the name without ``target_`` and ends with the same parameter name, of
+    the same dtype and shape; None if there is not exactly one."""
+    if not key.startswith("target_") or "." not in key:
+        return None
+    name, rest = key[len("target_"):].split(".", 1)
+    t = siblings[key]
+    hits = [k for k, v in siblings.items() if k != key and k.startswith(name + ".") and k.endswith("." + rest)
+            and isinstance(v, torch.Tensor) and v.dtype == t.dtype and v.shape == t.shape]
+    return hits[0] if len(hits) == 1 else None
+
+
+def _strip(tree, put):
+    """``tree`` with every tensor replaced by ``{_TENSOR: index}`` (``put`` stores it once per storage view); a
+    target network's float tensor is stored as the XOR of its bits with the online tensor's beside it (an
+    exponential average of it: the sign, exponent and leading mantissa bits cancel), marked ``"xor"``."""
     if isinstance(tree, torch.Tensor):
-        if not tree.is_floating_point() or tree.numel() < 64:
-            return tree
-        key = (tree.untyped_storage().data_ptr(), tree.storage_offset(), tuple(tree.shape), tuple(tree.stride()),
-               tree.dtype)
-        if key not in memo:
-            flat = tree.detach().cpu().contiguous().reshape(-1)
-            planes = flat.view(torch.uint8).reshape(flat.numel(), flat.element_size()).t().contiguous()
-            memo[key] = {_SHUFFLED: planes, "dtype": str(tree.dtype).removeprefix("torch."),
-                         "shape": list(tree.shape)}
-        return memo[key]
+        return put(tree)
     if isinstance(tree, dict):
-        return {k: _shuffle(v, memo) for k, v in tree.items()}
+        out = {}
+        for k, v in tree.items():
+            online = _online_of(k, tree) if isinstance(v, torch.Tensor) and v.is_floating_point() \
+                and v.element_size() in _BITS else None
+            if online is not None:
+                bits = _BITS[v.element_size()]
+                x = v.detach().cpu().contiguous().view(bits) ^ tree[online].detach().cpu().contiguous().view(bits)
+                out[k] = {**put(x.view(v.dtype)), "xor": online}
+            else:
+                out[k] = _strip(v, put)
+        return out
     if isinstance(tree, (list, tuple)):
-        return type(tree)(_shuffle(v, memo) for v in tree)
+        return type(tree)(_strip(v, put) for v in tree)
     return tree
 
 
+def _dress(tree, tensors: list[torch.Tensor]):
+    """:func:`_strip`'s inverse."""
+    if isinstance(tree, dict) and _TENSOR in tree and set(tree) <= {_TENSOR, "xor"}:
+        return tensors[tree[_TENSOR]]
+    if isinstance(tree, dict):
+        out = {k: _dress(v, tensors) for k, v in tree.items()}
+        for k, v in tree.items():
+            if isinstance(v, dict) and _TENSOR in v and "xor" in v:
+                t, online = out[k], out[v["xor"]]
+                bits = _BITS[t.element_size()]
+                out[k] = (t.view(bits) ^ online.contiguous().view(bits)).view(t.dtype)
+        return out
+    if isinstance(tree, (list, tuple)):
+        return type(tree)(_dress(v, tensors) for v in tree)
+    return tree
+
+
+def encode(payload: dict) -> bytes:
+    """A plain-data payload → LZMA-compressed ``torch.save`` bytes of format 2: its structure with every tensor
+    replaced by an index (a tensor viewed twice stored once), the tensors' bytes grouped by byte plane
+    (:func:`_planes`) and the target critics XOR-ed with the online ones (:func:`_strip`). Every bit is kept."""
+    tensors: list[torch.Tensor] = []
+    memo: dict = {}
+
+    def put(t: torch.Tensor) -> dict:
+        key = (t.untyped_storage().data_ptr(), t.storage_offset(), tuple(t.shape), tuple(t.stride()), t.dtype)
+        if key not in memo or key[0] == 0:
+            memo[key] = len(tensors)
+            tensors.append(t.detach().cpu().contiguous())
+        return {_TENSOR: memo[key]}
+
+    tree = _strip({k: v for k, v in payload.items() if k != "format"}, put)
+    planes, index = _planes(tensors)
+    buf = io.BytesIO()
+    torch.save({"format": FORMAT, "tree": tree, "tensors": index, "planes": planes}, buf)
+    return lzma.compress(buf.getvalue(), preset=9 | lzma.PRESET_EXTREME)
+
+
 def _unshuffle(tree, memo: dict):
+    """A format-1 payload's tensors: each float tensor was stored alone as its byte planes (``_SHUFFLED``)."""
     if isinstance(tree, dict) and _SHUFFLED in tree:
         planes = tree[_SHUFFLED]
         if id(planes) not in memo:
@@ -229,25 +328,25 @@ def _unshuffle(tree, memo: dict):
     return tree
 
 
-def encode(payload: dict) -> bytes:
-    """A plain-data payload → LZMA-compressed ``torch.save`` bytes, float tensors byte-plane shuffled."""
-    buf = io.BytesIO()
-    torch.save(_shuffle(payload, {}), buf)
-    return lzma.compress(buf.getvalue(), preset=9 | lzma.PRESET_EXTREME)
-
-
 def decode(data: bytes, where) -> dict:
-    """:func:`encode`'s inverse; read with ``weights_only=True`` (no code is unpickled)."""
+    """:func:`encode`'s inverse, for packs of format 2 and of format 1 (each float tensor byte-plane shuffled on
+    its own); read with ``weights_only=True`` (no code is unpickled)."""
     try:
         payload = torch.load(io.BytesIO(lzma.decompress(data)), weights_only=True)
     except Exception as e:  # noqa: BLE001: lzma, zip and pickle errors alike
         raise InflightError(f"{where}: not a readable packed state ({type(e).__name__}: {str(e)[:200]}): restore "
                             "the file from git, or delete the in-flight directory to retrain the run") from None
-    if not isinstance(payload, dict) or payload.get("format") != FORMAT:
-        got = payload.get("format") if isinstance(payload, dict) else type(payload).__name__
-        raise InflightError(f"{where}: packed state of format {got!r}, this code reads {FORMAT}")
-    payload = _unshuffle(payload, {})
-    return payload
+    got = payload.get("format") if isinstance(payload, dict) else type(payload).__name__
+    if got not in FORMATS:
+        raise InflightError(f"{where}: packed state of format {got!r}, this code reads {list(FORMATS)}")
+    if got == 1:
+        return _unshuffle(payload, {})
+    try:
+        tensors = [_from_planes(payload["planes"], entry) for entry in payload["tensors"]]
+        return {"format": got, **_dress(payload["tree"], tensors)}
+    except (KeyError, TypeError, ValueError, IndexError, RuntimeError, AttributeError) as e:
+        raise InflightError(f"{where}: a damaged packed state ({type(e).__name__}: {str(e)[:200]}): restore the "
+                            "file from git, or delete the in-flight directory to retrain the run") from None
 
 
 # ---------------------------------------------------------------------------------------------- one run
@@ -333,8 +432,9 @@ def pack_run(run_dir, dest) -> dict:
         (tmp / rel).parent.mkdir(parents=True, exist_ok=True)
         shutil.copy2(run_dir / rel, tmp / rel)
     (tmp / PACK).write_bytes(data)
-    manifest = {"run_id": run_dir.name, "step": step, "updates": int(state["counters"]["updates"]),
-                "total_steps": int(state["config"]["total_steps"]), "bytes": len(data),
+    manifest = {"format": FORMAT, "run_id": run_dir.name, "step": step,
+                "updates": int(state["counters"]["updates"]), "total_steps": int(state["config"]["total_steps"]),
+                "bytes": len(data),
                 "checkpoint_bytes": (run_dir / CHECKPOINT).stat().st_size,
                 "best_bytes": (run_dir / BEST).stat().st_size if best is not None else 0,
                 "replay_rows": int(state["rb"]["_storage"]["_len"]), "replay_sha256": digest,
