@@ -363,7 +363,8 @@ def decode(packed: dict) -> dict:
         return _decode(packed)
     except (KeyError, TypeError, ValueError, IndexError, RuntimeError, AttributeError, OverflowError,
             lzma.LZMAError) as err:
-        raise ValueError(f"corrupted version-{packed.get('version')} trajectory data ({type(err).__name__}: {err})") from err
+        raise ValueError(f"corrupted version-{packed.get('version')} trajectory data "
+                         f"({type(err).__name__}: {err})") from err
 
 
 def _decode(packed: dict) -> dict:

@@ -20,7 +20,8 @@ from cellworld.world import World
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 FINGERPRINTS = ROOT / "tests" / "data" / "stored_trajectories.json"
 #: a version-2 file (written by the codec before version 3) and its tensors' digests
-V2_FILE, V2_DIGESTS = ROOT / "tests" / "data" / "trajectories_v2.traj.pt", ROOT / "tests" / "data" / "trajectories_v2.json"
+V2_FILE = ROOT / "tests" / "data" / "trajectories_v2.traj.pt"
+V2_DIGESTS = ROOT / "tests" / "data" / "trajectories_v2.json"
 WORLD = World.load("21_05")
 #: what the metrics read: kept bit for bit whatever a writer approximates (``prey_xy``: the prey pose's x, y)
 METRIC_INPUTS = ("prey_xy", "predator_visible", "puffed", "goal_reached", "mask", "done", "reward", "length",
