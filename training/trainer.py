@@ -21,8 +21,8 @@ Schedule (env steps = transitions summed over the N envs):
 6. at the end, the **reported evaluation**: ``eval.episodes`` episodes from ``eval.seed`` (held out from the
    selection) of the last agent → ``rollouts.traj.pt`` and ``summary.json`` (``eval_*``), and of the best
    checkpoint → ``rollouts_best.traj.pt`` (``best_*``; the same episodes as the last when the best is the last),
-   in the compact, lossless trajectory form (the study's store keeps a copy with the predator pose and the action
-   rounded to float16, which no metric reads: :data:`cellworld.trajectory_codec.APPROXIMATE_ROLLOUT`).
+   in the compact, lossless trajectory form (the study's store keeps a copy with the predator pose, the prey's
+   heading and the action on a fixed grid, which no metric reads: :data:`cellworld.trajectory_codec.APPROXIMATE_ROLLOUT`).
 
 Why two kinds of evaluation: a full MPC evaluation of an untrained agent runs every episode to the step limit and
 was half of a run's CPU; the learning curve and the selection need only a few episodes, the reported numbers need
