@@ -34,6 +34,7 @@ import torch
 
 from .console import STOP_SIGNALS
 from .progress import TrainingProgress
+from .schedule import Schedule
 from .trainer import RunInterrupted, Trainer, _Abandoned
 
 
@@ -251,20 +252,12 @@ class Members:
     def _loop(self) -> None:
         first = self.trainers[0]
         cfg, c = first.cfg, first.counters
-        total, every_eval = int(cfg["total_steps"]), int(cfg["eval"]["every"])
-        every_ckpt, every_log = int(cfg["checkpoint"]["every"]), int(cfg["log_every"])
-        m = len(self.trainers)
-        bar = TrainingProgress(total, c["step"], f"{cfg.get('experiment_name') or 'train'} x{m} members", "step",
-                               every_eval, disable=not cfg["progress"])
+        sched, m = Schedule(cfg, c["step"]), len(self.trainers)
+        bar = TrainingProgress(sched.total, c["step"], f"{cfg.get('experiment_name') or 'train'} x{m} members",
+                               "step", sched.every["eval"], disable=not cfg["progress"])
         t_last, cpu_last = time.perf_counter(), time.process_time()
-        next_eval = (c["step"] // every_eval + 1) * every_eval
-        next_ckpt = (c["step"] // every_ckpt + 1) * every_ckpt
-        next_log = (c["step"] // every_log + 1) * every_log
-        time_limit = cfg.get("time_limit_s")
         try:
-            while c["step"] < total and self._stop is None:
-                if time_limit is not None and c["wall_s"] >= float(time_limit):
-                    break
+            while self._stop is None and sched.running(c["step"], c["wall_s"]):
                 for t in self.each():
                     t.collect()
                 self.update()
@@ -274,26 +267,22 @@ class Members:
                     t.counters["train_cpu_s"] += (cpu - cpu_last) / m
                 t_last, cpu_last = now, cpu
                 bar.update(first.n, c["step"], c["wall_s"], "updates" if c["pretrained"] else "random actions")
-                if c["step"] >= next_log:
-                    next_log += every_log
+                if sched.due("log", c["step"]):
                     for t in self.trainers:
                         if t.last_train:
                             tc = t.counters
                             t.logger.log("train", tc["step"], {**t.last_train, "updates": tc["updates"],
                                                                "episodes": tc["episodes"], "wall_s": tc["wall_s"]})
-                evaluate, checkpoint = c["step"] >= next_eval or c["step"] >= total, (c["step"] >= next_ckpt
-                                                                                       or c["step"] >= total)
+                evaluate, checkpoint = sched.due("eval", c["step"]), sched.due("checkpoint", c["step"])
                 if evaluate or checkpoint:
                     self.stack.sync_members()      # best.pt and checkpoint.pt hold each member's own Adam state
                 if evaluate:
-                    next_eval += every_eval
                     stats = [t.validate() for t in self.each()]
                     t_last, cpu_last = time.perf_counter(), time.process_time()
                     loss = first.last_train.get("loss_model", float("nan"))
                     bar.validated(sum(s["eval_s"] for s in stats), success=f"{stats[0]['success']:.2f}",
                                   puffs=f"{stats[0]['puffs']:.2f}", loss=f"{loss:.3f}", upd=str(c["updates"]))
                 if checkpoint:
-                    next_ckpt += every_ckpt
                     for t in self.each():
                         t.save()
         finally:

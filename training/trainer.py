@@ -63,6 +63,7 @@ from .checkpoint import check_fits, load_checkpoint, mismatch, save_checkpoint
 from .console import STOP_SIGNALS, say
 from .logger import RunLogger
 from .progress import EvaluationProgress, TrainingProgress
+from .schedule import Schedule
 from .segment_writer import SegmentWriter
 from .setup import (base_env, build, check_run, default_device, make_agent, make_buffer, make_dataset, make_env,
                     make_intrinsic)
@@ -505,19 +506,12 @@ class Trainer:
 
     def _loop(self) -> None:
         cfg, c = self.cfg, self.counters
-        total, every_eval = int(cfg["total_steps"]), int(cfg["eval"]["every"])
-        every_ckpt, every_log = int(cfg["checkpoint"]["every"]), int(cfg["log_every"])
-        bar = TrainingProgress(total, c["step"], cfg.get("experiment_name") or "train",
-                               "update" if self.offline else "step", every_eval, disable=not cfg["progress"])
+        sched = Schedule(cfg, c["step"])
+        bar = TrainingProgress(sched.total, c["step"], cfg.get("experiment_name") or "train",
+                               "update" if self.offline else "step", sched.every["eval"], disable=not cfg["progress"])
         t_last, cpu_last = time.perf_counter(), time.process_time()
-        next_eval = (c["step"] // every_eval + 1) * every_eval
-        next_ckpt = (c["step"] // every_ckpt + 1) * every_ckpt
-        next_log = (c["step"] // every_log + 1) * every_log
-        time_limit = cfg.get("time_limit_s")
         try:
-            while c["step"] < total and self._stop is None:
-                if time_limit is not None and c["wall_s"] >= float(time_limit):
-                    break  # stop cleanly: final evaluation and checkpoint in run()
+            while self._stop is None and sched.running(c["step"], c["wall_s"]):  # then run(): final eval, checkpoint
                 if self.offline:
                     self.last_train = self._update()
                     c["step"] += 1
@@ -530,20 +524,16 @@ class Trainer:
                 t_last, cpu_last = now, cpu
                 bar.update(self.n, c["step"], c["wall_s"], "updates" if self.offline or c["pretrained"] else
                            "random actions")
-                if c["step"] >= next_log:
-                    next_log += every_log
-                    if self.last_train:
-                        self.logger.log("train", c["step"], {**self.last_train, "updates": c["updates"],
-                                                             "episodes": c["episodes"], "wall_s": c["wall_s"]})
-                if c["step"] >= next_eval or c["step"] >= total:
-                    next_eval += every_eval
+                if sched.due("log", c["step"]) and self.last_train:
+                    self.logger.log("train", c["step"], {**self.last_train, "updates": c["updates"],
+                                                         "episodes": c["episodes"], "wall_s": c["wall_s"]})
+                if sched.due("eval", c["step"]):
                     stats = self.validate()
                     t_last, cpu_last = time.perf_counter(), time.process_time()  # evaluation is not training
                     loss = self.last_train.get("loss_model", self.last_train.get("loss_total", float("nan")))
                     bar.validated(stats["eval_s"], success=f"{stats['success']:.2f}", puffs=f"{stats['puffs']:.2f}",
                                   loss=f"{loss:.3f}", upd=str(c["updates"]))
-                if c["step"] >= next_ckpt or c["step"] >= total:
-                    next_ckpt += every_ckpt
+                if sched.due("checkpoint", c["step"]):
                     self.save()
         finally:
             bar.close()
