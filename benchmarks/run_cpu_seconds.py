@@ -5,10 +5,12 @@
     python benchmarks/run_cpu_seconds.py --this-overrides agent.compile=true --warm-up   # an option only this side has
     python benchmarks/run_cpu_seconds.py --base HEAD --base-env MICEBENCH_MKL_AVX512=0 --preset regime --target 0.65 \
         -- experiment=tdmpc2 total_steps=10000                  # MKL's AVX-512 path (AMD) vs its default, 10k steps
+    python benchmarks/run_cpu_seconds.py --together ...         # both sides at once, beside other work (equal load)
 
 Each round runs ``python -m training.train preset=<preset> <overrides> seed=<seed>`` (what ``study.reproduce``
 runs for one condition and seed, its evaluation schedule included) once from a ``git worktree`` of ``--base`` and
-once from this checkout, alternating which goes first, each in a fresh run directory, and measures the CPU seconds
+once from this checkout, alternating which goes first (``--together``: both at the same time, so that both
+share whatever else loads the machine), each in a fresh run directory, and measures the CPU seconds
 (user + system) of the run's process with ``os.wait4``. Prints the CPU model and its vector/matrix flags, the
 1-minute load average around each run, per side the CPU seconds per round, and for this checkout the split into
 training and evaluation that its ``summary.json`` records; then the ratio of the medians. Both sides report the
@@ -33,16 +35,27 @@ sys.path.insert(0, str(ROOT))
 from benchmarks.precision_speed import cpu_line  # the CPU model and its vector / matrix flags
 
 
-def run_cpu_seconds(code_dir: pathlib.Path, run_dir: pathlib.Path, args: list[str], extra_env=None) -> float:
-    """CPU seconds (user + system) of one ``training.train`` process run from ``code_dir``."""
+def start_run(code_dir: pathlib.Path, run_dir: pathlib.Path, args: list[str], extra_env=None):
+    """Start one ``training.train`` process from ``code_dir`` → (process, its command, its log file)."""
     cmd = [sys.executable, "-m", "training.train", *args, "progress=false", f"hydra.run.dir={run_dir}"]
     env = {**os.environ, "PYTHONPATH": str(code_dir), "RL_WARNINGS": "0", **(extra_env or {})}
-    with open(run_dir.parent / f"{run_dir.name}.log", "w") as log:
-        proc = subprocess.Popen(cmd, cwd=code_dir, env=env, stdout=log, stderr=subprocess.STDOUT)
-        _, status, usage = os.wait4(proc.pid, 0)
+    log = run_dir.parent / f"{run_dir.name}.log"
+    with open(log, "w") as out:
+        return subprocess.Popen(cmd, cwd=code_dir, env=env, stdout=out, stderr=subprocess.STDOUT), cmd, log
+
+
+def wait_cpu_seconds(started) -> float:
+    """CPU seconds (user + system) of a process from :func:`start_run`, once it has ended (``os.wait4``)."""
+    proc, cmd, log = started
+    _, status, usage = os.wait4(proc.pid, 0)
     if os.waitstatus_to_exitcode(status) != 0:
-        raise RuntimeError(f"{' '.join(cmd)} failed: see {run_dir.parent / (run_dir.name + '.log')}")
+        raise RuntimeError(f"{' '.join(cmd)} failed: see {log}")
     return usage.ru_utime + usage.ru_stime
+
+
+def run_cpu_seconds(code_dir: pathlib.Path, run_dir: pathlib.Path, args: list[str], extra_env=None) -> float:
+    """CPU seconds (user + system) of one ``training.train`` process run from ``code_dir``."""
+    return wait_cpu_seconds(start_run(code_dir, run_dir, args, extra_env))
 
 
 def main(argv=None) -> None:
@@ -59,6 +72,9 @@ def main(argv=None) -> None:
     ap.add_argument("--base-env", nargs="+", default=[], metavar="NAME=VALUE",
                     help="environment variables of the base side's runs only (e.g. MICEBENCH_MKL_AVX512=0)")
     ap.add_argument("--target", type=float, default=0.33, help="the ratio this / base to print beside the result")
+    ap.add_argument("--together", action="store_true",
+                    help="run each round's two sides at the same time (one process each) instead of one after the "
+                         "other: both then share whatever else loads the machine (e.g. a study training beside)")
     args, overrides = ap.parse_known_args(argv)
     base_env = dict(v.split("=", 1) for v in args.base_env)
     overrides = [o for o in overrides if o != "--"] or ["experiment=tdmpc2"]
@@ -81,15 +97,18 @@ def main(argv=None) -> None:
                          "eval.validation_episodes=1", "eval.episodes=1", "eval.num_envs=1"]
                 run_cpu_seconds(ROOT, tmp / "warm-up", [*side_args["this"], *short])   # the same shapes, briefly
             for r in range(args.rounds):
-                for side in (("base", "this") if r % 2 == 0 else ("this", "base")):
-                    run_dir = tmp / f"{side}{r}"
+                order = ("base", "this") if r % 2 == 0 else ("this", "base")
+                for group in ([order] if args.together else [(side,) for side in order]):
                     loads.append(os.getloadavg()[0])
                     t0 = time.time()
-                    cpu[side].append(run_cpu_seconds(sides[side], run_dir, side_args[side],
-                                                     base_env if side == "base" else None))
+                    started = {side: start_run(sides[side], tmp / f"{side}{r}", side_args[side],
+                                               base_env if side == "base" else None) for side in group}
+                    for side in group:
+                        cpu[side].append(wait_cpu_seconds(started[side]))
+                        summaries[side].append(json.loads((tmp / f"{side}{r}" / "summary.json").read_text()))
+                        print(f"round {r} {side}: {cpu[side][-1]:.0f} CPU s ({time.time() - t0:.0f} s wall"
+                              f"{', both sides at once' if args.together else ''})", flush=True)
                     loads.append(os.getloadavg()[0])
-                    summaries[side].append(json.loads((run_dir / "summary.json").read_text()))
-                    print(f"round {r} {side}: {cpu[side][-1]:.0f} CPU s ({time.time() - t0:.0f} s wall)", flush=True)
         finally:
             subprocess.run(["git", "worktree", "remove", "--force", str(base_dir)], check=False, cwd=ROOT,
                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
@@ -98,6 +117,7 @@ def main(argv=None) -> None:
     med = {k: statistics.median(v) for k, v in cpu.items()}
     extra = f" (this side also {' '.join(args.this_overrides)})" if args.this_overrides else ""
     extra += f" (base side with {' '.join(args.base_env)})" if args.base_env else ""
+    extra += "; the two sides of a round ran at the same time" if args.together else ""
     print(f"\n{' '.join(run_args)}{extra}: CPU seconds of the whole run (training and every evaluation); "
           f"{cpu_line()}; {os.cpu_count()} logical cores; 1-min load average {min(loads):.2f}–{max(loads):.2f}\n")
     print("| side | commit | CPU s per round | median | training / evaluation CPU s (summary.json) | "

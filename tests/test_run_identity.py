@@ -79,7 +79,9 @@ def test_signal_checkpoints_and_resume_joins_the_curves(tmp_path, sig):
         assert steps == _steps(straight / name), name          # no gap
     cols = lambda p: [r[:6] for r in csv.reader(open(p / "eval.csv"))]  # noqa: E731 (drop the timings)
     path = "checkpoint at the signal" if "checkpoint saved" in err else "the periodic checkpoint kept"
-    assert cols(cut) == cols(straight), f"resumed from step {step} ({path}); the first part's stderr:\n{err[-3000:]}"
+    segments = [_strict_json(d / "summary.json").get("hardware_segments") for d in (cut, straight)]
+    assert cols(cut) == cols(straight), (f"resumed from step {step} ({path}); hardware segments (cut, straight): "
+                                         f"{segments}; the first part's stderr:\n{err[-3000:]}")
 
 
 def test_resume_refuses_a_different_config_and_keeps_the_record(tmp_path):
