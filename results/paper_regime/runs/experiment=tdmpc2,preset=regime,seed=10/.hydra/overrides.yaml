@@ -1,0 +1,4 @@
+- preset=regime
+- experiment=tdmpc2
+- seed=10
+- progress=False

@@ -1,0 +1,4 @@
+- preset=regime
+- experiment=tdmpc2
+- seed=11
+- progress=False
