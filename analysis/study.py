@@ -241,7 +241,9 @@ def spawn_summary(arena: dict, summary: dict, eval_cfgs, validation: float | Non
 def competences(study: dict, conditions: dict) -> dict:
     """"a − b" → :func:`competence` for every contrast of the study whose arms both have runs; a contrast whose
     treatment has none (or fewer than its pilot's seeds, the study's ``pilot``: condition → seeds) gets
-    {"competent": None, "state": why} and no verdict."""
+    {"competent": None, "state": why} and no verdict. With a pilot, the arm's competence (on all its seeds: what
+    the verdicts read) carries the pilot's own, on the pilot's seeds only, under ``pilot_competence``: the pilot
+    decided whether the arm was spent as planned, and more seeds do not rewrite that decision."""
     out = {}
     for a, b in study.get("contrasts", []):
         pilot = [int(x) for x in (study.get("pilot") or {}).get(a, [])]
@@ -256,12 +258,27 @@ def competences(study: dict, conditions: dict) -> dict:
             continue
         c = competence(conditions[a], conditions[b])
         if c is not None and pilot:
-            c["pilot"] = pilot
-            c["state"] = ("pilot passed the competence check" if c["competent"] else
-                          "pilot failed the competence check: do not spend the rest of the arm"
-                          if c["competent"] is False else "pilot finished, competence undecided")
+            arm = conditions[a]
+            episodes = {s: o for s, o in (arm.get("episodes") or {}).items() if int(s) in pilot}
+            p = competence({**arm, "episodes": episodes}, conditions[b]) if sorted(done) != sorted(pilot) else c
+            c["pilot"], c["pilot_competence"] = pilot, p
+            c["state"] = _pilot_state(pilot, p, whole=p is c)
         out[f"{a} − {b}"] = c
     return out
+
+
+def _pilot_state(pilot: list[int], p: dict | None, whole: bool) -> str:
+    """The pilot's decision, in words: whether its seeds passed the competence check (and, once the arm has more
+    seeds, on which interval); either way the arm is trained at the paper's α (its result is the finding)."""
+    seeds = ", ".join(map(str, pilot))
+    if p is None or p.get("competent") is None:
+        return f"pilot (seeds {seeds}) finished, competence undecided"
+    word = "passed" if p["competent"] else "failed"
+    ci = "" if whole or not p.get("ci") else (
+        f", goal rate {_diff(p['diff'], 'share')} [{_diff(p['ci'][0], 'share')}, {_diff(p['ci'][1], 'share')}]")
+    then = ("the arm was trained as planned" if p["competent"] else
+            "the arm is still trained at the paper's α: its result is the finding")
+    return f"pilot (seeds {seeds}) {word} the competence check{ci}: {then}"
 
 
 def per_seed_values(trajs: dict[int, Trajectories], mice_ref, world, matched_n: int,

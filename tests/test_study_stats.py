@@ -13,7 +13,7 @@ from analysis.spawn import post_stratified
 from analysis.statistics import (NOT_COMPETENT, competence_gate, contrast, gate_threshold, holm, mcnemar,
                                  paired_interval, permutation_p, permutation_test, p_wording, pooled_sd,
                                  seeds_needed, straight_gate, t_interval, treatment_competence, verdict)
-from analysis.study import analyse, gate_rule, summarize, vs_straight
+from analysis.study import analyse, competences, gate_rule, summarize, vs_straight
 
 
 @pytest.mark.parametrize("n", [3, 10])
@@ -191,6 +191,27 @@ def test_a_stalling_treatment_is_not_competent():
     by = {c["metric"]: c for c in out["contrasts"]}
     assert by["waiting"]["verdict"] == NOT_COMPETENT
     assert by["puffs"]["verdict"] != NOT_COMPETENT          # fewer puffs does not need a competent treatment
+
+
+def test_a_pilot_keeps_its_decision_when_more_seeds_change_the_arms_competence():
+    """The pilot (the treatment's first seeds) is judged on its own seeds: it decided whether the arm was spent,
+    and later seeds that make the whole arm not competent change the arm's verdict, not the pilot's decision."""
+    spawn = list(range(100))
+    def arm(goals):              # seed -> 100 episodes' goal flags, every arm on the same spawns
+        return {"seeds": sorted(goals), "episodes": {str(s): {"goal": g, "spawn_cell": spawn} for s, g in goals.items()}}
+    base = arm({s: [1] * 100 for s in range(4)})
+    good, bad = [1] * 96 + [0] * 4, [1] * 70 + [0] * 30
+    study = {"contrasts": [["vp", "base"]], "pilot": {"vp": [0, 1]}}
+    out = competences(study, {"base": base, "vp": arm({0: good})})["vp − base"]
+    assert out["competent"] is None and out["state"].startswith("pilot in progress")
+    out = competences(study, {"base": base, "vp": arm({0: good, 1: good})})["vp − base"]
+    assert out["competent"] is True and out["pilot_competence"] is out
+    assert out["state"] == "pilot (seeds 0, 1) passed the competence check: the arm was trained as planned"
+    out = competences(study, {"base": base, "vp": arm({0: good, 1: good, 2: bad, 3: bad})})["vp − base"]
+    assert out["competent"] is False and out["pilot_competence"]["competent"] is True
+    assert out["state"].startswith("pilot (seeds 0, 1) passed the competence check, goal rate -4.0 pts [")
+    out = competences(study, {"base": base, "vp": arm({0: bad, 1: bad})})["vp − base"]
+    assert out["competent"] is False and "failed" in out["state"] and "still trained at the paper's α" in out["state"]
 
 
 def test_a_simulated_null_study_keeps_its_family_wise_error_rate():

@@ -33,7 +33,10 @@ contrasts:
   - [tisb, tdmpc2]
 negative_control: [tdmpc2_seeds10_19, tdmpc2]
 # the treatment's pilot: its first two seeds at preset=regime; until both are committed the report says
-# "pilot in progress" and gives no verdict; if they fail the competence check, the rest of the arm is not spent
+# "pilot in progress" and gives no verdict. The pilot is judged on its own seeds, the arm's verdicts on all of
+# them. Whatever the pilot finds, the arm is trained at the paper's alpha (its result is the finding); after a
+# failed pilot at most one arm at a calibrated penalty scale may be added, declared here before its runs start.
+# vp_tdmpc2's pilot passed (goal rate -6.3 pts [-9.7, -3.0] against tdmpc2's 6 seeds then): no calibrated arm.
 pilot:
   vp_tdmpc2: [0, 1]
 # runs trained before summary.json recorded the hardware (ec96323): what their commit notes say (every later run
