@@ -276,7 +276,7 @@ def _pilot_state(pilot: list[int], p: dict | None, whole: bool) -> str:
     word = "passed" if p["competent"] else "failed"
     ci = "" if whole or not p.get("ci") else (
         f", goal rate {_diff(p['diff'], 'share')} [{_diff(p['ci'][0], 'share')}, {_diff(p['ci'][1], 'share')}]")
-    then = ("the arm was trained as planned" if p["competent"] else
+    then = ("the arm is trained as planned" if p["competent"] else
             "the arm is still trained at the paper's α: its result is the finding")
     return f"pilot (seeds {seeds}) {word} the competence check{ci}: {then}"
 

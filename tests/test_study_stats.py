@@ -206,7 +206,7 @@ def test_a_pilot_keeps_its_decision_when_more_seeds_change_the_arms_competence()
     assert out["competent"] is None and out["state"].startswith("pilot in progress")
     out = competences(study, {"base": base, "vp": arm({0: good, 1: good})})["vp − base"]
     assert out["competent"] is True and out["pilot_competence"] is out
-    assert out["state"] == "pilot (seeds 0, 1) passed the competence check: the arm was trained as planned"
+    assert out["state"] == "pilot (seeds 0, 1) passed the competence check: the arm is trained as planned"
     out = competences(study, {"base": base, "vp": arm({0: good, 1: good, 2: bad, 3: bad})})["vp − base"]
     assert out["competent"] is False and out["pilot_competence"]["competent"] is True
     assert out["state"].startswith("pilot (seeds 0, 1) passed the competence check, goal rate -4.0 pts [")
