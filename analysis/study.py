@@ -260,9 +260,10 @@ def competences(study: dict, conditions: dict) -> dict:
         if c is not None and pilot:
             arm = conditions[a]
             episodes = {s: o for s, o in (arm.get("episodes") or {}).items() if int(s) in pilot}
-            p = competence({**arm, "episodes": episodes}, conditions[b]) if sorted(done) != sorted(pilot) else c
+            whole = sorted(done) == sorted(pilot)
+            p = dict(c) if whole else competence({**arm, "episodes": episodes}, conditions[b])
             c["pilot"], c["pilot_competence"] = pilot, p
-            c["state"] = _pilot_state(pilot, p, whole=p is c)
+            c["state"] = _pilot_state(pilot, p, whole)
         out[f"{a} − {b}"] = c
     return out
 

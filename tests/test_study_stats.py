@@ -4,6 +4,7 @@ competence gates (old and paired), the treatment's competence, Holm's adjustment
 and the control flags; hand-computed cases where a formula is checked."""
 from __future__ import annotations
 
+import json
 import math
 
 import numpy as np
@@ -205,7 +206,8 @@ def test_a_pilot_keeps_its_decision_when_more_seeds_change_the_arms_competence()
     out = competences(study, {"base": base, "vp": arm({0: good})})["vp − base"]
     assert out["competent"] is None and out["state"].startswith("pilot in progress")
     out = competences(study, {"base": base, "vp": arm({0: good, 1: good})})["vp − base"]
-    assert out["competent"] is True and out["pilot_competence"] is out
+    assert out["competent"] is True and out["pilot_competence"]["ci"] == out["ci"]
+    json.dumps(out)                                          # summary.json: no reference cycle
     assert out["state"] == "pilot (seeds 0, 1) passed the competence check: the arm is trained as planned"
     out = competences(study, {"base": base, "vp": arm({0: good, 1: good, 2: bad, 3: bad})})["vp − base"]
     assert out["competent"] is False and out["pilot_competence"]["competent"] is True
