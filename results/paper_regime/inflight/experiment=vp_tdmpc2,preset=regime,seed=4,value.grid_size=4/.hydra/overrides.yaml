@@ -1,0 +1,5 @@
+- preset=regime
+- experiment=vp_tdmpc2
+- value.grid_size=4
+- seed=4
+- progress=False
