@@ -258,10 +258,10 @@ def competences(study: dict, conditions: dict) -> dict:
             continue
         c = competence(conditions[a], conditions[b])
         if c is not None and pilot:
-            arm = conditions[a]
+            whole, arm = sorted(done) == sorted(pilot), conditions[a]
             episodes = {s: o for s, o in (arm.get("episodes") or {}).items() if int(s) in pilot}
-            whole = sorted(done) == sorted(pilot)
-            p = dict(c) if whole else competence({**arm, "episodes": episodes}, conditions[b])
+            # without per-episode outcomes (a re-made summary) the pilot's own seeds cannot be judged apart
+            p = dict(c) if whole else competence({**arm, "episodes": episodes}, conditions[b]) if episodes else None
             c["pilot"], c["pilot_competence"] = pilot, p
             c["state"] = _pilot_state(pilot, p, whole)
         out[f"{a} − {b}"] = c
