@@ -51,7 +51,7 @@ def positions(traj: Trajectories) -> torch.Tensor:
 def cells(traj: Trajectories, world: World | None = None) -> torch.Tensor:
     """[E, T] long: index (0…F−1) of the free cell whose centre is nearest to the prey (ties: lowest index)."""
     world = world or World.load(traj.meta.get("world", "21_05"))
-    return geo.nearest_centre(positions(traj), world.centres[world.free_ids].to(torch.float64))
+    return geo.CentreGrid(world.centres[world.free_ids].to(torch.float64))(positions(traj))
 
 
 # ---------------------------------------------------------------------------------------------- outcome
@@ -181,7 +181,7 @@ def path_cells(traj: Trajectories, world: World | None = None, substeps: int = 1
     "been to a cell" does not depend on the sampling rate: a mouse sampled every 0.25 s moves a few hundredths
     per sample, an agent up to 0.15, skipping cells between samples."""
     world = world or World.load(traj.meta.get("world", "21_05"))
-    centres = world.centres[world.free_ids].to(torch.float64)
+    nearest = geo.CentreGrid(world.centres[world.free_ids].to(torch.float64))
     xy, m = positions(traj), analysed_mask(traj)
     frac = torch.arange(substeps, dtype=torch.float64) / substeps                     # [K]
     out = torch.zeros(len(traj), world.num_free, dtype=torch.bool)
@@ -190,10 +190,9 @@ def path_cells(traj: Trajectories, world: World | None = None, substeps: int = 1
         a, b = p[:, :-1], p[:, 1:]
         seg = mm[:, 1:] & mm[:, :-1]                                                  # [e, T-1]
         pts = a.unsqueeze(2) + (b - a).unsqueeze(2) * frac.view(1, 1, -1, 1)         # [e, T-1, K, 2]
-        c = torch.cat([geo.nearest_centre(pts, centres).flatten(1), geo.nearest_centre(p, centres)], 1)
-        ok = torch.cat([seg.unsqueeze(-1).expand(-1, -1, substeps).flatten(1), mm], 1)
-        hit = torch.zeros(p.shape[0], world.num_free, dtype=torch.float64).scatter_add_(1, c, ok.to(torch.float64))
-        out[i:i + chunk] = hit > 0
+        pts, ok = torch.cat([pts.flatten(1, 2), p], 1), torch.cat([seg.repeat_interleave(substeps, 1), mm], 1)
+        e = torch.arange(p.shape[0]).unsqueeze(1).expand_as(ok)[ok]                  # only the analysed points
+        out[i + e, nearest(pts[ok])] = True
     return out
 
 
@@ -279,11 +278,12 @@ def wall_following(traj: Trajectories, threshold: float = 0.1, share: float = 0.
 
 
 def occlusion_distance(traj: Trajectories, world: World | None = None, chunk: int = 4096) -> torch.Tensor:
-    """[E, T] float64: distance from the prey to the nearest occluded cell hexagon (0 inside one), arena units."""
+    """[E, T] float64: distance from the prey to the nearest occluded cell hexagon (0 inside one), arena units.
+    Computed once per distinct position (padding, waiting and frozen tails repeat one), the same bit for bit."""
     world = world or World.load(traj.meta.get("world", "21_05"))
     occ = world.occluder_centres.to(torch.float64)
     xy = positions(traj)
-    flat = xy.reshape(-1, 2)
+    flat, again = torch.unique(xy.reshape(-1, 2), dim=0, return_inverse=True)
     if occ.numel() == 0:
         return torch.full(xy.shape[:-1], math.inf, dtype=torch.float64)
     verts = geo.hexagon_vertices(occ)  # [O, 6, 2]
@@ -294,7 +294,7 @@ def occlusion_distance(traj: Trajectories, world: World | None = None, chunk: in
         d = geo.point_segment_distance(c, p.unsqueeze(0), q.unsqueeze(0)).amin((-1, -2))
         inside = geo.point_in_cells(flat[i:i + chunk], occ)
         out[i:i + chunk] = torch.where(inside, torch.zeros_like(d), d)
-    return out.view(xy.shape[:-1])
+    return out[again].view(xy.shape[:-1])
 
 
 def occlusion_fraction(traj: Trajectories, threshold: float = 0.1, world: World | None = None) -> torch.Tensor:

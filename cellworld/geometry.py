@@ -128,6 +128,52 @@ def nearest_centre(xy: torch.Tensor, centres: torch.Tensor) -> torch.Tensor:
     return d2.argmin(-1)
 
 
+class CentreGrid:
+    """:func:`nearest_centre` for many points, with the same result bit for bit: a square grid of buckets
+    (side ``bucket``, arena units) lists for each bucket, in ascending order, every centre that can be nearest to
+    a point of it (its distance to the bucket is at most the bucket's smallest farthest-corner distance, with a
+    relative slack of 64 eps of the centres' dtype, far above the rounding of d²), so a point is compared with a handful of centres instead of all K, by the
+    same float arithmetic and tie rule. The grid spans the centres' bounding box widened by ``margin`` (arena units;
+    0.1 takes in the origin, where padded trajectory steps lie); points beyond it and non-finite ones go to
+    :func:`nearest_centre`. Built in milliseconds; reuse one for many calls."""
+
+    def __init__(self, centres: torch.Tensor, bucket: float = 0.02, margin: float = 0.1):
+        self.centres, self.bucket = centres, bucket
+        c = centres.to(torch.float64).cpu()
+        self.lo = c.min(0).values - margin
+        self.n = (((c.max(0).values + margin - self.lo) / bucket).ceil().long() + 1).tolist()
+        slack = 1e-9 * bucket                                   # each bucket widened: a point rounded into it
+        d_min, d_max = [], []                                   # lies within the widened box
+        for axis in (0, 1):
+            a = self.lo[axis] + torch.arange(self.n[axis], dtype=torch.float64) * bucket - slack   # [n]
+            b = a + bucket + 2 * slack
+            x = c[:, axis]                                                                         # [K]
+            d_min.append((a[:, None] - x).clamp_min(0) + (x - b[:, None]).clamp_min(0))            # [n, K]
+            d_max.append(torch.maximum((x - a[:, None]).abs(), (x - b[:, None]).abs()))
+        near2 = d_min[0][:, None] ** 2 + d_min[1][None] ** 2                                       # [nx, ny, K]
+        far2 = (d_max[0][:, None] ** 2 + d_max[1][None] ** 2).amin(-1, keepdim=True)               # [nx, ny, 1]
+        cand = near2 <= far2 * (1 + 64 * torch.finfo(centres.dtype).eps)   # d² rounds within a few eps
+        k = len(c)
+        ids = torch.where(cand, torch.arange(k), k).sort(-1).values                                 # ascending
+        self.table = ids[..., :int(cand.sum(-1).max())].to(centres.device)                          # [nx, ny, C]
+        self._padded = torch.cat([centres, torch.full_like(centres[:1], math.inf)])                 # row k: none
+
+    def __call__(self, xy: torch.Tensor) -> torch.Tensor:
+        """Index (long [...]) of the nearest centre to each point [..., 2]; ties go to the lowest index."""
+        flat = xy.reshape(-1, 2)
+        ij = torch.floor((flat.to(torch.float64) - self.lo.to(flat.device)) / self.bucket)
+        n = torch.tensor(self.n, dtype=torch.float64, device=flat.device)
+        inside = ((ij >= 0) & (ij < n)).all(-1)
+        out = torch.empty(flat.shape[0], dtype=torch.long, device=flat.device)
+        ij = ij[inside].long()
+        ids = self.table[ij[:, 0], ij[:, 1]]                                                      # [N, C]
+        d2 = ((flat[inside].unsqueeze(-2) - self._padded[ids]) ** 2).sum(-1)
+        out[inside] = ids.gather(-1, d2.argmin(-1, keepdim=True)).squeeze(-1)
+        if not bool(inside.all()):
+            out[~inside] = nearest_centre(flat[~inside], self.centres)
+        return out.view(xy.shape[:-1])
+
+
 def point_segment_distance(c: torch.Tensor, p: torch.Tensor, q: torch.Tensor) -> torch.Tensor:
     """Euclidean distance from points ``c`` to segments [p, q] (all [..., 2], broadcast)."""
     cx, cy = c.unbind(-1)

@@ -311,6 +311,29 @@ def test_nearest_centre_brute_force(x, y):
         assert got == best
 
 
+@pytest.mark.parametrize("dtype", [torch.float64, torch.float32])
+@pytest.mark.parametrize("free_only", [False, True])
+def test_centre_grid_equals_the_brute_force(dtype, free_only):
+    """The bucket search returns the brute force's index for every point: random ones in and around the arena,
+    exact ties (midpoints of two centres, the centres themselves), points far outside and NaN."""
+    w = World.load()
+    centres = (w.centres[w.free_ids] if free_only else w.centres).to(dtype)
+    g = torch.Generator().manual_seed(0)
+    i, j = torch.randint(len(centres), (2, 20000), generator=g)
+    xy = torch.cat([torch.rand(50000, 2, generator=g, dtype=dtype) * 1.4 - 0.2, (centres[i] + centres[j]) / 2,
+                    centres, torch.tensor([[math.nan, 0.5], [5.0, -3.0], [math.inf, 0.5]], dtype=dtype)])
+    grid = geo.CentreGrid(centres)
+    assert grid.table.shape[-1] < len(centres) / 10            # it does prune
+    assert torch.equal(grid(xy), geo.nearest_centre(xy, centres))
+    assert grid(xy.view(-1, 1, 2)).shape == (len(xy), 1)
+
+
+@FAST
+@given(coord, coord)
+def test_centre_grid_on_any_point(x, y):
+    assert int(geo.CentreGrid(world.centres)(t(x, y))) == int(geo.nearest_centre(t(x, y), world.centres))
+
+
 def test_nearest_centre_ties_to_lowest_index():
     centres = t([0.0, 0.0], [1.0, 0.0], [0.0, 0.0])
     assert int(geo.nearest_centre(t(0.5, 0.0), centres)) == 0

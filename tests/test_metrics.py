@@ -240,6 +240,33 @@ def test_path_cells_of_a_straight_runner_are_every_cell_its_line_crosses():
     assert sampled < got                      # 7 states skip the cells between them; the path does not
 
 
+def test_path_cells_are_the_brute_force_cells_of_the_analysed_path():
+    """Episodes of different lengths (padded) with a frozen tail after the goal: the cells are those of the
+    analysed states and of 16 points on each analysed segment, found by the brute-force nearest centre."""
+    eps = [straight_runner(), waiter(), random_walker(1), route(0.05, wait=4)]
+    tr = traj(*eps)
+    got = M.path_cells(tr)
+    centres = WORLD.centres[WORLD.free_ids].double()
+    xy, m = M.positions(tr), M.analysed_mask(tr)
+    frac = torch.arange(16, dtype=torch.float64).view(-1, 1) / 16
+    for e in range(len(eps)):
+        p = xy[e][m[e]]
+        pts = torch.cat([p, (p[:-1].unsqueeze(1) + (p[1:] - p[:-1]).unsqueeze(1) * frac).reshape(-1, 2)])
+        expect = torch.zeros(WORLD.num_free, dtype=torch.bool)
+        expect[geo.nearest_centre(pts, centres)] = True
+        assert torch.equal(got[e], expect)
+    assert torch.equal(M.cells(tr), geo.nearest_centre(xy, centres))
+
+
+def test_occlusion_distance_once_per_distinct_position_is_exact():
+    tr = traj(waiter(), straight_runner(), random_walker(2))      # waiting and padding repeat positions
+    flat = M.positions(tr).reshape(-1, 1, 1, 2)
+    verts = geo.hexagon_vertices(WORLD.occluder_centres.double())
+    d = geo.point_segment_distance(flat, verts.unsqueeze(0), verts.roll(-1, 1).unsqueeze(0)).amin((-1, -2))
+    d = torch.where(geo.point_in_cells(flat.view(-1, 2), WORLD.occluder_centres.double()), torch.zeros_like(d), d)
+    assert torch.equal(M.occlusion_distance(tr), d.view(tr.mask.shape))
+
+
 def test_path_cells_do_not_depend_on_the_sampling_rate():
     slow, fast = traj(route(0.02)), traj(route(0.12))
     a, b = M.path_cells(slow)[0], M.path_cells(fast)[0]
