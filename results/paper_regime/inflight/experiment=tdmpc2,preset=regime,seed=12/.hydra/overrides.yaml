@@ -1,0 +1,4 @@
+- preset=regime
+- experiment=tdmpc2
+- seed=12
+- progress=False

@@ -1,0 +1,4 @@
+- preset=regime
+- experiment=tdmpc2
+- seed=13
+- progress=False
