@@ -132,8 +132,8 @@ class CentreGrid:
     """:func:`nearest_centre` for many points, with the same result bit for bit: a square grid of buckets
     (side ``bucket``, arena units) lists for each bucket, in ascending order, every centre that can be nearest to
     a point of it (its distance to the bucket is at most the bucket's smallest farthest-corner distance, with a
-    relative slack of 64 eps of the centres' dtype, far above the rounding of d²), so a point is compared with a handful of centres instead of all K, by the
-    same float arithmetic and tie rule. The grid spans the centres' bounding box widened by ``margin`` (arena units;
+    relative slack of 64 eps of the centres' dtype, far above the rounding of d²), so a point is compared with a
+    handful of centres instead of all K, by the same float arithmetic and tie rule. The grid spans the centres' bounding box widened by ``margin`` (arena units;
     0.1 takes in the origin, where padded trajectory steps lie); points beyond it and non-finite ones go to
     :func:`nearest_centre`. Built in milliseconds; reuse one for many calls."""
 
